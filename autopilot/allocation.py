@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from trisitl.airframe import Airframe
+from trisitl.foundation.airframe import Airframe
 
 Solution = tuple[float, float, float, float]  # (f1, f2, f3, alpha)
 THRUST_CONDITIONS = ("magnitude", "vertical")

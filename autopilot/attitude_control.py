@@ -7,7 +7,7 @@ command by construction.
 
 from __future__ import annotations
 
-from trisitl.rotations import (
+from trisitl.foundation.rotations import (
     Mat3,
     Vec3,
     cross,

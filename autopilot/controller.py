@@ -7,8 +7,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from trisitl.airframe import Airframe
-from trisitl.rotations import Mat3, Vec3
+from trisitl.foundation.airframe import Airframe
+from trisitl.foundation.rotations import Mat3, Vec3
 
 from autopilot.allocation import ActuatorLimits, Allocation, AllocationModel, make_resolver
 from autopilot.attitude_control import attitude_control

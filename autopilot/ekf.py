@@ -32,9 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trisitl.earth import magnetic_field_ned
-from trisitl.geodesy import LocalFrame
-from trisitl.rotations import Vec3, quat_to_rot
+from trisitl.foundation.earth import magnetic_field_ned
+from trisitl.foundation.geodesy import LocalFrame
+from trisitl.foundation.rotations import Vec3, quat_to_rot
 
 from autopilot.estimator import Estimate, Estimator, EstimatorHealth
 

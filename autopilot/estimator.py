@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from trisitl.geodesy import geodetic_to_ned
-from trisitl.rotations import Mat3, Vec3, quat_to_rot
+from trisitl.foundation.geodesy import geodetic_to_ned
+from trisitl.foundation.rotations import Mat3, Vec3, quat_to_rot
 
 
 class Estimate:

@@ -13,8 +13,8 @@ import enum
 import math
 from dataclasses import dataclass
 
-from trisitl.airframe import Airframe
-from trisitl.rotations import Vec3, euler_from_rot
+from trisitl.foundation.airframe import Airframe
+from trisitl.foundation.rotations import Vec3, euler_from_rot
 
 from autopilot.allocation import ActuatorLimits
 from autopilot.controller import ControlOutput, Gains, GeometricController, ReferenceSample, ResolverConfig

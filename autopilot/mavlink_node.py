@@ -24,9 +24,9 @@ import sys
 import time
 from pathlib import Path
 
-from trisitl.airframe import Airframe
-from trisitl.geodesy import geodetic_to_ned
-from trisitl.hil import (
+from trisitl.foundation.airframe import Airframe
+from trisitl.foundation.geodesy import geodetic_to_ned
+from trisitl.foundation.hil import (
     AUTOPILOT_COMPONENT_ID,
     FIELDS_ACCEL,
     FIELDS_BARO,
@@ -40,7 +40,7 @@ from trisitl.hil import (
     controls_from_actuators,
     ports_for,
 )
-from trisitl.mavlink_io import UdpLink, mavlink
+from trisitl.foundation.mavlink_io import UdpLink, mavlink
 
 from autopilot.ekf import Ekf
 from autopilot.failure_injection import FailureInjector
@@ -57,7 +57,8 @@ from autopilot.flight_controller import (
     Result,
     SetpointFrame,
 )
-from autopilot.modes import Mode, decode_custom_mode, mode_from_px4, px4_mode_name
+from autopilot.modes import Mode, mode_from_px4, px4_mode_name
+from trisitl.foundation import px4_modes
 from autopilot.params import INT32, ParamError, ParamStore
 from autopilot.telemetry import DEFAULT_RATES, Streams, Telemetry, float_bytes_to_int32, int32_to_float_bytes
 from autopilot.tlog import TlogWriter
@@ -492,7 +493,7 @@ class AutopilotNode:
         if not msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             result = CommandResult(Result.UNSUPPORTED, "Set mode: only PX4 custom modes are supported")
         else:
-            result = self._set_px4_mode(*decode_custom_mode(msg.custom_mode))
+            result = self._set_px4_mode(*px4_modes.decode(msg.custom_mode))
         self._ack(ctx, msg, mavlink.MAVLINK_MSG_ID_SET_MODE, result)
 
     def _cmd_reposition(self, msg, p) -> CommandResult:
@@ -740,8 +741,8 @@ def log_file_name(instance: int) -> str:
 
 
 def run(args) -> int:
-    from trisitl.airframe import load_airframe
-    from trisitl.presets import preset
+    from trisitl.foundation.airframe import load_airframe
+    from trisitl.foundation.presets import preset
 
     airframe = load_airframe(args.airframe)
     overrides = dict(preset(args.preset)["params"])

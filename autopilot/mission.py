@@ -26,8 +26,8 @@ import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from trisitl.geodesy import geodetic_to_ned
-from trisitl.rotations import Vec3
+from trisitl.foundation.geodesy import geodetic_to_ned
+from trisitl.foundation.rotations import Vec3
 
 from autopilot.storage import write_json_atomic
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from trisitl.mavlink_io import mavlink
+from trisitl.foundation.mavlink_io import mavlink
 
 from autopilot.flight_controller import WARNING, FlightController
 from autopilot.mission import MAX_ITEMS, GLOBAL_FRAMES, MissionItem, validate_item, validate_mission

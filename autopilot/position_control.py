@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from trisitl.rotations import (
+from trisitl.foundation.rotations import (
     E3,
     IDENTITY,
     Mat3,

@@ -6,7 +6,7 @@ import bisect
 import math
 from typing import Sequence
 
-from trisitl.rotations import Vec3
+from trisitl.foundation.rotations import Vec3
 
 from autopilot.controller import ReferenceSample
 

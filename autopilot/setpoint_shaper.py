@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 
-from trisitl.rotations import Vec3
+from trisitl.foundation.rotations import Vec3
 
 
 class SetpointShaper:

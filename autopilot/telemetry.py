@@ -10,11 +10,11 @@ from __future__ import annotations
 import math
 import struct
 
-from trisitl import __version__
-from trisitl.geodesy import ned_to_geodetic
-from trisitl.hil import controls_from_actuators
-from trisitl.mavlink_io import mavlink
-from trisitl.rotations import euler_from_rot
+from trisitl.foundation import VERSION as __version__
+from trisitl.foundation.geodesy import ned_to_geodetic
+from trisitl.foundation.hil import controls_from_actuators
+from trisitl.foundation.mavlink_io import mavlink
+from trisitl.foundation.rotations import euler_from_rot
 
 from autopilot.flight_controller import FlightController
 from autopilot.modes import Mode, custom_mode

@@ -30,7 +30,7 @@ import numpy as np
 
 
 def paper_goals(seed: int, noise: str) -> dict:
-    from trisitl.airframe import load_airframe
+    from trisitl.foundation.airframe import load_airframe
     from trisitl.paper import PaperSettings, metrics, run_case
 
     af = load_airframe(None)
@@ -52,10 +52,10 @@ def paper_goals(seed: int, noise: str) -> dict:
 def long_hover(seconds: float, seed: int, noise: str, altitude: float = 2.5) -> dict:
     """Take off on the EKF, hover ``seconds``; NEES per block at 10 Hz."""
     from autopilot.modes import Mode
-    from trisitl.airframe import load_airframe
-    from trisitl.geodesy import LocalFrame
+    from trisitl.foundation.airframe import load_airframe
+    from trisitl.foundation.geodesy import LocalFrame
     from trisitl.headless import SimulatedVehicle
-    from trisitl.rotations import log_so3, mat_t_mul, rotation_angle
+    from trisitl.foundation.rotations import log_so3, mat_t_mul, rotation_angle
 
     v = SimulatedVehicle(load_airframe(None), estimator="ekf", sensor_noise=noise, seed=seed)
     v.run(10.0)  # on the ground: alignment, first fixes, biases settling

@@ -85,7 +85,7 @@ class Stages:
 
 def _plant(args, q):
     from sitl_plant import bridge as b
-    from trisitl.airframe import load_airframe
+    from trisitl.foundation.airframe import load_airframe
     from sitl_plant.sensors import noise_config
 
     core = b.PlantCore(load_airframe(), noise=noise_config(args.sensor_noise), seed=0)
@@ -130,7 +130,7 @@ def _plant(args, q):
 def _autopilot(args, q):
     from autopilot.mavlink_node import AutopilotNode
     from autopilot.modes import Mode
-    from trisitl.airframe import load_airframe
+    from trisitl.foundation.airframe import load_airframe
 
     overrides = {"TRI_ESTIMATOR": 1 if args.estimator == "ekf" else 0}
     node = AutopilotNode(load_airframe(), INSTANCE, Path(tempfile.mkdtemp()), overrides, None, busy_poll=True,

@@ -31,7 +31,7 @@ import tempfile
 import time
 
 from gcs_scripts.vehicle import Vehicle
-from trisitl.mavlink_io import mavlink
+from trisitl.foundation.mavlink_io import mavlink
 
 
 def _clock(v, parser) -> tuple[int, float]:

@@ -186,7 +186,7 @@ def paper_flight_inputs(airframe):
     Python floats (numpy scalars would slow the scalar code down)."""
     from autopilot.controller import ReferenceSample, VehicleState
     from trisitl.paper import CONTROL_RATE_HZ, paper_reference, run_case
-    from trisitl.rotations import rot_from_euler
+    from trisitl.foundation.rotations import rot_from_euler
 
     log = run_case(airframe, "trajectory", 1.2)
     if log.status != "complete":
@@ -336,8 +336,8 @@ class AutopilotHarness:
     def __init__(self, airframe, instances=HARNESS_INSTANCES):
         from autopilot.mavlink_node import AutopilotNode
         from sitl_plant.bridge import PlantCore
-        from trisitl.hil import PLANT_COMPONENT_ID, ports_for
-        from trisitl.mavlink_io import mavlink
+        from trisitl.foundation.hil import PLANT_COMPONENT_ID, ports_for
+        from trisitl.foundation.mavlink_io import mavlink
 
         self._tmp = tempfile.TemporaryDirectory(prefix="trisitl-bench-")
         self.core = PlantCore(airframe)
@@ -548,7 +548,7 @@ def goals(result: dict) -> dict:
 
 def run_suite(quick: bool = False, lockstep_instance: int = LOCKSTEP_INSTANCE, progress=None) -> dict:
     """Run every measurement; a failed one leaves its keys null with the reason."""
-    from trisitl.airframe import load_airframe
+    from trisitl.foundation.airframe import load_airframe
 
     sizes = SIZES["quick" if quick else "full"]
     say = progress or (lambda text: None)
@@ -667,7 +667,7 @@ def run(args: argparse.Namespace) -> int:
     result["argv"] = sys.argv[:]
     if args.profile:
         say("profiling the autopilot step ...")
-        from trisitl.airframe import load_airframe
+        from trisitl.foundation.airframe import load_airframe
 
         result["details"]["autopilot_profile"] = profile_autopilot_step(load_airframe(), top=args.profile)
     print(format_table(result))

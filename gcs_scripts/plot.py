@@ -8,7 +8,7 @@ in SITL; not the tlog's wall-clock stamps):
 =====================  =========================================================
 ``position.png``       north, east, height: ground truth (HIL_STATE_QUATERNION,
                        converted to local NED about its first sample with
-                       ``trisitl.geodesy``; LOCAL_POSITION_NED without it) and
+                       ``trisitl.foundation.geodesy``; LOCAL_POSITION_NED without it) and
                        the controller's reference (POSITION_TARGET_LOCAL_NED,
                        dashed), flight modes shaded
 ``track.png``          the same seen from above (north-east plane)
@@ -316,7 +316,7 @@ def position(data: dict) -> tuple[np.ndarray, np.ndarray, str, list | None] | No
     geo = data["series"]["truth_geo"]
     lpos = data["series"]["lpos"]
     if len(geo):
-        from trisitl.geodesy import geodetic_to_ned
+        from trisitl.foundation.geodesy import geodetic_to_ned
 
         t, v = geo.arrays()
         home = tuple(float(c) for c in v[0])

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from trisitl.airframe import ActuatorSpec
+from trisitl.foundation.airframe import ActuatorSpec
 
 
 @dataclass(frozen=True)

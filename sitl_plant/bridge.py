@@ -4,7 +4,7 @@ Split in two so the step logic can be tested and timed without sockets:
 
 - :class:`PlantCore` (no sockets, no clock): the plant, the sensors and the
   messages of the current step; ``apply_controls`` and ``advance``.
-- :class:`PlantBridge`: a :class:`~trisitl.mavlink_io.UdpLink` on
+- :class:`PlantBridge`: a :class:`~trisitl.foundation.mavlink_io.UdpLink` on
   ``bind:(4560 + instance)``, the lockstep/free-run loop and pacing.
 
 Wire behaviour (PX4 lockstep, ``shared/docs/mavlink-conventions.md``):
@@ -44,10 +44,10 @@ import signal
 import sys
 import time
 
-from trisitl.airframe import Airframe, AirframeError, load_airframe
-from trisitl.hil import (DEFAULT_HOME, FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG, PLANT_COMPONENT_ID,
+from trisitl.foundation.airframe import Airframe, AirframeError, load_airframe
+from trisitl.foundation.hil import (DEFAULT_HOME, FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG, PLANT_COMPONENT_ID,
                          actuators_from_controls, parse_home, ports_for)
-from trisitl.mavlink_io import UdpLink, mavlink
+from trisitl.foundation.mavlink_io import UdpLink, mavlink
 
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState

@@ -26,8 +26,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from trisitl.airframe import Airframe
-from trisitl.rotations import Mat3, Quat, Vec3, quat_to_rot
+from trisitl.foundation.airframe import Airframe
+from trisitl.foundation.rotations import Mat3, Quat, Vec3, quat_to_rot
 
 from sitl_plant.actuators import ActuatorCommand, Actuators
 

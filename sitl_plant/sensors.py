@@ -28,14 +28,14 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from trisitl.geodesy import LocalFrame, local_frame
-from trisitl.hil import DEFAULT_HOME
+from trisitl.foundation.geodesy import LocalFrame, local_frame
+from trisitl.foundation.hil import DEFAULT_HOME
 
 from sitl_plant.dynamics import PlantOutputs
 
 # The Earth's field at the home, NED, gauss: WMM2025 at epoch 2026.0 (trisitl/earth.py, the one world
 # model both sides use; 48364 nT, declination 3.55 deg, inclination 63.52 deg at PX4's Zurich home).
-from trisitl.earth import MAG_FIELD_ZURICH_NED, magnetic_field_ned  # noqa: E402,F401
+from trisitl.foundation.earth import MAG_FIELD_ZURICH_NED, magnetic_field_ned  # noqa: E402,F401
 
 # International Standard Atmosphere (ICAO Doc 7488), troposphere and the
 # isothermal layer above it. The altitude is used as geopotential altitude
@@ -311,7 +311,7 @@ class GpsFix(NamedTuple):
 
     lat: int  # deg * 1e7
     lon: int  # deg * 1e7
-    alt: int  # mm, AMSL (see trisitl.geodesy on the geoid)
+    alt: int  # mm, AMSL (see trisitl.foundation.geodesy on the geoid)
     vn: int  # cm/s
     ve: int
     vd: int

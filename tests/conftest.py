@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from trisitl.airframe import load_airframe
+from trisitl.foundation.airframe import load_airframe
 
 
 @pytest.fixture(scope="session")

@@ -13,10 +13,10 @@ from autopilot.controller import Gains, GeometricController, VehicleState
 from autopilot.ekf import Ekf, EkfConfig
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState
-from trisitl.earth import MAG_FIELD_ZURICH_NED
-from trisitl.geodesy import LocalFrame
+from trisitl.foundation.earth import MAG_FIELD_ZURICH_NED
+from trisitl.foundation.geodesy import LocalFrame
 from trisitl.paper import paper_reference
-from trisitl.rotations import mat_t_mul, mat_t_vec, rotation_angle
+from trisitl.foundation.rotations import mat_t_mul, mat_t_vec, rotation_angle
 
 HOME = (47.397742, 8.545594, 488.0)
 DT = 0.004
@@ -164,8 +164,8 @@ def test_the_field_comes_from_the_world_model_at_the_home_and_heading_aligns_the
     EKF's reference both come from WMM2025 there, so a vehicle at rest facing 30 deg aligns to 30 deg."""
     from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState
     from sitl_plant.sensors import SensorModel
-    from trisitl.earth import magnetic_field_ned
-    from trisitl.rotations import euler_from_rot, rot_from_euler, rot_to_quat
+    from trisitl.foundation.earth import magnetic_field_ned
+    from trisitl.foundation.rotations import euler_from_rot, rot_from_euler, rot_to_quat
 
     home = (-33.86, 151.21, 30.0)
     field = magnetic_field_ned(*home)

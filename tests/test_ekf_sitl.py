@@ -6,8 +6,8 @@ import math
 from pymavlink import mavutil
 
 from gcs_scripts.vehicle import mavlink
-from trisitl.geodesy import LocalFrame
-from trisitl.hil import DEFAULT_HOME
+from trisitl.foundation.geodesy import LocalFrame
+from trisitl.foundation.hil import DEFAULT_HOME
 from trisitl.testing import SitlPair
 
 

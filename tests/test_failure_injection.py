@@ -8,8 +8,8 @@ from pymavlink import mavutil
 
 from autopilot.failure_injection import FailureInjector
 from gcs_scripts.vehicle import mavlink, px4_custom_mode
-from trisitl.geodesy import LocalFrame
-from trisitl.hil import DEFAULT_HOME, FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG
+from trisitl.foundation.geodesy import LocalFrame
+from trisitl.foundation.hil import DEFAULT_HOME, FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG
 from trisitl.testing import SitlPair
 
 GPS, MAG, BARO = mavlink.FAILURE_UNIT_SENSOR_GPS, mavlink.FAILURE_UNIT_SENSOR_MAG, mavlink.FAILURE_UNIT_SENSOR_BARO

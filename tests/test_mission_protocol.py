@@ -21,7 +21,7 @@ from autopilot.mission import (
 from autopilot.mission_protocol import MAX_RETRIES, RETRY_S, MissionProtocol
 from autopilot.modes import LandedState, Mode
 from trisitl.headless import SimulatedVehicle
-from trisitl.mavlink_io import mavlink
+from trisitl.foundation.mavlink_io import mavlink
 
 GCS = (255, 190)
 

@@ -3,7 +3,7 @@ import math
 import pytest
 
 from autopilot.reference import HoldReference, PiecewiseLinearReference
-from trisitl.paper_trajectory import PAPER_WAYPOINTS
+from trisitl.foundation.paper_trajectory import PAPER_WAYPOINTS
 
 
 def test_paper_table_shape():

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import pytest
 
-from trisitl import hil, launcher
-from trisitl.geodesy import geodetic_to_ned
-from trisitl.hil import DEFAULT_HOME
-from trisitl.mavlink_io import UdpLink, mavlink
+from trisitl.foundation import hil, launcher
+from trisitl.foundation.geodesy import geodetic_to_ned
+from trisitl.foundation.hil import DEFAULT_HOME
+from trisitl.foundation.mavlink_io import UdpLink, mavlink
 
 from sitl_plant import bridge
 from sitl_plant.bridge import PlantCore

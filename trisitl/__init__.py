@@ -1,3 +1,3 @@
 """trisitl: a PX4-style MAVLink software-in-the-loop autopilot for a single tri-rotor."""
 
-__version__ = "0.1.0"
+from trisitl.foundation import VERSION as __version__  # noqa: F401

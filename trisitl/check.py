@@ -215,7 +215,7 @@ def _prepare(args, report: dict):
         params[name.strip().upper()] = value.strip()
     report["settings"]["params"] = params
     if args.airframe is not None:
-        from trisitl.airframe import AirframeError, load_airframe
+        from trisitl.foundation.airframe import AirframeError, load_airframe
 
         try:
             load_airframe(args.airframe)
@@ -229,7 +229,7 @@ def _prepare(args, report: dict):
 
         try:
             home = resolve_home(home)
-            from trisitl.hil import parse_home
+            from trisitl.foundation.hil import parse_home
 
             parse_home(home)
         except (SitlOptionError, ValueError) as exc:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from trisitl.airframe import AirframeError, load_airframe
+from trisitl.foundation.airframe import AirframeError, load_airframe
 
 
 def _add_airframe(p: argparse.ArgumentParser) -> None:

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trisitl.airframe import Airframe
-from trisitl.rotations import euler_from_rot, mat_t_mul, norm, orthonormality_error, quat_to_rot, rotation_angle
+from trisitl.foundation.airframe import Airframe
+from trisitl.foundation.rotations import euler_from_rot, mat_t_mul, norm, orthonormality_error, quat_to_rot, rotation_angle
 
 from autopilot.controller import GeometricController, VehicleState
 from sitl_plant.actuators import ActuatorCommand
@@ -78,7 +78,7 @@ class OnSensors:
     control step."""
 
     def __init__(self, noise="default", seed: int = 0, home=None, settle_s: float = 30.0):
-        from trisitl.hil import DEFAULT_HOME
+        from trisitl.foundation.hil import DEFAULT_HOME
 
         self.noise, self.seed = noise, seed
         self.home = home or DEFAULT_HOME
@@ -88,7 +88,7 @@ class OnSensors:
     def start(self, plant: Plant) -> None:
         from autopilot.ekf import Ekf
         from sitl_plant.sensors import SensorModel
-        from trisitl.geodesy import LocalFrame
+        from trisitl.foundation.geodesy import LocalFrame
 
         self.frame = LocalFrame(self.home)
         self.sensors = SensorModel(self.home, seed=self.seed, noise=self.noise, rate=1.0 / plant.cfg.dt)
@@ -219,8 +219,8 @@ class SimulatedVehicle:
         from autopilot.flight_controller import FlightController
         from autopilot.params import ParamStore
         from sitl_plant.sensors import SensorModel
-        from trisitl.geodesy import LocalFrame
-        from trisitl.hil import DEFAULT_HOME
+        from trisitl.foundation.geodesy import LocalFrame
+        from trisitl.foundation.hil import DEFAULT_HOME
 
         self.af = airframe
         self.params = params or ParamStore(airframe.mass, None, param_overrides)

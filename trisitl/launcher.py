@@ -11,8 +11,8 @@ import subprocess
 import sys
 import time
 
-from trisitl.hil import parse_home, ports_for
-from trisitl.presets import preset
+from trisitl.foundation.hil import parse_home, ports_for
+from trisitl.foundation.presets import preset
 
 
 def add_arguments(p) -> None:

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from trisitl.airframe import Airframe
+from trisitl.foundation.airframe import Airframe
 from trisitl.headless import FlightLog, OnSensors, fly
-from trisitl.paper_trajectory import PAPER_WAYPOINTS
+from trisitl.foundation.paper_trajectory import PAPER_WAYPOINTS
 
 from autopilot.allocation import hover_trim
 from autopilot.controller import Gains, GeometricController, ResolverConfig

@@ -26,7 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from trisitl.hil import ports_for
+from trisitl.foundation.hil import ports_for
 
 try:
     import fcntl
@@ -801,7 +801,7 @@ class Sitl:
         gcs = self.gcs
         home = gcs.home
         if plan_home is not None and home is not None:
-            from trisitl.geodesy import geodetic_to_ned
+            from trisitl.foundation.geodesy import geodetic_to_ned
 
             n, e, _ = geodetic_to_ned(home, plan_home[0], plan_home[1], home[2])
             if math.hypot(n, e) > 50.0:

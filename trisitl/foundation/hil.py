@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from trisitl.airframe import Airframe
+from trisitl.foundation.airframe import Airframe
 
 # ---------------------------------------------------------------- ports, ids
 PLANT_PORT_BASE = 4560  # plant listens here (+ instance), UDP, loopback

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from trisitl.rotations import Mat3
+from trisitl.foundation.rotations import Mat3
 
 DEFAULT_AIRFRAME = "paper_trirotor.toml"
 
@@ -146,9 +146,9 @@ def parse_airframe(data: dict, source: str) -> Airframe:
 def load_airframe(path: str | Path | None = None) -> Airframe:
     """Load an airframe file; ``None`` loads the shipped paper vehicle."""
     if path is None:
-        ref = resources.files("trisitl.airframes").joinpath(DEFAULT_AIRFRAME)
+        ref = resources.files("trisitl.foundation.airframes").joinpath(DEFAULT_AIRFRAME)
         text = ref.read_text(encoding="utf-8")
-        source = f"<trisitl>/airframes/{DEFAULT_AIRFRAME}"
+        source = f"<trisitl>/foundation/airframes/{DEFAULT_AIRFRAME}"
     else:
         p = Path(path)
         try:

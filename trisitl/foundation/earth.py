@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from trisitl.hil import DEFAULT_HOME
+from trisitl.foundation.hil import DEFAULT_HOME
 
 WMM_EPOCH = 2026.0  # decimal year (WMM2025 is valid 2025.0-2030.0)
 
