@@ -72,6 +72,7 @@ class Estimator:
     """Interface. Feed it what arrives; ask it for the estimate."""
 
     origin: tuple[float, float, float] | None = None  # lat, lon, alt of local NED (0, 0, 0)
+    test_ratio: dict[str, float] = {}  # innovation test ratios by aiding source (1 = at the gate), when it has any
 
     def update_imu(self, t: float, accel: Vec3, gyro: Vec3) -> None: ...
     def update_mag(self, t: float, mag: Vec3) -> None: ...
@@ -88,6 +89,11 @@ class Estimator:
 
     def health(self, t: float) -> EstimatorHealth:
         raise NotImplementedError
+
+    def std(self) -> tuple[float, ...] | None:
+        """1-sigma of the position estimate (north, east, down, m) and more, or None when it
+        keeps no covariance."""
+        return None
 
 
 class GroundTruthEstimator(Estimator):

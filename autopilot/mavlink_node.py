@@ -28,10 +28,6 @@ from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.geodesy import geodetic_to_ned
 from trisitl.foundation.hil import (
     AUTOPILOT_COMPONENT_ID,
-    FIELDS_ACCEL,
-    FIELDS_BARO,
-    FIELDS_GYRO,
-    FIELDS_MAG,
     HIL_FLAG_LOCKSTEP,
     HIL_MODE_ARMED,
     HIL_MODE_CUSTOM,
@@ -42,21 +38,15 @@ from trisitl.foundation.hil import (
 )
 from trisitl.foundation.mavlink_io import UdpLink, mavlink
 
+from autopilot.command_result import CommandResult, Result
+from autopilot.commander.arming import FORCE_ARM_MAGIC
 from autopilot.ekf import Ekf
-from autopilot.failure_injection import FailureInjector
 from autopilot.estimator import GroundTruthEstimator
+from autopilot.events import HOME_CHANGED, INFO, NOTICE, WARNING, MissionItemReached, StatusText
+from autopilot.flight_stack import FlightStack
 from autopilot.mission import MissionStore
 from autopilot.mission_protocol import MissionProtocol
-from autopilot.flight_controller import (
-    FORCE_ARM_MAGIC,
-    INFO,
-    NOTICE,
-    WARNING,
-    CommandResult,
-    FlightController,
-    Result,
-    SetpointFrame,
-)
+from autopilot.navigator.offboard import SetpointFrame
 from autopilot.modes import Mode, mode_from_px4, px4_mode_name
 from trisitl.foundation import px4_modes
 from autopilot.params import INT32, ParamError, ParamStore
@@ -104,14 +94,14 @@ class AutopilotNode:
                                  on_change=self._param_changed)
         self.estimator = Ekf() if self.params.get_int("TRI_ESTIMATOR") == 1 else GroundTruthEstimator()
         store = MissionStore(self.state_dir / "mission.json")
-        self.fc = FlightController(airframe, self.params, self.estimator, store)
-        self.failures = FailureInjector()  # MAV_CMD_INJECT_FAILURE, applied to the plant's data as they arrive
+        self.stack = FlightStack(airframe, self.params, self.estimator, store)
+        self.fc = self.stack.commander
         if store.load_warning:
             self.params.load_warnings.append(store.load_warning)
         for w in self.params.load_warnings:
             self.fc.say(WARNING, w[-50:])
             self._log(w)
-        self.telemetry = Telemetry(self.fc, self.sysid)
+        self.telemetry = Telemetry(self.stack, self.sysid)
         self.tlog = TlogWriter(log_path) if log_path is not None else None
         traffic = self._traffic if self.tlog is not None else None
         self.plant = UdpLink((bind, 0), (LOOPBACK if bind == "0.0.0.0" else bind, self.ports.plant), self.sysid,
@@ -194,7 +184,7 @@ class AutopilotNode:
         if self.params.definition(name).reboot:
             self.fc.say(NOTICE, f"{name} takes effect at the next start")
         elif name.startswith("TRI_") or name.startswith("MPC_"):
-            self.fc.apply_params()
+            self.stack.apply_params()
 
     # =================================================================== loop
     def run(self, duration: float | None = None) -> int:
@@ -269,36 +259,18 @@ class AutopilotNode:
         return bool(msgs)
 
     def _on_hil_state_quaternion(self, m) -> None:
-        t = m.time_usec * 1e-6
-        self.estimator.update_ground_truth(t, tuple(m.attitude_quaternion), (m.rollspeed, m.pitchspeed, m.yawspeed),
-                                           m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3,
-                                           (m.vx * 0.01, m.vy * 0.01, m.vz * 0.01))
+        self.stack.ground_truth(m)
 
     def _on_hil_gps(self, m) -> None:
-        if self.failures.active:
-            m = self.failures.gps(m)
-            if m is None:  # GPS off: nothing reaches the estimator, and GPS_RAW_INT stops (as PX4's does)
-                self.telemetry.gps = None
-                return
-        self.telemetry.gps = m
-        self.estimator.update_gps(m.time_usec * 1e-6, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3,
-                                  (m.vn * 0.01, m.ve * 0.01, m.vd * 0.01), m.fix_type,
-                                  m.eph * 0.01 if m.eph != 65535 else None, m.epv * 0.01 if m.epv != 65535 else None)
+        self.stack.gps_fix(m)
 
     def _on_hil_sensor(self, m, gps=None) -> None:
-        """One lockstep step: the IMU sample into the estimator, the flight controller on the
-        estimate, the answer to the plant; then the aiding sensors (magnetometer, barometer, the
-        GPS fix that came with the sample) and the estimator's covariance work, off the critical
-        path while the plant integrates. Their corrections reach the estimate of the next sample,
-        4 ms later (PX4's EKF2 fuses them on a delayed time horizon too)."""
-        t = m.time_usec * 1e-6
+        """One lockstep step: the flight stack's critical path, the answer to the plant, then the
+        rest of the sample (aiding sensors, the GPS fix that came with it, the estimator's
+        deferred work) while the plant integrates."""
         if self.tlog is not None:
             self.tlog.set_time(m.time_usec)
-        f = self.failures.sensor_fields(m) if self.failures.active else m.fields_updated
-        est = self.estimator
-        if f & FIELDS_ACCEL and f & FIELDS_GYRO:  # the IMU: both or nothing
-            est.update_imu(t, (m.xacc, m.yacc, m.zacc), (m.xgyro, m.ygyro, m.zgyro))
-        out = self.fc.step(t)
+        out = self.stack.sensor_sample(m)
         answer = self._answer  # one message object, its fields set and packed (by pymavlink) every step
         answer.time_usec = m.time_usec
         if out.armed:
@@ -308,44 +280,31 @@ class AutopilotNode:
             answer.controls = [0.0] * N_CONTROLS
             answer.mode = HIL_MODE_CUSTOM
         self.plant.send(answer)
-        if f & FIELDS_MAG:
-            est.update_mag(t, (m.xmag, m.ymag, m.zmag))
-        if f & FIELDS_BARO:
-            est.update_baro(t, m.abs_pressure, m.pressure_alt)
-        if gps is not None:
-            self._on_hil_gps(gps)
-        est.flush()
+        self.stack.after_answer(gps)
         self._last_sensor_wall = time.monotonic()
         if not self.plant_connected or self._silence_reported:
             if self._silence_reported and self.plant_connected:
                 self.fc.say(NOTICE, "Simulator back")
             self.plant_connected = True
             self._silence_reported = False
-            self._log(f"plant connected at t={t:.3f} s")
+            self._log(f"plant connected at t={m.time_usec * 1e-6:.3f} s")
         self._steps += 1
-        self._after_step(t)
+        self._after_step(m.time_usec * 1e-6)
 
     def _after_step(self, t: float) -> None:
         self.missions.tick()
+        self._drain_events()
         m = self.fc.mission
-        if m.reached:
-            for seq in m.reached:
-                self._broadcast(mavlink.MAVLink_mission_item_reached_message(seq))
-            m.reached.clear()
         state = (m.store.current, len(m.store.items), self.fc.mission_state())
         if state != self._mission_current_sent:
             self._mission_current_sent = state
             self._broadcast(self.telemetry.mission_current())
-        self._drain_events()
         status = (self.fc.mode, self.fc.armed, self.fc.failsafe)
         if status != self._status_sent:  # mode or arming changed: say so now, not at the next 1 Hz beat
             if self.tlog is not None and self._status_sent is not None and self._status_sent[1] and not status[1]:
                 self.tlog.flush()  # disarmed: a flight is over, let readers of the log see all of it
             self._status_sent = status
             self._broadcast(self.telemetry.heartbeat())
-        if self.fc.home_changed:
-            self.fc.home_changed = False
-            self._broadcast(self.telemetry.home_position())
         built = None  # a message due on both links at this step is built once and packed for each
         for name, link in self.links.items():
             due = self.streams[name].due(t)
@@ -369,13 +328,20 @@ class AutopilotNode:
                 self.tlog.write(self.gcs.pack(ref))
 
     def _drain_events(self) -> None:
-        fc = self.fc
-        while fc.events:
-            sev, text = fc.events.pop(0)
-            for msg in self.telemetry.statustexts(sev, text):
-                self._broadcast(msg)
-            if sev <= WARNING:
-                self._log(text)
+        """What the flight stack queued, onto every link: STATUSTEXT, MISSION_ITEM_REACHED, HOME_POSITION."""
+        events = self.stack.events
+        if not events:
+            return
+        for ev in events.drain():
+            if isinstance(ev, StatusText):
+                for msg in self.telemetry.statustexts(ev.severity, ev.text):
+                    self._broadcast(msg)
+                if ev.severity <= WARNING:
+                    self._log(ev.text)
+            elif isinstance(ev, MissionItemReached):
+                self._broadcast(mavlink.MAVLink_mission_item_reached_message(ev.seq))
+            elif ev is HOME_CHANGED:
+                self._broadcast(self.telemetry.home_position())
 
     def _broadcast(self, msg) -> None:
         if msg is None:
@@ -690,7 +656,7 @@ class AutopilotNode:
         return handler
 
     def _cmd_inject_failure(self, msg, p) -> CommandResult:
-        r = self.failures.command(self.params.get_int("SYS_FAILURE_EN") == 1, p[0], p[1], p[2])
+        r = self.stack.failures.command(self.params.get_int("SYS_FAILURE_EN") == 1, p[0], p[1], p[2])
         result = Result(r.result)  # the same three words
         if result is Result.ACCEPTED:
             self.fc.say(WARNING, r.text)  # every link hears it, and the log keeps it

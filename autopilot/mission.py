@@ -4,8 +4,9 @@ No sockets and no MAVLink library: command and frame numbers are the
 MAVLink enum values (MAV_CMD, MAV_FRAME), kept as data. The shell
 (``autopilot/mission_protocol.py``) moves items over the wire.
 
-Execution (:class:`MissionRunner`) walks the items from the current one and
-gives the controller a reference along each leg:
+Progress (:class:`MissionProgress`) walks the items from the current one; the
+navigator's mission mode (``autopilot/navigator/mission.py``) flies a leg to
+each, with one of two references:
 
 - ``linear`` (``TRI_MIS_REF = 1``): the paper's reference (section 4.2):
   constant speed along the leg from its first instant, the velocity jumping
@@ -29,6 +30,7 @@ from pathlib import Path
 from trisitl.foundation.geodesy import geodetic_to_ned
 from trisitl.foundation.rotations import Vec3
 
+from autopilot.events import EventQueue, MissionItemReached
 from autopilot.storage import write_json_atomic
 
 # MAV_CMD values
@@ -255,36 +257,23 @@ class SmoothLeg:
                 (u[0] * v, u[1] * v, u[2] * v), (u[0] * a, u[1] * a, u[2] * a))
 
 
-# -------------------------------------------------------------- execution
-@dataclass
-class MissionTarget:
-    """What the runner asks of the flight controller for the current item."""
+# --------------------------------------------------------------- progress
+class MissionProgress:
+    """Where the vehicle is in the stored mission: the current item, DO_JUMP counts, the
+    speed set by DO_CHANGE_SPEED, finished or not. Pure (geodetic origin and home come in as
+    arguments); items reached go out as MissionItemReached events. Only its own methods
+    change it; the navigator's mission mode flies the legs."""
 
-    position: Vec3
-    kind: str  # "takeoff", "waypoint", "loiter", "land", "rtl"
-
-
-class MissionRunner:
-    """Walks the stored mission; pure (geodetic origin and home come in as arguments)."""
-
-    def __init__(self, store: MissionStore):
+    def __init__(self, store: MissionStore, events: EventQueue):
         self.store = store
-        self.reached: list[int] = []  # seqs reached since the last drain (MISSION_ITEM_REACHED)
+        self.events = events
         self.finished = False
         self.jumps: dict[int, int] = {}
         self.speed: float | None = None
-        self.reset_leg()
-
-    def reset_leg(self) -> None:
-        self.leg = None
-        self.leg_t = 0.0
-        self.hold_until: float | None = None
-        self.arrived = False
 
     def restart(self) -> None:
         self.finished = False
         self.jumps = {}
-        self.reset_leg()
 
     def set_current(self, seq: int) -> bool:
         if not (0 <= seq < len(self.store.items)):
@@ -292,7 +281,6 @@ class MissionRunner:
         self.store.current = seq
         self.store.save()
         self.finished = False
-        self.reset_leg()
         return True
 
     @property
@@ -300,6 +288,10 @@ class MissionRunner:
         items = self.store.items
         c = self.store.current
         return items[c] if 0 <= c < len(items) else None
+
+    @property
+    def started(self) -> bool:
+        return self.store.current > 0
 
     def target_ned(self, item: MissionItem, origin, home: Vec3, here: Vec3) -> Vec3:
         """Item position in local NED; (0, 0) lat/lon on takeoff/land means here."""
@@ -319,7 +311,7 @@ class MissionRunner:
 
     def advance(self) -> None:
         """The current item is done: report it and move on."""
-        self.reached.append(self.store.current)
+        self.events.put(MissionItemReached(self.store.current))
         self.goto(self.store.current + 1)
 
     def goto(self, seq: int) -> None:
@@ -329,7 +321,7 @@ class MissionRunner:
         while seq < len(items) and items[seq].command in (DO_JUMP, DO_CHANGE_SPEED) and guard < 10 * len(items):
             guard += 1
             it = items[seq]
-            self.reached.append(seq)
+            self.events.put(MissionItemReached(seq))
             if it.command == DO_CHANGE_SPEED:
                 self.speed = it.param2 if it.param2 > 0 else None
                 seq += 1
@@ -345,4 +337,3 @@ class MissionRunner:
             seq = len(items) - 1
         self.store.current = seq
         self.store.save()
-        self.reset_leg()

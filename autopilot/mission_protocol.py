@@ -19,7 +19,8 @@ import math
 
 from trisitl.foundation.mavlink_io import mavlink
 
-from autopilot.flight_controller import WARNING, FlightController
+from autopilot.commander import Commander
+from autopilot.events import WARNING
 from autopilot.mission import MAX_ITEMS, GLOBAL_FRAMES, MissionItem, validate_item, validate_mission
 
 RETRY_S = 1.5  # MAVLink's suggested item timeout
@@ -30,7 +31,7 @@ MISSION_TYPE = mavlink.MAV_MISSION_TYPE_MISSION
 class MissionProtocol:
     """Owns one upload at a time; ``reply(ctx, msg)`` and ``say(ctx, sev, text)`` are the shell's."""
 
-    def __init__(self, fc: FlightController, reply, say):
+    def __init__(self, fc: Commander, reply, say):
         self.fc = fc
         self.store = fc.mission.store
         self.reply = reply

@@ -16,7 +16,7 @@ from trisitl.foundation.hil import controls_from_actuators
 from trisitl.foundation.mavlink_io import mavlink
 from trisitl.foundation.rotations import euler_from_rot
 
-from autopilot.flight_controller import FlightController
+from autopilot.flight_stack import FlightStack
 from autopilot.modes import Mode, custom_mode
 
 CAPABILITIES = (
@@ -58,12 +58,12 @@ def _version_word() -> int:
 
 
 class Telemetry:
-    """Builds messages from a FlightController plus the shell's sensor snapshot."""
+    """Builds messages from the flight stack's state (its commander's, estimator's and controller's)."""
 
-    def __init__(self, fc: FlightController, system_id: int):
-        self.fc = fc
+    def __init__(self, stack: FlightStack, system_id: int):
+        self.stack = stack
+        self.fc = stack.commander
         self.system_id = system_id
-        self.gps = None  # last HIL_GPS message, for GPS_RAW_INT
         self._text_id = 0
         self.builders = {
             "HEARTBEAT": self.heartbeat, "SYS_STATUS": self.sys_status, "EXTENDED_SYS_STATE": self.extended_sys_state,
@@ -103,7 +103,7 @@ class Telemetry:
 
     def sensor_bits(self) -> tuple[int, int, int]:
         fc = self.fc
-        h = fc.estimator.health(fc.time)
+        h = self.stack.estimator.health(fc.time)
         present = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_BARO | SENSOR_GPS | SENSOR_CONTROL | SENSOR_AHRS | SENSOR_PREARM
         enabled = present if fc.armed else present & ~SENSOR_CONTROL
         health = SENSOR_CONTROL
@@ -122,7 +122,7 @@ class Telemetry:
     def estimator_status(self):
         """ESTIMATOR_STATUS: solution flags, innovation test ratios (1 = at the gate) and accuracies."""
         fc = self.fc
-        est = fc.estimator
+        est = self.stack.estimator
         h = est.health(fc.time)
         flags = 0
         for bit, ok in ((mavlink.ESTIMATOR_ATTITUDE, h.attitude),
@@ -132,8 +132,8 @@ class Telemetry:
                         (mavlink.ESTIMATOR_POS_VERT_ABS, h.attitude and fc.estimate is not None)):
             if ok:
                 flags |= bit
-        ratio = getattr(est, "test_ratio", {})
-        std = est.std() if hasattr(est, "std") else None
+        ratio = est.test_ratio
+        std = est.std()
         return mavlink.MAVLink_estimator_status_message(
             int(fc.time * 1e6), flags, ratio.get("gps_vel", 0.0), ratio.get("gps_pos", 0.0), ratio.get("baro", 0.0),
             ratio.get("mag", 0.0), 0.0, 0.0,
@@ -185,7 +185,7 @@ class Telemetry:
             int(round(rel * 1000)), _cm(v[0]), _cm(v[1]), _cm(v[2]), hdg)
 
     def gps_raw_int(self):
-        g = self.gps
+        g = self.stack.gps
         if g is None:
             return None
         return mavlink.MAVLink_gps_raw_int_message(g.time_usec, g.fix_type, g.lat, g.lon, g.alt, g.eph, g.epv,
@@ -193,18 +193,18 @@ class Telemetry:
 
     def home_position(self):
         fc = self.fc
-        if fc.home is None or fc.estimator.origin is None:
+        if fc.home is None or fc.origin is None:
             return None
         h = fc.home
-        lat, lon, alt = ned_to_geodetic(fc.estimator.origin, *h)
+        lat, lon, alt = ned_to_geodetic(fc.origin, *h)
         c, s = math.cos(fc.home_yaw / 2), math.sin(fc.home_yaw / 2)
         return mavlink.MAVLink_home_position_message(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
                                                      h[0], h[1], h[2], [c, 0.0, 0.0, s], 0.0, 0.0, 0.0,
                                                      int(fc.time * 1e6))
 
     def servo_output_raw(self):
-        out = self.fc.output
-        c = controls_from_actuators(self.fc.af, out.rotor_speeds, out.servo_angle)
+        out = self.stack.output
+        c = controls_from_actuators(self.stack.af, out.rotor_speeds, out.servo_angle)
         pwm = [int(1000 + 1000 * c[i]) if out.armed else 900 for i in range(3)]
         pwm.append(int(1500 + 500 * c[3]))
         return mavlink.MAVLink_servo_output_raw_message(int(self.fc.time * 1e6) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
@@ -228,8 +228,9 @@ class Telemetry:
         gs = math.hypot(v[0], v[1])
         hdg = int(round(math.degrees(euler_from_rot(e.R)[2]))) % 360
         thr = 0
-        if fc.control is not None:
-            thr = int(min(100, max(0, round(100 * fc.control.thrust / (3 * fc.af.thrust_max)))))
+        control = self.stack.control
+        if control is not None:
+            thr = int(min(100, max(0, round(100 * control.thrust / (3 * self.stack.af.thrust_max)))))
         return mavlink.MAVLink_vfr_hud_message(gs, gs, hdg, thr, e.alt, -v[2])
 
     MISSION_STATES = {"none": mavlink.MISSION_STATE_NO_MISSION, "not_started": mavlink.MISSION_STATE_NOT_STARTED,
@@ -255,7 +256,7 @@ class Telemetry:
 
     def controller_internals(self):
         """DEBUG_VECT / NAMED_VALUE_FLOAT for the flight log: e_R, chi, e_x, torque, resolver, tail."""
-        c = self.fc.control
+        c = self.stack.control
         if c is None:
             return []
         ms = self.time_boot_ms

@@ -59,10 +59,10 @@ def long_hover(seconds: float, seed: int, noise: str, altitude: float = 2.5) -> 
 
     v = SimulatedVehicle(load_airframe(None), estimator="ekf", sensor_noise=noise, seed=seed)
     v.run(10.0)  # on the ground: alignment, first fixes, biases settling
-    assert v.fc.arm().ok and v.fc.takeoff().ok, "arming or takeoff refused"
+    assert v.commander.arm().ok and v.commander.takeoff().ok, "arming or takeoff refused"
     v.run(8.0)
-    if v.fc.mode is not Mode.HOLD:
-        raise RuntimeError(f"not holding after the takeoff: {v.fc.mode}")
+    if v.commander.mode is not Mode.HOLD:
+        raise RuntimeError(f"not holding after the takeoff: {v.commander.mode}")
     ekf = v.estimator
     est_frame = LocalFrame(ekf.origin)
     blocks = {"position": slice(0, 3), "velocity": slice(3, 6), "attitude": slice(6, 9),
@@ -74,7 +74,7 @@ def long_hover(seconds: float, seed: int, noise: str, altitude: float = 2.5) -> 
             return
         t = veh.time
         e, s = ekf.estimate(t), veh.plant.state
-        if e is None or veh.fc.reference is None:
+        if e is None or veh.commander.reference is None:
             return
         truth = np.array(est_frame.to_ned(*veh.frame.to_geodetic(*s.position)))  # in the EKF's frame
         R_true = veh.plant.outputs().R
@@ -88,7 +88,7 @@ def long_hover(seconds: float, seed: int, noise: str, altitude: float = 2.5) -> 
         for k, sl in blocks.items():
             rows["nees"][k].append(float(err[sl] @ np.linalg.solve(P[sl, sl], err[sl])))
         rows["nees_15"].append(float(err @ np.linalg.solve(P, err)))
-        rows["truth_vs_ref"].append(float(np.linalg.norm(truth - np.array(veh.fc.reference.position))))
+        rows["truth_vs_ref"].append(float(np.linalg.norm(truth - np.array(veh.commander.reference.position))))
         rows["att"].append(rotation_angle(mat_t_mul(e.R, R_true)))
         rows["est_vs_truth"].append(float(np.linalg.norm(err[0:3])))
 
@@ -97,7 +97,7 @@ def long_hover(seconds: float, seed: int, noise: str, altitude: float = 2.5) -> 
     wall = time.perf_counter() - t0
     rms = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
     return {
-        "seconds": seconds, "wall_s": wall, "mode_at_end": v.fc.mode.name,
+        "seconds": seconds, "wall_s": wall, "mode_at_end": v.commander.mode.name,
         "resets": ekf.resets, "rejected": dict(ekf.rejected), "fused": dict(ekf.fused),
         "truth_vs_reference_rms_m": rms(rows["truth_vs_ref"]),
         "estimate_vs_truth_rms_m": rms(rows["est_vs_truth"]),

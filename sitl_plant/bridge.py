@@ -45,8 +45,8 @@ import sys
 import time
 
 from trisitl.foundation.airframe import Airframe, AirframeError, load_airframe
-from trisitl.foundation.hil import (DEFAULT_HOME, FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG, PLANT_COMPONENT_ID,
-                         actuators_from_controls, parse_home, ports_for)
+from trisitl.foundation.hil import (DEFAULT_HOME, PLANT_COMPONENT_ID, SENSOR_FIELDS, actuators_from_controls,
+                                    parse_home, ports_for)
 from trisitl.foundation.mavlink_io import UdpLink, mavlink
 
 from sitl_plant.actuators import ActuatorCommand
@@ -56,7 +56,7 @@ from sitl_plant.sensors import NoiseConfig, NoiseConfigError, SensorModel, clamp
 EPOCH_USEC = 1_000_000  # time_usec of the first step: fixed, non-zero (0 reads as "unset" to some consumers)
 SILENCE_S = 1.0  # wall seconds without an answer before the plant says so and re-sends the step
 MAX_LAG_S = 0.1  # pacing: when this far behind the target wall time, re-anchor instead of bursting to catch up
-SENSOR_FIELDS = FIELDS_ACCEL | FIELDS_GYRO | FIELDS_MAG | FIELDS_BARO
+
 _MG = 1000.0 / 9.80665  # m/s^2 -> milli-g
 _HIL_ACTUATOR_CONTROLS = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 _HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT

@@ -5,7 +5,8 @@ import math
 
 import pytest
 
-from autopilot.flight_controller import Result, SetpointFrame
+from autopilot.command_result import Result
+from autopilot.navigator.offboard import SetpointFrame
 from autopilot.modes import LandedState, Mode
 from trisitl.headless import SimulatedVehicle
 
@@ -18,9 +19,9 @@ def vehicle(airframe):
 
 
 def flying(v, alt=2.5):
-    assert v.fc.arm().ok and v.fc.takeoff().ok
+    assert v.commander.arm().ok and v.commander.takeoff().ok
     v.run(6.0)
-    assert v.fc.mode is Mode.HOLD and v.fc.landed is LandedState.IN_AIR
+    assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
     assert v.plant.state.position[2] == pytest.approx(-alt, abs=0.05)
     return v
 
@@ -32,71 +33,71 @@ def dist(a, b):
 def test_takeoff_states_and_hold(vehicle):
     v = vehicle
     seen = []
-    v.fc.arm()
-    v.fc.takeoff()
-    v.run(6.0, lambda s: seen.append(s.fc.landed) if not seen or seen[-1] is not s.fc.landed else None)
+    v.commander.arm()
+    v.commander.takeoff()
+    v.run(6.0, lambda s: seen.append(s.commander.landed) if not seen or seen[-1] is not s.commander.landed else None)
     assert seen[:3] == [LandedState.ON_GROUND, LandedState.TAKEOFF, LandedState.IN_AIR]
-    assert "Takeoff complete" in v.texts() and v.fc.mode is Mode.HOLD
+    assert "Takeoff complete" in v.texts() and v.commander.mode is Mode.HOLD
     assert v.plant.state.position[2] == pytest.approx(-2.5, abs=0.05)
 
 
 def test_arming_needs_an_estimate(airframe):
     v = SimulatedVehicle(airframe)  # no step yet: nothing estimated
-    r = v.fc.arm()
+    r = v.commander.arm()
     assert r.result is Result.DENIED and "estimate" in r.reason
-    assert v.fc.arm(force=True).ok
+    assert v.commander.arm(force=True).ok
 
 
 def test_arming_refuses_gains_that_fail_the_gain_check(vehicle):
     vehicle.params.values["TRI_KOMEGA"] = 0.5  # as if a file had been edited by hand
-    r = vehicle.fc.arm()
+    r = vehicle.commander.arm()
     assert r.result is Result.DENIED and "gain check" in r.reason
 
 
 def test_disarm_in_the_air_is_refused_unless_forced(vehicle):
     v = flying(vehicle)
-    assert v.fc.disarm().result is Result.DENIED
-    assert v.fc.disarm(force=True).ok
+    assert v.commander.disarm().result is Result.DENIED
+    assert v.commander.disarm(force=True).ok
     v.run(0.5)
     assert v.plant.state.velocity[2] == pytest.approx(9.81 * 0.5, rel=0.05)  # rotors stopped: free fall
 
 
 def test_land_then_auto_disarm_after_com_disarm_land(vehicle):
     v = flying(vehicle)
-    v.fc.land()
+    v.commander.land()
     v.run(12.0)
-    t = {text: time for time, _, text in v.events}
-    assert v.plant.on_ground and not v.fc.armed
+    t = {text: time for time, _, text in v.statustexts()}
+    assert v.plant.on_ground and not v.commander.armed
     assert t["Disarmed (landed)"] - t["Landing detected"] == pytest.approx(2.0, abs=0.02)
 
 
 def test_preflight_auto_disarm(vehicle):
     v = vehicle
-    v.fc.arm()
+    v.commander.arm()
     v.run(9.9)
-    assert v.fc.armed
+    assert v.commander.armed
     v.run(0.2)
-    assert not v.fc.armed and any("no takeoff" in s for s in v.texts())
+    assert not v.commander.armed and any("no takeoff" in s for s in v.texts())
 
 
 def test_return_to_launch(vehicle):
     v = flying(vehicle)
     v.params.set("RTL_RETURN_ALT", 6.0)
-    assert v.fc.set_mode(Mode.OFFBOARD).result is Result.DENIED  # no stream yet
-    assert v.fc.reposition((8.0, -6.0, -4.0), None, 3.0).ok
+    assert v.commander.set_mode(Mode.OFFBOARD).result is Result.DENIED  # no stream yet
+    assert v.commander.reposition((8.0, -6.0, -4.0), None, 3.0).ok
     v.run(8.0)
     assert dist(v.plant.state.position, (8.0, -6.0, -4.0)) < 0.1
-    assert v.fc.set_mode(Mode.RTL).ok
+    assert v.commander.set_mode(Mode.RTL).ok
     top = [0.0]
     v.run(30.0, lambda s: top.__setitem__(0, min(top[0], s.plant.state.position[2])))
     assert top[0] == pytest.approx(-6.0, abs=0.15)  # climbed to RTL_RETURN_ALT first
-    assert v.plant.on_ground and not v.fc.armed
+    assert v.plant.on_ground and not v.commander.armed
     assert math.hypot(*v.plant.state.position[:2]) < 0.2
 
 
 def test_offboard_position_velocity_and_body_frames(vehicle):
     v = flying(vehicle)
-    fc = v.fc
+    fc = v.commander
 
     def stream(frame, **sp):
         def each(s):
@@ -111,7 +112,7 @@ def test_offboard_position_velocity_and_body_frames(vehicle):
     assert fc.yaw == pytest.approx(math.pi / 2, abs=0.02)
     # BODY_OFFSET_NED: 2 m "forward" with the nose east is 2 m east
     fc.offboard_setpoint(SetpointFrame.BODY_OFFSET_NED, (2.0, 0.0, 0.0), None, None, 0.0, None)
-    target = fc._offboard.position
+    target = fc.offboard.setpoint.position
     assert target == pytest.approx((3.0, 3.0, -3.0), abs=0.05)
     v.run(6.0, stream(SetpointFrame.LOCAL_NED, p=target, yaw=math.pi / 2))
     assert dist(v.plant.state.position, target) < 0.05
@@ -125,15 +126,15 @@ def test_offboard_position_velocity_and_body_frames(vehicle):
 
 def test_bad_setpoints_are_refused_and_change_nothing(vehicle):
     v = flying(vehicle)
-    fc = v.fc
+    fc = v.commander
     fc.offboard_setpoint(SetpointFrame.LOCAL_NED, (0.0, 0.0, -2.5), None, None, 0.0, None)
-    before = fc._offboard
+    before = fc.offboard.setpoint
     for args in [((math.nan, 0.0, -2.5), None, None, 0.0, None), ((1e6, 0.0, -2.5), None, None, 0.0, None),
                  (None, (50.0, 0.0, 0.0), None, None, None), (None, None, None, None, None),
                  ((0.0, 0.0, -2.5), None, None, math.inf, None), (None, None, (0.0, 0.0, 99.0), None, None)]:
         r = fc.offboard_setpoint(SetpointFrame.LOCAL_NED, *args)
         assert r.result is Result.DENIED and r.reason
-        assert fc._offboard is before
+        assert fc.offboard.setpoint is before
 
 
 @pytest.mark.parametrize("action, mode", [(1, Mode.HOLD), (0, Mode.LAND), (2, Mode.RTL)])
@@ -141,12 +142,12 @@ def test_offboard_loss_does_com_obl_act(airframe, action, mode):
     v = SimulatedVehicle(airframe, param_overrides={"COM_OBL_ACT": action})
     v.run(0.2)
     flying(v)
-    v.fc.offboard_setpoint(SetpointFrame.LOCAL_NED, (1.0, 0.0, -2.5), None, None, 0.0, None)
-    assert v.fc.set_mode(Mode.OFFBOARD).ok
+    v.commander.offboard_setpoint(SetpointFrame.LOCAL_NED, (1.0, 0.0, -2.5), None, None, 0.0, None)
+    assert v.commander.set_mode(Mode.OFFBOARD).ok
     v.run(0.9)
-    assert v.fc.mode is Mode.OFFBOARD
+    assert v.commander.mode is Mode.OFFBOARD
     v.run(0.3)  # past COM_OF_LOSS_T = 1 s without a setpoint
-    assert v.fc.mode is mode and v.fc.failsafe == "offboard setpoints lost"
+    assert v.commander.mode is mode and v.commander.failsafe == "offboard setpoints lost"
     assert any("offboard lost" in s for s in v.texts())
 
 
@@ -154,5 +155,5 @@ def test_failure_detector_stops_a_tumbling_vehicle(vehicle):
     v = flying(vehicle)
     v.plant.cfg.disturbance_torque = (6.0, 0.0, 0.0)  # beyond the roll authority (l3 f_max = 4.2 N m)
     v.run(3.0)
-    assert not v.fc.armed and v.fc.failsafe == "attitude failure"
+    assert not v.commander.armed and v.commander.failsafe == "attitude failure"
     assert any("Failure detector" in s for s in v.texts())

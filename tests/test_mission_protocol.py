@@ -19,6 +19,7 @@ from autopilot.mission import (
     SmoothLeg,
 )
 from autopilot.mission_protocol import MAX_RETRIES, RETRY_S, MissionProtocol
+from autopilot.events import MissionItemReached
 from autopilot.modes import LandedState, Mode
 from trisitl.headless import SimulatedVehicle
 from trisitl.foundation.mavlink_io import mavlink
@@ -48,7 +49,7 @@ class Link:
         self.v = SimulatedVehicle(airframe, param_overrides={"RTL_RETURN_ALT": 5.0}, mission_store=store)
         self.out = []
         self.texts = []
-        self.p = MissionProtocol(self.v.fc, lambda ctx, m: self.out.append(m), lambda ctx, s, t: self.texts.append(t))
+        self.p = MissionProtocol(self.v.commander, lambda ctx, m: self.out.append(m), lambda ctx, s, t: self.texts.append(t))
 
     def take(self, name):
         got = [m for m in self.out if m.get_type() == name]
@@ -60,7 +61,7 @@ class Link:
         self.upload(rows)
         v = self.v
         v.run(0.3)
-        assert v.fc.arm().ok and v.fc.set_mode(Mode.MISSION).ok
+        assert v.commander.arm().ok and v.commander.set_mode(Mode.MISSION).ok
         return v
 
     def upload(self, rows, stop_after=None, mission_type=0):
@@ -111,7 +112,7 @@ def test_interrupted_and_refused_uploads_keep_the_old_mission(link):
     # interrupted after 2 items: the vehicle re-requests, then gives up, keeping the old mission
     link.upload(local_items(), stop_after=2)
     for _ in range(MAX_RETRIES + 1):
-        link.v.fc.time += RETRY_S + 0.01
+        link.v.commander.time += RETRY_S + 0.01
         link.p.tick()
     assert [a.type for a in link.take("MISSION_ACK")] == [mavlink.MAV_MISSION_OPERATION_CANCELLED]
     assert len(link.take("MISSION_REQUEST_INT")) == MAX_RETRIES  # re-requests of item 2
@@ -192,38 +193,39 @@ def test_four_waypoint_mission_with_rtl_flies_and_lands_at_home(airframe):
     link.upload(local_items())
     v = link.v
     v.run(0.3)
-    assert v.fc.set_mode(Mode.MISSION).ok  # disarmed: mode set, starts on arming
-    assert v.fc.arm().ok
+    assert v.commander.set_mode(Mode.MISSION).ok  # disarmed: mode set, starts on arming
+    assert v.commander.arm().ok
     reached = []
+    seen_events = [0]
 
-    def each(s):
-        for seq in s.fc.mission.reached:
-            reached.append((seq, s.plant.state.position))
-        s.fc.mission.reached.clear()
+    def each(s):  # where the vehicle was when each MISSION_ITEM_REACHED went out
+        reached.extend((ev.seq, s.plant.state.position) for _, ev in s.events[seen_events[0]:]
+                       if isinstance(ev, MissionItemReached))
+        seen_events[0] = len(s.events)
 
     v.run(80.0, each)
     assert [r[0] for r in reached] == [0, 1, 2, 3, 4]
     assert math.dist(reached[1][1], (4.0, 0.0, -3.0)) < 0.5  # within the acceptance radius param2
     assert math.dist(reached[3][1], (4.0, 3.0, -4.0)) < 0.5
-    assert v.plant.on_ground and not v.fc.armed and v.fc.landed is LandedState.ON_GROUND
+    assert v.plant.on_ground and not v.commander.armed and v.commander.landed is LandedState.ON_GROUND
     assert math.hypot(*v.plant.state.position[:2]) < 1.0
-    assert v.fc.mission_state() == "complete"
+    assert v.commander.mission_state() == "complete"
 
 
 def test_hold_pauses_and_mission_resumes(airframe):
     link = Link(airframe)
     v = link.fly(local_items())
     v.run(7.0)
-    assert v.fc.mission.store.current == 1
-    v.fc.set_mode(Mode.HOLD)
+    assert v.commander.mission.store.current == 1
+    v.commander.set_mode(Mode.HOLD)
     v.run(3.0)
     here = v.plant.state.position
     v.run(2.0)
     assert math.dist(here, v.plant.state.position) < 0.1  # holding
-    assert v.fc.mission_state() == "paused"
-    v.fc.set_mode(Mode.MISSION)
+    assert v.commander.mission_state() == "paused"
+    v.commander.set_mode(Mode.MISSION)
     v.run(60.0)
-    assert not v.fc.armed and v.fc.mission_state() == "complete"
+    assert not v.commander.armed and v.commander.mission_state() == "complete"
 
 
 def test_do_jump_repeats(airframe):
@@ -236,10 +238,10 @@ def test_do_jump_repeats(airframe):
         (FRAME_LOCAL_NED, NAV_LAND, 0, 0, 0, math.nan, 0.0, 0.0, 0.0),
     ]
     v = link.fly(rows)
-    seen = []
-    v.run(60.0, lambda s: (seen.extend(s.fc.mission.reached), s.fc.mission.reached.clear()))
+    v.run(60.0)
+    seen = [ev.seq for _, ev in v.events if isinstance(ev, MissionItemReached)]
     assert seen == [0, 1, 2, 3, 1, 2, 3, 1, 2, 3, 4]
-    assert not v.fc.armed
+    assert not v.commander.armed
 
 
 def test_enum_numbers_match_mavlink():
@@ -269,8 +271,8 @@ def test_linear_reference_restarts_the_leg_after_a_hold(airframe):
     ]
     v = link.fly(rows)
     refs = []
-    v.run(20.0, lambda s: refs.append(s.fc.reference.position) if s.fc.reference is not None and
-          s.fc.mission.store.current in (3, 4) else None)
+    v.run(20.0, lambda s: refs.append(s.commander.reference.position) if s.commander.reference is not None and
+          s.commander.mission.store.current in (3, 4) else None)
     steps = [math.dist(a, b) for a, b in zip(refs, refs[1:])]
     assert max(steps) < 0.5 * 0.004 * 1.01  # never faster than the leg speed: no jump
     assert refs[0] == pytest.approx((0.0, 0.0, -3.0), abs=1e-6)

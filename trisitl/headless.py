@@ -201,8 +201,10 @@ def fly(airframe: Airframe, controller: GeometricController, reference, duration
 
 
 class SimulatedVehicle:
-    """The whole autopilot brain (commander, navigator, controller) on the pure
-    plant, in one process: no sockets, no wall clock, fully deterministic.
+    """The whole flight stack (commander, navigator, controller, estimator, failure
+    injection) on the pure plant, in one process: no sockets, no wall clock, fully
+    deterministic. It steps :class:`autopilot.flight_stack.FlightStack` exactly as the
+    MAVLink node does: the sample, the answer, the aiding sensors.
 
     Ground truth reaches the estimator through geodetic coordinates, as over
     the wire (without the wire's integer quantisation); with
@@ -216,7 +218,7 @@ class SimulatedVehicle:
                  sensor_noise="off", seed: int = 0):
         from autopilot.ekf import Ekf
         from autopilot.estimator import GroundTruthEstimator
-        from autopilot.flight_controller import FlightController
+        from autopilot.flight_stack import FlightStack
         from autopilot.params import ParamStore
         from sitl_plant.sensors import SensorModel
         from trisitl.foundation.geodesy import LocalFrame
@@ -228,13 +230,14 @@ class SimulatedVehicle:
             raise ValueError(f"estimator must be groundtruth or ekf, got {estimator!r}")
         self.use_ekf = estimator == "ekf"
         self.estimator = Ekf() if self.use_ekf else GroundTruthEstimator()
-        self.fc = FlightController(airframe, self.params, self.estimator, mission_store)
+        self.stack = FlightStack(airframe, self.params, self.estimator, mission_store)
+        self.commander = self.stack.commander
         self.frame = LocalFrame(home or DEFAULT_HOME)
         self.plant = Plant(airframe, plant_config or PlantConfig(dt=0.004))
         self.sensors = SensorModel(home or DEFAULT_HOME, seed=seed, noise=sensor_noise, rate=1.0 / self.plant.cfg.dt)
         self.step_index = 0
         self.epoch = 1.0  # s, like the plant process's time_usec
-        self.events: list[tuple[float, int, str]] = []
+        self.events: list[tuple[float, object]] = []  # (time, event) as the stack queued them
 
     @property
     def time(self) -> float:
@@ -242,27 +245,41 @@ class SimulatedVehicle:
 
     def run(self, seconds: float, each_step=None) -> None:
         """Advance ``seconds`` of simulated time; ``each_step(self)`` runs before every step."""
-        p, fc, est, frame = self.plant, self.fc, self.estimator, self.frame
+        from autopilot.flight_stack import GpsSample, SensorSample
+        from trisitl.foundation.hil import SENSOR_FIELDS
+
+        p, stack, est, frame = self.plant, self.stack, self.estimator, self.frame
         for _ in range(int(round(seconds / p.cfg.dt))):
             if each_step is not None:
                 each_step(self)
             s = p.state
             t = self.time
-            r = None
-            if self.use_ekf:  # on the plant's sensor models, in the autopilot node's order: the IMU, the
-                r = self.sensors.read(p.outputs(), self.step_index)  # controller, then the aiding sensors
-                est.update_imu(t, r.accel, r.gyro)
+            t_us = int(round(t * 1e6))
+            gps = None
+            if self.use_ekf:  # the plant's sensor models, through the flight stack as the node feeds it
+                r = self.sensors.read(p.outputs(), self.step_index)
+                sample = SensorSample(t_us, SENSOR_FIELDS, r.accel, r.gyro, r.mag, r.baro[0], r.baro[2], r.baro[1])
+                if r.gps is not None:
+                    gps = GpsSample(t_us, r.gps)
             else:
                 lat, lon, alt = frame.to_geodetic(*s.position)
                 est.update_ground_truth(t, s.quaternion, s.angular_velocity, lat, lon, alt, s.velocity)
+                sample = SensorSample(t_us, 0, _ZERO, _ZERO, _ZERO, 0.0, 0.0, 0.0)
             self.step_index += 1
-            out = fc.step(t)
-            if r is not None:
-                feed_aiding(est, t, r)
+            out = stack.sensor_sample(sample)
+            stack.after_answer(gps)
             p.step(ActuatorCommand(out.rotor_speeds, out.servo_angle) if out.armed else ActuatorCommand.stopped())
-            if fc.events:
-                self.events.extend((t, sev, text) for sev, text in fc.events)
-                fc.events.clear()
+            if stack.events:
+                self.events.extend((t, ev) for ev in stack.events.drain())
+
+    def statustexts(self) -> list[tuple[float, int, str]]:
+        """What the vehicle said (STATUSTEXT), in order: (time, severity, text)."""
+        from autopilot.events import StatusText
+
+        return [(t, ev.severity, ev.text) for t, ev in self.events if isinstance(ev, StatusText)]
 
     def texts(self) -> list[str]:
-        return [text for _, _, text in self.events]
+        return [text for _, _, text in self.statustexts()]
+
+
+_ZERO = (0.0, 0.0, 0.0)

@@ -1,0 +1,18 @@
+"""Pre-arm checks, pure: what must hold before the vehicle may arm."""
+
+from __future__ import annotations
+
+FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: arm or disarm whatever the checks say (PX4)
+
+
+def preflight_problems(commander) -> list[str]:
+    """Every reason the vehicle may not arm now, most basic first (empty: ready)."""
+    problems = []
+    if not commander.estimate_valid():
+        problems.append("no valid state estimate")
+    if commander.home is None:
+        problems.append("home position not set")
+    gc = commander.params.gain_check()
+    if not gc.ok:
+        problems.append(f"gains fail the gain check: {gc.reason}")
+    return problems

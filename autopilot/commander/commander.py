@@ -1,0 +1,289 @@
+"""The commander, pure: arming, the mode state machine, home, the land and
+failure detectors and failsafe arbitration (PX4's commander).
+
+Commands (arm, set_mode, takeoff, ...) return a :class:`CommandResult` that
+the shell turns into a COMMAND_ACK; what the vehicle says goes out through
+the event queue. :meth:`Commander.step` runs once per control step with the
+estimate the flight stack hands it and returns the reference for the
+geometric controller, or None when nothing is to be flown (disarmed, on the
+ground, no estimate).
+"""
+
+from __future__ import annotations
+
+import math
+
+from trisitl.foundation.rotations import Vec3, euler_from_rot
+
+from autopilot.command_result import ACCEPTED, CommandResult, denied, rejected
+from autopilot.commander import arming, failure_detector
+from autopilot.commander.failsafe import Action, Condition, FailsafeArbiter
+from autopilot.commander.failure_detector import FailureDetector
+from autopilot.commander.land_detector import LandDetector
+from autopilot.commander.mode_rules import entry_refusal
+from autopilot.controller import ReferenceSample
+from autopilot.estimator import Estimate
+from autopilot.events import CRITICAL, HOME_CHANGED, INFO, WARNING, EventQueue
+from autopilot.mission import MissionProgress, MissionStore
+from autopilot.modes import LandedState, Mode
+from autopilot.navigator.navigator import Navigator
+from autopilot.navigator.offboard import OffboardInput, SetpointFrame
+from autopilot.params import ParamStore
+
+MAX_SETPOINT_DISTANCE = 10_000.0  # m from the origin: the farthest goto target
+
+POSITION_LOST = Condition("position lost", Action.LAND, "Failsafe: position lost (no GPS), landing on dead reckoning",
+                          CRITICAL, user_can_override=False)
+ESTIMATE_LOST = Condition("estimate lost", Action.LAND, "Failsafe: state estimate lost, landing", CRITICAL,
+                          user_can_override=False)
+OFFBOARD_LOST = "offboard setpoints lost"
+OFFBOARD_LOST_ACTIONS = {0: Action.LAND, 1: Action.HOLD, 2: Action.RTL}  # COM_OBL_ACT
+ACTION_MODES = {Action.HOLD: Mode.HOLD, Action.RTL: Mode.RTL, Action.LAND: Mode.LAND}
+
+
+class Commander:
+    def __init__(self, weight: float, params: ParamStore, mission_store: MissionStore | None = None,
+                 events: EventQueue | None = None):
+        self.params = params
+        self.events = events if events is not None else EventQueue()
+        self.mission = MissionProgress(mission_store or MissionStore(), self.events)
+        self.offboard = OffboardInput()
+        self.navigator = Navigator(params, self.events, self, self.mission, self.offboard)
+        self.land_detector = LandDetector(weight)
+        self.failure_detector = FailureDetector()
+        self.failsafes = FailsafeArbiter()
+        self.armed = False
+        self.mode = Mode.HOLD
+        self.home: Vec3 | None = None  # local NED of home
+        self.home_yaw = 0.0
+        self.origin: tuple[float, float, float] | None = None  # lat, lon, alt of local NED (0, 0, 0)
+        self.time = 0.0
+        self.estimate: Estimate | None = None
+        self.failsafe: str | None = None  # the failsafe in effect, by name
+        self._armed_t = 0.0
+
+    # ================================================================ queries
+    def say(self, severity: int, text: str) -> None:
+        self.events.say(severity, text)
+
+    @property
+    def landed(self) -> LandedState:
+        return self.land_detector.state
+
+    @property
+    def reference(self) -> ReferenceSample | None:
+        return self.navigator.reference
+
+    @property
+    def yaw(self) -> float:
+        return euler_from_rot(self.estimate.R)[2] if self.estimate is not None else 0.0
+
+    def estimate_valid(self) -> bool:
+        return self.estimate is not None and self.estimate.horizontal_valid
+
+    def preflight_problems(self) -> list[str]:
+        return arming.preflight_problems(self)
+
+    def mission_state(self) -> str:
+        m = self.mission
+        if not m.store.items:
+            return "none"
+        if m.finished:
+            return "complete"
+        if self.mode is Mode.MISSION:
+            return "active"
+        return "paused" if m.started else "not_started"
+
+    # =============================================================== commands
+    def arm(self, force: bool = False) -> CommandResult:
+        if self.armed:
+            return ACCEPTED
+        if not force:
+            problems = self.preflight_problems()
+            if problems:
+                return denied("Arming denied: " + problems[0])
+            if self.landed is not LandedState.ON_GROUND:
+                return denied("Arming denied: not landed")
+        self.armed = True
+        self._armed_t = self.time
+        self.land_detector.armed(self.time)
+        self.failure_detector.reset()
+        if self.estimate is not None:
+            self._set_home(self.estimate)  # PX4 moves home to where the vehicle arms
+            if self.mode is Mode.TAKEOFF:  # armed in Takeoff mode: take off (PX4)
+                self._enter(Mode.TAKEOFF)
+            else:  # the mode stays; its reference starts still, where the vehicle stands
+                nav = self.navigator
+                nav.start_from_vehicle(self.estimate)
+                nav.shaper.target = nav.stop_target()
+        self.say(INFO, "Armed" + (" (forced)" if force else ""))
+        return ACCEPTED
+
+    def disarm(self, force: bool = False, reason: str = "") -> CommandResult:
+        if not self.armed:
+            return ACCEPTED
+        if not force and self.landed is not LandedState.ON_GROUND:
+            return denied("Disarming denied: not landed")
+        self.armed = False
+        self.failsafe = None
+        self.failsafes.reset()
+        self.say(INFO, "Disarmed" + (f" ({reason})" if reason else ""))
+        return ACCEPTED
+
+    def set_mode(self, mode: Mode) -> CommandResult:
+        if mode is self.mode and mode is not Mode.TAKEOFF:
+            return ACCEPTED
+        refusal = entry_refusal(self, mode)
+        if refusal is not None:
+            return refusal
+        self._enter(mode)
+        return ACCEPTED
+
+    def takeoff(self, altitude_amsl: float | None = None) -> CommandResult:
+        if not self.armed:
+            return denied("Takeoff denied: arm first")
+        if not self.estimate_valid():
+            return rejected("Takeoff denied: no position estimate")
+        self.navigator.takeoff_altitude_amsl = altitude_amsl if altitude_amsl is not None and math.isfinite(
+            altitude_amsl) else None
+        self._enter(Mode.TAKEOFF)
+        return ACCEPTED
+
+    def land(self) -> CommandResult:
+        if self.estimate is None:  # attitude and height suffice: landing is what a lost position calls for
+            return rejected("Land denied: no position estimate")
+        self._enter(Mode.LAND)
+        return ACCEPTED
+
+    def reposition(self, target: Vec3 | None, yaw: float | None, speed: float | None) -> CommandResult:
+        """Goto (DO_REPOSITION): fly to ``target`` (local NED; None keeps position) in Hold."""
+        if self.estimate is None:
+            return rejected("Reposition denied: no position estimate")
+        if target is not None:
+            if not all(math.isfinite(c) for c in target) or math.sqrt(sum(c * c for c in target)) > MAX_SETPOINT_DISTANCE:
+                return denied("Reposition denied: target invalid or too far")
+        if not self.armed or self.landed is LandedState.ON_GROUND:
+            return rejected("Reposition denied: not flying")
+        self._enter(Mode.HOLD)
+        self.navigator.modes[Mode.HOLD].goto(target, yaw, speed)
+        return ACCEPTED
+
+    def change_speed(self, speed: float) -> CommandResult:
+        """DO_CHANGE_SPEED: the speed of goto / return legs; -1 or 0 restores the default."""
+        if not math.isfinite(speed) or speed > 20.0:
+            return denied("Change speed: speed invalid")
+        nav = self.navigator
+        if speed <= 0.0:
+            nav.speed = None if self.mode is not Mode.HOLD else self.params["MPC_XY_CRUISE"]
+        else:
+            nav.speed = speed
+        return ACCEPTED
+
+    def offboard_setpoint(self, frame: SetpointFrame, position: Vec3 | None, velocity: Vec3 | None,
+                          acceleration: Vec3 | None, yaw: float | None, yaw_rate: float | None) -> CommandResult:
+        """Take one offboard setpoint (already split by type_mask). Bad ones are refused and change nothing."""
+        return self.offboard.accept(self.time, self.estimate, frame, position, velocity, acceleration, yaw, yaw_rate)
+
+    # ---------------------------------------------------------------- mission
+    def mission_replaced(self) -> None:
+        """A new mission was accepted: start it afresh; leave mission mode if flying it."""
+        self.mission.restart()
+        self.navigator.modes[Mode.MISSION].replaced()
+        if self.mode is Mode.MISSION:
+            self.say(WARNING, "Mission changed in flight: holding")
+            self._enter(Mode.HOLD)
+
+    def set_mission_current(self, seq: int) -> CommandResult:
+        if not self.mission.set_current(seq):
+            return denied(f"Mission: no item {seq}")
+        if self.mode is Mode.MISSION and self.estimate is not None:
+            self.navigator.modes[Mode.MISSION].jump_to(seq, self.estimate)
+        return ACCEPTED
+
+    # ============================================================ mode entry
+    def _enter(self, mode: Mode) -> None:
+        prev = self.mode
+        self.mode = mode
+        self.failsafe = None
+        self.navigator.activate(mode, self.estimate)
+        if prev is not mode:
+            self.say(INFO, f"Mode {mode.value}")
+
+    def _set_home(self, e: Estimate) -> None:
+        self.home = e.position
+        self.home_yaw = euler_from_rot(e.R)[2]
+        self.events.put(HOME_CHANGED)
+
+    # ================================================================== step
+    def observe(self, t: float, e: Estimate | None, origin) -> None:
+        """Every sensor sample: the time, the estimate and its origin; home at the first estimate."""
+        self.time = t
+        self.estimate = e
+        self.origin = origin
+        if e is not None and self.home is None:
+            self._set_home(e)
+            self.say(INFO, "Home position set")
+        if not self.armed:
+            self.land_detector.disarmed()
+            self.navigator.disarmed()
+
+    def step(self, e: Estimate | None, dt: float, thrust: float | None) -> ReferenceSample | None:
+        """One control step while armed; ``thrust`` is the last commanded thrust (None: none yet).
+        Returns the reference to fly, or None: nothing to fly (on the ground, or no estimate:
+        the flight stack holds its last command)."""
+        t = self.time
+        if e is None:
+            self._apply_failsafe([ESTIMATE_LOST])
+            return None
+        if self.failure_detector.update(t, e.R, e.angular_velocity):
+            self.say(CRITICAL, failure_detector.MESSAGE)
+            self.disarm(force=True, reason="attitude failure")
+            self.failsafe = "attitude failure"
+            return None
+        self._apply_failsafe(self._conditions(e))
+        nav = self.navigator
+        ref = nav.step(e, dt)
+        if nav.active.next_mode is not None:
+            self._enter(nav.active.next_mode)
+        ld = self.land_detector
+        touched_down = ld.update(t, e.position, e.velocity, nav.climb_requested(e, ref), thrust, nav.active.landing)
+        if touched_down:
+            self.say(INFO, "Landing detected")
+        if ld.state is LandedState.ON_GROUND:
+            nav.on_ground(e, ld.took_off)
+            self._auto_disarm(t)
+            return None
+        return ref
+
+    def _conditions(self, e: Estimate) -> list[Condition]:
+        conditions = []
+        if not e.horizontal_valid and self.landed is not LandedState.ON_GROUND:
+            conditions.append(POSITION_LOST)
+        if self.mode is Mode.OFFBOARD and not self.offboard.fresh(self.time, self.params["COM_OF_LOSS_T"]):
+            action = OFFBOARD_LOST_ACTIONS.get(self.params.get_int("COM_OBL_ACT"), Action.HOLD)
+            if action is Action.RTL and self.home is None:
+                action = Action.LAND
+            conditions.append(Condition(OFFBOARD_LOST, action,
+                                        f"Failsafe: offboard lost, switching to {ACTION_MODES[action].value}", WARNING))
+        return conditions
+
+    def _apply_failsafe(self, conditions: list[Condition]) -> None:
+        c = self.failsafes.update(conditions, lambda action: self.mode is ACTION_MODES.get(action))
+        if c is None:
+            return
+        self.say(c.severity, c.message)
+        mode = ACTION_MODES[c.action]
+        self._enter(mode)
+        self.failsafe = c.name
+
+    def _auto_disarm(self, t: float) -> None:
+        p = self.params
+        ld = self.land_detector
+        if ld.took_off:
+            delay = p["COM_DISARM_LAND"]
+            if delay >= 0.0 and ld.landed_since is not None and t - ld.landed_since >= delay:
+                self.disarm(reason="landed")
+        else:
+            delay = p["COM_DISARM_PRFLT"]
+            if delay >= 0.0 and t - self._armed_t >= delay and self.mode is not Mode.TAKEOFF:
+                self.disarm(reason="no takeoff")

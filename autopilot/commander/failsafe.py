@@ -1,0 +1,57 @@
+"""Failsafe arbitration, pure: every condition is an input, the most severe action wins.
+
+As PX4's failsafe framework (commander/failsafe): each control step the
+commander lists the conditions that hold now (:class:`Condition`: a name,
+the action it calls for, what to say). The arbiter picks the most severe
+action among them and tells the commander when to act: when that condition
+has just appeared, or again whenever the vehicle is not doing what it calls
+for and the user may not override it (PX4's position loss: a user's mode
+change does not stick while the position is gone).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+
+class Action(enum.IntEnum):
+    """Ordered by severity, as PX4's failsafe actions."""
+
+    NONE = 0
+    WARN = 1
+    HOLD = 2
+    RTL = 3
+    LAND = 4
+    TERMINATE = 5
+
+
+@dataclass(frozen=True)
+class Condition:
+    name: str  # what the commander reports as the failsafe ("position lost")
+    action: Action
+    message: str  # STATUSTEXT when acted on
+    severity: int  # MAV_SEVERITY of the message
+    user_can_override: bool = True
+
+
+class FailsafeArbiter:
+    def __init__(self):
+        self.active: dict[str, Condition] = {}
+
+    def reset(self) -> None:
+        self.active = {}
+
+    def update(self, conditions: list[Condition], in_effect) -> Condition | None:
+        """The condition to act on now, or None. ``in_effect(action)`` says whether the
+        vehicle already does what ``action`` calls for."""
+        appeared = [c for c in conditions if c.name not in self.active]
+        self.active = {c.name: c for c in conditions}
+        if not conditions:
+            return None
+        worst = max(conditions, key=lambda c: c.action)
+        if worst.action is Action.NONE:
+            return None
+        if worst in appeared or (not worst.user_can_override and not in_effect(worst.action)):
+            return worst
+        return None

@@ -1,0 +1,25 @@
+"""Which mode may be entered when, and the refusal users see.
+
+Generic rules come from what each navigator mode declares (``needs_position``,
+``needs_home``); a mode's own ``refusal`` adds what is particular to it (no
+mission loaded, no offboard stream).
+"""
+
+from __future__ import annotations
+
+from autopilot.command_result import CommandResult, rejected
+from autopilot.modes import Mode
+
+
+
+def entry_refusal(commander, mode: Mode) -> CommandResult | None:
+    """None when ``mode`` may be entered now, else why not."""
+    nav_mode = commander.navigator.modes[mode]
+    own = nav_mode.refusal()
+    if own is not None:
+        return own
+    if nav_mode.needs_position and not commander.estimate_valid():
+        return rejected(f"{'Mission' if mode is Mode.MISSION else mode.value} denied: no position estimate")
+    if nav_mode.needs_home and commander.home is None:
+        return rejected("Return denied: no home position")
+    return None

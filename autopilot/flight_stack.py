@@ -1,0 +1,196 @@
+"""The flight stack, pure: one sensor sample in, actuator outputs out.
+
+The one per-sample step both the MAVLink node and the headless runs use, in
+the order a lockstep answer needs:
+
+1. :meth:`FlightStack.sensor_sample` (the critical path, before the answer):
+   failure injection on the sample, the IMU into the estimator, the
+   commander and navigator on the estimate at ``TRI_CTRL_RATE`` on the
+   plant's clock, the geometric controller; returns the actuator outputs.
+2. :meth:`FlightStack.after_answer` (while the plant integrates): the
+   magnetometer and barometer of the same sample, the GPS fix that came with
+   it, and the estimator's deferred work. Their corrections reach the
+   estimate of the next sample (PX4's EKF2 fuses on a delayed horizon too).
+
+Samples are objects with HIL_SENSOR's field names and units (a pymavlink
+HIL_SENSOR as it arrives, or a :class:`SensorSample` built in-process);
+fixes have HIL_GPS's (:class:`GpsSample`). No sockets, files or clocks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from trisitl.foundation.airframe import Airframe
+from trisitl.foundation.hil import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG
+
+from autopilot.allocation import ActuatorLimits
+from autopilot.commander import Commander
+from autopilot.controller import ControlOutput, Gains, GeometricController, ResolverConfig
+from autopilot.estimator import Estimator
+from autopilot.failure_injection import FailureInjector
+from autopilot.mission import MissionStore
+from autopilot.params import ParamStore
+
+
+@dataclass(frozen=True)
+class ActuatorOutputs:
+    rotor_speeds: tuple[float, float, float]  # rpm
+    servo_angle: float  # rad
+    armed: bool
+
+
+STOPPED = ActuatorOutputs((0.0, 0.0, 0.0), 0.0, False)
+
+
+class SensorSample:
+    """One HIL_SENSOR's worth of data in its wire units (time_usec, m/s^2, rad/s, gauss, hPa, m, degC)."""
+
+    __slots__ = ("time_usec", "fields_updated", "xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro",
+                 "xmag", "ymag", "zmag", "abs_pressure", "pressure_alt", "temperature")
+
+    def __init__(self, time_usec: int, fields_updated: int, accel, gyro, mag, abs_pressure: float,
+                 pressure_alt: float, temperature: float):
+        self.time_usec, self.fields_updated = time_usec, fields_updated
+        self.xacc, self.yacc, self.zacc = accel
+        self.xgyro, self.ygyro, self.zgyro = gyro
+        self.xmag, self.ymag, self.zmag = mag
+        self.abs_pressure, self.pressure_alt, self.temperature = abs_pressure, pressure_alt, temperature
+
+
+class GpsSample:
+    """One HIL_GPS fix in its wire units (degE7, mm, cm/s, cm, cdeg)."""
+
+    __slots__ = ("time_usec", "fix_type", "lat", "lon", "alt", "eph", "epv", "vel", "vn", "ve", "vd", "cog",
+                 "satellites_visible")
+
+    def __init__(self, time_usec: int, fix):
+        """``fix``: anything with HIL_GPS's field names (a pymavlink HIL_GPS, the plant's GpsFix)."""
+        self.time_usec = time_usec
+        for name in GpsSample.__slots__[1:]:
+            setattr(self, name, getattr(fix, name))
+
+
+class FlightStack:
+    def __init__(self, airframe: Airframe, params: ParamStore, estimator: Estimator,
+                 mission_store: MissionStore | None = None, failures: FailureInjector | None = None):
+        self.af = airframe
+        self.params = params
+        self.estimator = estimator
+        self.failures = failures if failures is not None else FailureInjector()
+        self.commander = Commander(airframe.weight, params, mission_store)
+        self.events = self.commander.events
+        self.output = STOPPED
+        self.control: ControlOutput | None = None
+        self.gps = None  # the last fix as the autopilot sees it (after failures), None while it is off
+        self.controller: GeometricController | None = None
+        self._next_control = -math.inf
+        self._last_control_t: float | None = None
+        self._was_armed = False
+        self._sample = None
+        self._fields = 0
+        self.apply_params()
+
+    def apply_params(self) -> None:
+        """(Re)build the controller from the parameters, keeping the integrator."""
+        p = self.params
+        gains = Gains(k_x=p["TRI_KX"], k_v=p["TRI_KV"], k_i=p["TRI_KI"], k_R=p["TRI_KR"], k_Omega=p["TRI_KOMEGA"],
+                      chi_max=p["TRI_CHI_MAX"], rates_tau=p["TRI_RATES_TAU"])
+        resolver = ResolverConfig(kind="newton" if p.get_int("TRI_RESOLVER") == 1 else "closed_form",
+                                  exact_model=p.get_int("TRI_ALLOC_MODEL") == 0,
+                                  max_iterations=p.get_int("TRI_NR_ITER"))
+        old = self.controller
+        self.controller = GeometricController(self.af, gains, resolver, ActuatorLimits.from_airframe(self.af))
+        if old is not None:
+            self.controller.position.chi = old.position.chi
+        self.control_period = 1.0 / p["TRI_CTRL_RATE"]
+        self.commander.navigator.apply_params()
+
+    @property
+    def time(self) -> float:
+        return self.commander.time
+
+    # ============================================================ per sample
+    def sensor_sample(self, m) -> ActuatorOutputs:
+        """The critical path of one sample: what the answer to the plant needs."""
+        f = self.failures.sensor_fields(m) if self.failures.active else m.fields_updated
+        self._sample, self._fields = m, f
+        t = m.time_usec * 1e-6
+        if f & FIELDS_ACCEL and f & FIELDS_GYRO:  # the IMU: both or nothing
+            self.estimator.update_imu(t, (m.xacc, m.yacc, m.zacc), (m.xgyro, m.ygyro, m.zgyro))
+        return self.control_step(t)
+
+    def after_answer(self, gps=None) -> None:
+        """The rest of the sample once the answer is out: aiding sensors, the fix that came
+        with the sample, the estimator's deferred work."""
+        m, f = self._sample, self._fields
+        est = self.estimator
+        if m is not None:
+            t = m.time_usec * 1e-6
+            if f & FIELDS_MAG:
+                est.update_mag(t, (m.xmag, m.ymag, m.zmag))
+            if f & FIELDS_BARO:
+                est.update_baro(t, m.abs_pressure, m.pressure_alt)
+            self._sample = None
+        if gps is not None:
+            self.gps_fix(gps)
+        est.flush()
+
+    def gps_fix(self, m) -> None:
+        """A HIL_GPS-like fix: through failure injection into the estimator."""
+        if self.failures.active:
+            m = self.failures.gps(m)
+            if m is None:  # GPS off: nothing reaches the estimator, and GPS_RAW_INT stops (as PX4's does)
+                self.gps = None
+                return
+        self.gps = m
+        self.estimator.update_gps(m.time_usec * 1e-6, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3,
+                                  (m.vn * 0.01, m.ve * 0.01, m.vd * 0.01), m.fix_type,
+                                  m.eph * 0.01 if m.eph != 65535 else None, m.epv * 0.01 if m.epv != 65535 else None)
+
+    def ground_truth(self, m) -> None:
+        """A HIL_STATE_QUATERNION-like sample into the estimator (the ground-truth estimator uses it)."""
+        self.estimator.update_ground_truth(m.time_usec * 1e-6, tuple(m.attitude_quaternion),
+                                           (m.rollspeed, m.pitchspeed, m.yawspeed), m.lat * 1e-7, m.lon * 1e-7,
+                                           m.alt * 1e-3, (m.vx * 0.01, m.vy * 0.01, m.vz * 0.01))
+
+    # ========================================================== control step
+    def control_step(self, t: float) -> ActuatorOutputs:
+        """Commander, navigator and controller on the estimate at ``t``; the controller runs at
+        TRI_CTRL_RATE on this clock and its command is held in between."""
+        c = self.commander
+        e = self.estimator.estimate(t)
+        c.observe(t, e, self.estimator.origin)
+        if not c.armed:
+            self._was_armed = False
+            self.output = STOPPED
+            return STOPPED
+        if not self._was_armed:  # just armed: a fresh integrator
+            self._was_armed = True
+            self.controller.reset()
+        if t + 1e-9 < self._next_control:
+            return self.output
+        dt = self.control_period if self._last_control_t is None else min(t - self._last_control_t, 0.1)
+        if dt <= 0.0:
+            dt = self.control_period
+        self._last_control_t = t
+        self._next_control = max(self._next_control + self.control_period, t + 0.5 * self.control_period)
+        ref = c.step(e, dt, self.control.thrust if self.control is not None else None)
+        if not c.armed:
+            self.output = STOPPED
+            return STOPPED
+        if ref is None:
+            if e is not None:  # on the ground: idle, ready to lift off
+                wmin = self.af.actuators.rotor_speed_min
+                self.output = ActuatorOutputs((wmin, wmin, wmin), 0.0, True)
+                self.controller.reset()
+                self.control = None
+            return self.output  # no estimate: nothing to fly on, hold the last command
+        # the estimate has the four fields of a VehicleState (position, velocity, R, angular_velocity):
+        # handed over as it is, not copied into one every step
+        out = self.controller.update(e, ref, dt)
+        self.control = out
+        a = out.allocation
+        self.output = ActuatorOutputs(a.rotor_speeds, a.servo_angle, True)
+        return self.output

@@ -1,0 +1,14 @@
+"""The navigator: one class per mode (PX4's navigator modes and flight tasks).
+
+Adding a mode means adding one file with a :class:`NavigatorMode` subclass
+and listing it here.
+"""
+
+from autopilot.navigator.hold import HoldMode, PositionMode
+from autopilot.navigator.land import LandMode
+from autopilot.navigator.mission import MissionMode
+from autopilot.navigator.offboard import OffboardMode
+from autopilot.navigator.rtl import RtlMode
+from autopilot.navigator.takeoff import TakeoffMode
+
+MODE_CLASSES = (HoldMode, PositionMode, TakeoffMode, LandMode, RtlMode, MissionMode, OffboardMode)

@@ -1,0 +1,51 @@
+"""The interface every navigator mode implements (PX4's navigator and flight tasks).
+
+A mode is activated with the vehicle's estimate (the navigator has already
+started the shared reference from where the vehicle, or the previous
+reference, is), then stepped once per control step to a
+:class:`ReferenceSample` for the geometric controller. It may ask for the
+next mode (``next_mode``: takeoff done -> Hold). Class attributes declare
+what it needs before it may be entered, so the commander's mode rules stay
+generic; ``refusal`` adds what is particular to one mode.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from autopilot.command_result import CommandResult
+from autopilot.controller import ReferenceSample
+from autopilot.estimator import Estimate
+from autopilot.modes import Mode
+
+if TYPE_CHECKING:
+    from autopilot.navigator.navigator import Navigator
+
+
+class NavigatorMode:
+    mode: Mode
+    needs_position = True  # refused without a horizontal position estimate
+    needs_home = False
+    continues_reference = True  # start from the previous reference when taking over in flight
+
+    def __init__(self, nav: "Navigator"):
+        self.nav = nav
+        self.next_mode: Mode | None = None
+
+    @property
+    def landing(self) -> bool:
+        """Descending to land now (the land detector's LANDING, the landing reference limit)."""
+        return False
+
+    def refusal(self) -> CommandResult | None:
+        """Why this mode cannot be entered now (beyond the declared needs), or None."""
+        return None
+
+    def activate(self, e: Estimate) -> None:
+        """Take over: the shared reference already starts where the vehicle is."""
+
+    def step(self, e: Estimate, dt: float) -> ReferenceSample:
+        raise NotImplementedError
+
+    def on_ground(self) -> None:
+        """Called on each control step spent on the ground after this flight took off."""

@@ -1,0 +1,203 @@
+"""Mission (PX4 AUTO_MISSION): fly the stored items from the current one.
+
+The mode owns its legs (the leg flown now, its clock, the hold at its end);
+:class:`autopilot.mission.MissionProgress` owns which item is current. Two
+references along the legs (``TRI_MIS_REF``): the paper's linear legs
+(:class:`LinearLeg`, straight on into the next leg without stopping) and the
+jerk-limited default (:class:`SmoothLeg`). Takeoff items climb on the shaped
+reference; LAND and RETURN_TO_LAUNCH items fly the return phases of RTL.
+"""
+
+from __future__ import annotations
+
+import math
+
+from autopilot.command_result import CommandResult, denied
+from autopilot.controller import ReferenceSample
+from autopilot.estimator import Estimate
+from autopilot.events import INFO
+from autopilot.mission import (
+    NAV_LAND,
+    NAV_LOITER_TIME,
+    NAV_LOITER_UNLIM,
+    NAV_RETURN_TO_LAUNCH,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+    LinearLeg,
+    MissionItem,
+    SmoothLeg,
+)
+from autopilot.modes import LandedState, Mode
+from autopilot.navigator.base import NavigatorMode
+from autopilot.navigator.navigator import wrap
+from autopilot.navigator.rtl import ReturnPhases
+
+TAKEOFF_LEG, RETURN_LEG, LAND_LEG = "takeoff", "rtl", "land"
+CHAINED = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM)  # items a linear leg runs straight on into
+
+
+class MissionMode(NavigatorMode):
+    mode = Mode.MISSION
+
+    def __init__(self, nav):
+        super().__init__(nav)
+        self.phases = ReturnPhases(nav)
+        self._reset_leg()
+
+    def _reset_leg(self) -> None:
+        self.leg = None  # None, TAKEOFF_LEG, RETURN_LEG, LAND_LEG or a LinearLeg / SmoothLeg
+        self.leg_t = 0.0
+        self.hold_until: float | None = None
+        self.target = (0.0, 0.0, 0.0)
+        self._v_prev = (0.0, 0.0, 0.0)
+
+    @property
+    def landing(self) -> bool:
+        return self.leg in (LAND_LEG, RETURN_LEG) and self.phases.landing
+
+    def refusal(self) -> CommandResult | None:
+        nav = self.nav
+        m = nav.mission
+        if not m.store.items:
+            return denied("Mission denied: no mission loaded")
+        if nav.vehicle.armed and nav.vehicle.landed is LandedState.ON_GROUND:
+            item = m.item
+            if item is None or item.command != NAV_TAKEOFF:
+                return denied("Mission denied: on the ground, current item is not a takeoff")
+        return None
+
+    def activate(self, e: Estimate) -> None:
+        m = self.nav.mission
+        if m.finished:  # a finished mission restarts from its first item
+            m.restart()
+            m.goto(0)
+        else:
+            m.goto(m.store.current)
+        self._reset_leg()
+        self._v_prev = self.nav.shaper.v
+        self.nav.say(INFO, f"Mission: item {m.store.current} {m.item.name if m.item else ''}")
+
+    def jump_to(self, seq: int, e: Estimate) -> None:
+        """MISSION_SET_CURRENT while flying the mission: fly to ``seq`` from here."""
+        self.nav.mission.goto(seq)
+        self._reset_leg()
+        self.nav.start_from_vehicle(e)
+        self._v_prev = self.nav.shaper.v
+
+    def replaced(self) -> None:
+        self._reset_leg()
+
+    def on_ground(self) -> None:
+        m = self.nav.mission
+        if self.leg in (LAND_LEG, RETURN_LEG) and not m.finished:
+            m.advance()  # the landing item is done once on the ground
+            self.nav.say(INFO, "Mission finished: landed")
+
+    # ------------------------------------------------------------------ step
+    def step(self, e: Estimate, dt: float) -> ReferenceSample:
+        nav = self.nav
+        m = nav.mission
+        s = nav.shaper
+        item = m.item
+        if m.finished or item is None:
+            p, v, a = s.step(dt)
+            if nav.vehicle.landed is not LandedState.ON_GROUND and m.finished:
+                nav.say(INFO, "Mission finished, holding")
+                self.next_mode = Mode.HOLD
+            return ReferenceSample(p, v, a, nav.step_yaw(dt))
+        if self.leg is None:
+            self._setup(item, e, s.p)
+        if self.leg in (LAND_LEG, RETURN_LEG):
+            self.phases.progress()
+            return nav.shaped(e, dt)
+        yaw = nav.step_yaw(dt)
+        if self.leg == TAKEOFF_LEG:
+            p, v, a = s.step(dt, nav.speed)
+            if s.arrived and abs(e.position[2] - s.target[2]) < nav.params["NAV_ACC_RAD"]:
+                m.advance()
+                self._reset_leg_keep_velocity()
+            return ReferenceSample(p, v, a, yaw)
+        return self._fly_leg(item, e, dt, yaw)
+
+    def _fly_leg(self, item: MissionItem, e: Estimate, dt: float, yaw: float) -> ReferenceSample:
+        """A leg to a waypoint or loiter point."""
+        self.leg_t += dt
+        leg = self.leg
+        vp = self._v_prev
+        if isinstance(leg, LinearLeg):
+            p, v = leg.sample(self.leg_t)
+            excess = self.leg_t - leg.duration
+            if excess >= 0.0 and self._item_done(e, item):
+                m = self.nav.mission
+                nxt = m.item
+                if not m.finished and nxt is not None and nxt.command in CHAINED:
+                    # straight on into the next leg: the paper's reference never stops. Only an item done
+                    # in the step its leg ended carries the overshoot; after a hold or a wait the next
+                    # leg starts from its beginning
+                    self._setup(nxt, e, leg.end)
+                    self.leg_t = excess if excess < dt + 1e-9 else 0.0
+                    p, v = self.leg.sample(self.leg_t)
+            lim = self.nav.params["TRI_MIS_ACC"]
+            a = ((v[0] - vp[0]) / dt, (v[1] - vp[1]) / dt, (v[2] - vp[2]) / dt) if dt > 0 else (0.0, 0.0, 0.0)
+            n = math.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2)
+            if n > lim:
+                a = (a[0] * lim / n, a[1] * lim / n, a[2] * lim / n)
+        else:
+            p, v, a = leg.sample_full(self.leg_t)
+            if self.leg_t >= leg.duration:
+                self._item_done(e, item)
+        self._v_prev = v
+        self.nav.shaper.reset(p, v)
+        return ReferenceSample(p, v, a, yaw)
+
+    def _setup(self, item: MissionItem, e: Estimate, here) -> None:
+        """Start flying ``item`` from the reference point ``here``."""
+        nav = self.nav
+        m, s, params = nav.mission, nav.shaper, nav.params
+        home = nav.vehicle.home if nav.vehicle.home is not None else e.position
+        target = m.target_ned(item, nav.vehicle.origin, home, here)
+        self.target = target
+        self.hold_until = None
+        if item.command == NAV_TAKEOFF:
+            self.leg = TAKEOFF_LEG
+            s.target = (here[0], here[1], min(target[2], here[2]))
+            nav.speed = params["MPC_TKO_SPEED"]
+        elif item.command == NAV_RETURN_TO_LAUNCH:
+            self.leg = RETURN_LEG
+            self.phases.climb(here, home, "Landing at home")
+        elif item.command == NAV_LAND:
+            self.leg = LAND_LEG
+            if math.hypot(target[0] - here[0], target[1] - here[1]) > params["NAV_ACC_RAD"]:
+                self.phases.fly_to(here, target)
+            else:
+                self.phases.land_here(landing_text="")
+        else:
+            speed = m.speed or params["MPC_XY_CRUISE"]
+            if params.get_int("TRI_MIS_REF") == 1:
+                self.leg = LinearLeg(tuple(here), target, speed)
+            else:
+                self.leg = SmoothLeg(tuple(here), target, speed, params["MPC_ACC_HOR"], params["MPC_JERK_AUTO"])
+            self.leg_t = 0.0
+            if math.isfinite(item.param4) and item.command == NAV_WAYPOINT:
+                nav.yaw_target = wrap(math.radians(item.param4))
+
+    def _item_done(self, e: Estimate, item: MissionItem) -> bool:
+        """At the end of a leg: once inside the acceptance radius, hold param1 s, then advance."""
+        if item.command == NAV_LOITER_UNLIM:
+            return False
+        radius = item.param2 if item.command == NAV_WAYPOINT and item.param2 > 0 else self.nav.params["NAV_ACC_RAD"]
+        t = self.nav.vehicle.time
+        if self.hold_until is None:
+            if math.dist(e.position, self.target) > radius:
+                return False
+            self.hold_until = t + max(0.0, item.param1)
+        if t + 1e-9 >= self.hold_until:
+            self.nav.mission.advance()
+            self._reset_leg_keep_velocity()
+            return True
+        return False
+
+    def _reset_leg_keep_velocity(self) -> None:
+        v_prev = self._v_prev
+        self._reset_leg()
+        self._v_prev = v_prev

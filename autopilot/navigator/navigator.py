@@ -1,0 +1,140 @@
+"""The navigator, pure: the active mode, the reference it shapes and the state
+the modes share (the setpoint shaper, the shaped yaw, the speed override).
+
+The commander decides which mode is active (:meth:`Navigator.activate`);
+the navigator starts the new mode from where the vehicle, or the reference it
+was flying, is, and steps it once per control step.
+"""
+
+from __future__ import annotations
+
+import math
+
+from trisitl.foundation.rotations import Vec3, euler_from_rot
+
+from autopilot.controller import ReferenceSample
+from autopilot.estimator import Estimate
+from autopilot.events import EventQueue
+from autopilot.modes import LandedState, Mode
+from autopilot.navigator.base import NavigatorMode
+from autopilot.params import ParamStore
+from autopilot.setpoint_shaper import SetpointShaper
+
+YAW_RATE_MAX = math.radians(45.0)  # rad/s, shaped yaw (PX4 MPC_YAWRAUTO_MAX)
+LAND_REF_BELOW = 0.5  # m: how far a landing reference may run below the vehicle
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class Navigator:
+    def __init__(self, params: ParamStore, events: EventQueue, vehicle, mission_progress, offboard_input):
+        """``vehicle`` answers what the modes read of the commander (armed, landed, home,
+        origin, time); the navigator never writes it."""
+        from autopilot.navigator import MODE_CLASSES
+
+        self.params = params
+        self.events = events
+        self.vehicle = vehicle
+        self.mission = mission_progress
+        self.offboard = offboard_input
+        self.shaper = SetpointShaper(1, 1, 1, 1, 1)
+        self.yaw_target = 0.0
+        self.yaw_ref = 0.0
+        self.speed: float | None = None  # along-line speed override (goto, DO_CHANGE_SPEED)
+        self.takeoff_altitude_amsl: float | None = None  # the next takeoff's altitude, when given
+        self.reference: ReferenceSample | None = None
+        self._pending = False  # a mode entered without an estimate: activated at the next step that has one
+        self.modes: dict[Mode, NavigatorMode] = {cls.mode: cls(self) for cls in MODE_CLASSES}
+        self.active: NavigatorMode = self.modes[Mode.HOLD]
+        self.apply_params()
+
+    def apply_params(self) -> None:
+        p = self.params
+        self.shaper.set_limits(p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"],
+                               p["MPC_ACC_HOR"], p["MPC_ACC_VERT"])
+
+    def say(self, severity: int, text: str) -> None:
+        self.events.say(severity, text)
+
+    # -------------------------------------------------------------- switching
+    def activate(self, mode: Mode, e: Estimate | None) -> None:
+        """Make ``mode`` active; with no estimate it takes over at the next step that has one."""
+        self.active = self.modes[mode]
+        self.active.next_mode = None
+        self.speed = None
+        if e is not None:
+            self.start_from_vehicle(e)
+            self.active.activate(e)
+            self._pending = False
+        else:
+            self._pending = True
+
+    def start_from_vehicle(self, e: Estimate) -> None:
+        """Start the shaped reference where the flight is: the last reference while flying
+        (no bump), the vehicle's position on the ground."""
+        ref = self.reference
+        v = self.vehicle
+        if ref is not None and v.armed and v.landed is not LandedState.ON_GROUND:
+            self.shaper.reset(ref.position, ref.velocity)
+        else:
+            self.shaper.reset(e.position, (0.0, 0.0, 0.0) if v.landed is LandedState.ON_GROUND else e.velocity)
+        self.yaw_target = self.yaw_ref = euler_from_rot(e.R)[2]
+
+    def stop_target(self) -> Vec3:
+        """Where the shaped reference would stop from its current speed."""
+        p, v = self.shaper.p, self.shaper.v
+        a = max(0.5, min(self.params["MPC_ACC_HOR"], self.params["MPC_ACC_VERT"]))
+        sp = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        return (p[0] + v[0] * sp / (2 * a), p[1] + v[1] * sp / (2 * a), p[2] + v[2] * sp / (2 * a))
+
+    # ------------------------------------------------------------------ step
+    def step(self, e: Estimate, dt: float) -> ReferenceSample:
+        if self._pending:
+            self.activate(self.active.mode, e)
+        ref = self.active.step(e, dt)
+        self.reference = ref
+        return ref
+
+    def shaped(self, e: Estimate, dt: float) -> ReferenceSample:
+        """One step of the shaped reference toward its target, kept above the ground when landing."""
+        p, v, a = self.shaper.step(dt, self.speed)
+        if self.active.landing:
+            p, v, a = self._limit_landing_reference(e, p, v, a)
+        return ReferenceSample(p, v, a, self.step_yaw(dt))
+
+    def _limit_landing_reference(self, e: Estimate, p, v, a):
+        """Keep a landing reference at most LAND_REF_BELOW below the vehicle: at touchdown
+        the vehicle stops, the reference must not run on into the ground (integrator wind-up,
+        attitude error); the thrust still falls enough for the land detector."""
+        floor = e.position[2] + LAND_REF_BELOW
+        if p[2] <= floor:
+            return p, v, a
+        self.shaper.reset((p[0], p[1], floor), (v[0], v[1], min(v[2], max(e.velocity[2], 0.0))))
+        return (p[0], p[1], floor), self.shaper.v, (a[0], a[1], 0.0)
+
+    def step_yaw(self, dt: float) -> float:
+        d = wrap(self.yaw_target - self.yaw_ref)
+        lim = YAW_RATE_MAX * dt
+        self.yaw_ref = wrap(self.yaw_ref + max(-lim, min(lim, d)))
+        return self.yaw_ref
+
+    # ------------------------------------------------------------- on ground
+    def climb_requested(self, e: Estimate, ref: ReferenceSample) -> bool:
+        """The reference or its target is above the vehicle: a takeoff, goto or setpoint."""
+        z = e.position[2] - 0.05
+        return self.shaper.target[2] < z or ref.position[2] < z
+
+    def on_ground(self, e: Estimate, took_off: bool) -> None:
+        """A control step on the ground: keep the reference at the vehicle (with its target,
+        so a climb asked for still lifts it off) and let the mode react to a landing."""
+        if took_off:
+            self.active.on_ground()
+        if self.active.mode is not Mode.TAKEOFF:
+            keep_target = self.shaper.target
+            self.shaper.reset(e.position)
+            self.shaper.target = keep_target
+
+    def disarmed(self) -> None:
+        self.reference = None

@@ -1,0 +1,89 @@
+"""Return to launch (PX4 AUTO_RTL): climb to RTL_RETURN_ALT above home, return, land.
+
+:class:`ReturnPhases` is the climb / return / land sequence itself; the
+mission's RETURN_TO_LAUNCH and LAND items fly the same sequence.
+"""
+
+from __future__ import annotations
+
+from trisitl.foundation.rotations import Vec3
+
+from autopilot.controller import ReferenceSample
+from autopilot.estimator import Estimate
+from autopilot.events import INFO
+from autopilot.modes import Mode
+from autopilot.navigator.base import NavigatorMode
+
+CLIMB, RETURN, LAND = "climb", "return", "land"
+
+
+class ReturnPhases:
+    """Climb over ``here``, fly to ``destination`` at that height, land there."""
+
+    def __init__(self, nav):
+        self.nav = nav
+        self.phase = ""
+        self.destination: Vec3 = (0.0, 0.0, 0.0)
+        self.landing_text = ""
+
+    def climb(self, here: Vec3, destination: Vec3, landing_text: str = "") -> None:
+        nav = self.nav
+        self.phase, self.destination, self.landing_text = CLIMB, destination, landing_text
+        nav.speed = None
+        z_rtl = nav.vehicle.home[2] - nav.params["RTL_RETURN_ALT"]
+        nav.shaper.target = (here[0], here[1], min(here[2], z_rtl))
+
+    def fly_to(self, here: Vec3, destination: Vec3) -> None:
+        """Straight to ``destination`` at the current height, then land."""
+        self.phase, self.destination, self.landing_text = RETURN, destination, ""
+        self.nav.shaper.target = (destination[0], destination[1], here[2])
+        self.nav.speed = self.nav.params["MPC_XY_CRUISE"]
+
+    def land_here(self, landing_text: str | None = None) -> None:
+        nav = self.nav
+        self.phase = LAND
+        if landing_text is not None:
+            self.landing_text = landing_text
+        p = nav.shaper.p
+        nav.shaper.target = (p[0], p[1], p[2] + 1e4)
+        nav.speed = nav.params["MPC_LAND_SPEED"]
+        if self.landing_text:
+            nav.say(INFO, self.landing_text)
+
+    def progress(self) -> None:
+        """Move to the next phase once the shaped reference has arrived."""
+        nav = self.nav
+        if not nav.shaper.arrived:
+            return
+        if self.phase == CLIMB:
+            self.phase = RETURN
+            d = self.destination
+            nav.shaper.target = (d[0], d[1], nav.shaper.p[2])
+            nav.speed = nav.params["MPC_XY_CRUISE"]
+        elif self.phase == RETURN:
+            self.land_here()
+
+    @property
+    def landing(self) -> bool:
+        return self.phase == LAND
+
+
+class RtlMode(NavigatorMode):
+    mode = Mode.RTL
+    needs_home = True
+
+    def __init__(self, nav):
+        super().__init__(nav)
+        self.phases = ReturnPhases(nav)
+
+    @property
+    def landing(self) -> bool:
+        return self.phases.landing
+
+    def activate(self, e: Estimate) -> None:
+        self.phases.climb(e.position, self.nav.vehicle.home, "Landing at home")
+        self.nav.say(INFO, "Returning to launch")
+
+    def step(self, e: Estimate, dt: float) -> ReferenceSample:
+        self.phases.progress()
+        return self.nav.shaped(e, dt)
