@@ -22,9 +22,13 @@ Two solvers:
   ``(u, w, f2, f3) = (f1 sin a, f1 cos a, f2, f3)``, so a linear solve and one
   quadratic give the exact answer; ``f1 = hypot(u, w)``, ``a = atan2(u, w)``.
 
-Both pass their answer through the same limit stage (:func:`apply_limits`):
-servo travel first (yaw is given up, roll/pitch/thrust re-solved with the
-angle fixed), then rotor speed bounds; every clamp is reported.
+Both pass their answer through the same limit stage (:func:`apply_limits`).
+By default (``desaturate=True``) a solution outside the limits is replaced by
+:func:`desaturate`'s: roll and pitch torques kept exactly, thrust given up
+first, then yaw, then the clip (PX4's allocator priority; docs/safety.md).
+With ``desaturate=False`` (the original stage): servo travel first (yaw is
+given up, roll/pitch/thrust re-solved with the angle fixed), then rotor speed
+bounds clipped. Every limit reached is reported.
 """
 
 from __future__ import annotations
@@ -80,7 +84,9 @@ class Allocation:
     rotor_speeds: tuple[float, float, float]  # rpm
     iterations: int  # Newton updates made (0 for the closed form)
     residual: float  # wrench_error() at the returned, limited solution (N m / N)
-    saturated: tuple[bool, bool, bool, bool]  # rotor 1, 2, 3, servo
+    saturated: tuple[bool, bool, bool, bool]  # rotor 1, 2, 3, servo: at (or clipped to) a limit
+    thrust_given_up: bool = False  # desaturation moved the thrust off the command to keep roll/pitch
+    yaw_given_up: bool = False  # desaturation scaled the yaw torque toward 0
 
     @property
     def any_saturated(self) -> bool:
@@ -162,6 +168,40 @@ def _solve4(A, b):
     return x
 
 
+def _torque_line(model: AllocationModel, tx: float, ty: float, tz: float):
+    """The solutions of the three torque rows: a line in ``w``.
+
+    ``D = f2 - f3``, ``u = u1 w + u0``, ``S = f2 + f3 = s1 w + s0``, ``S + w = p w + s0``."""
+    l1, l2, l3, k = model.l1, model.l2, model.l3, model.k
+    kp = k if model.pitch_reaction else 0.0
+    D = -tx / l3
+    b = tz - k * D  # = l1 u - k w
+    u1, u0 = k / l1, b / l1  # u = u1 w + u0
+    s1 = (l1 + kp * u1) / l2  # S = s1 w + s0
+    s0 = (kp * u0 - ty) / l2
+    return D, u1, u0, s1, s0, s1 + 1.0
+
+
+def _w_for_thrust(model: AllocationModel, line, thrust: float) -> float:
+    """The thrust row on the torque line: the root with the larger ``w``, or
+    the vertex (closest thrust) when there is none."""
+    _, u1, u0, _, s0, p = line
+    if model.thrust == "magnitude":
+        A = u1 * u1 + p * p
+        B = u0 * u1 + s0 * p
+        C = u0 * u0 + s0 * s0 - thrust * thrust
+        disc = B * B - A * C
+        return (-B + math.sqrt(disc)) / A if disc > 0.0 else -B / A
+    return (thrust - s0) / p
+
+
+def _on_line(line, w: float) -> Solution:
+    D, u1, u0, s1, s0, _ = line
+    u = u1 * w + u0
+    S = s1 * w + s0
+    return (math.hypot(u, w), 0.5 * (S + D), 0.5 * (S - D), math.atan2(u, w))
+
+
 def closed_form(model: AllocationModel, torque, thrust: float) -> Solution:
     """Exact solution of the equations, no limits (see the module docstring).
 
@@ -172,26 +212,83 @@ def closed_form(model: AllocationModel, torque, thrust: float) -> Solution:
     When the thrust is too small for the torques the quadratic has no real
     root and its vertex (closest thrust) is used.
     """
+    line = _torque_line(model, torque[0], torque[1], torque[2])
+    return _on_line(line, _w_for_thrust(model, line, thrust))
+
+
+def _feasible_w(line, fmin: float, fmax: float, tan_amax: float) -> tuple[float, float]:
+    """``[w_lo, w_hi]`` of the torque line where every actuator is within its
+    limits (empty when ``w_lo > w_hi``):
+
+    - rotors 2, 3: ``2 fmin + |D| <= S <= 2 fmax - |D|`` (``S`` rises with ``w``);
+    - tail servo: ``|u| <= tan(alpha_max) w`` (two half-planes, ``w >= 0``);
+    - rotor 1: ``fmin <= hypot(u, w) <= fmax`` (a quadratic in ``w``; of the
+      two pieces left by ``fmin`` the one of larger ``w`` is kept).
+    """
+    D, u1, u0, s1, s0, _ = line
+    aD = abs(D)
+    lo = max(0.0, (2.0 * fmin + aD - s0) / s1)
+    hi = (2.0 * fmax - aD - s0) / s1
+    for c, r in ((tan_amax - u1, u0), (tan_amax + u1, -u0)):  # c w >= r
+        if c > 0.0:
+            lo = max(lo, r / c)
+        elif r > 0.0:
+            return 1.0, 0.0  # the servo cannot reach: empty
+    # hypot(u, w)^2 = a w^2 + 2 b w + c0
+    a = 1.0 + u1 * u1
+    b = u0 * u1
+    c0 = u0 * u0
+    disc = b * b - a * (c0 - fmax * fmax)
+    if disc < 0.0:
+        return 1.0, 0.0
+    r = math.sqrt(disc)
+    lo, hi = max(lo, (-b - r) / a), min(hi, (-b + r) / a)
+    disc = b * b - a * (c0 - fmin * fmin)
+    if disc > 0.0:
+        lo = max(lo, (-b + math.sqrt(disc)) / a)
+    return lo, hi
+
+
+YAW_BISECTIONS = 30  # yaw kept to 2^-30 of the command when it has to be given up
+
+
+def desaturate(model: AllocationModel, limits: ActuatorLimits, torque, thrust: float) -> tuple[Solution, bool, float]:
+    """The solution within the actuator limits that keeps roll and pitch torque.
+
+    Priority (PX4's control allocator): roll and pitch are kept; the thrust
+    is given up first (the feasible thrust closest to the command, on the
+    same torque line); if no thrust makes the torques feasible the yaw torque
+    is scaled toward 0 (the largest feasible fraction, by bisection); only if
+    no yaw works either is the zero-yaw solution at the closest thrust left
+    to the clip. Returns ``(solution, thrust given up, yaw fraction kept)``.
+    See docs/safety.md ("Desaturation").
+    """
     tx, ty, tz = torque
-    l1, l2, l3, k = model.l1, model.l2, model.l3, model.k
-    kp = k if model.pitch_reaction else 0.0
-    D = -tx / l3
-    b = tz - k * D  # = l1 u - k w
-    u1, u0 = k / l1, b / l1  # u = u1 w + u0
-    s1 = (l1 + kp * u1) / l2  # S = s1 w + s0
-    s0 = (kp * u0 - ty) / l2
-    p = s1 + 1.0  # S + w = p w + s0
-    if model.thrust == "magnitude":
-        A = u1 * u1 + p * p
-        B = u0 * u1 + s0 * p
-        C = u0 * u0 + s0 * s0 - thrust * thrust
-        disc = B * B - A * C
-        w = (-B + math.sqrt(disc)) / A if disc > 0.0 else -B / A
-    else:
-        w = (thrust - s0) / p
-    u = u1 * w + u0
-    S = s1 * w + s0
-    return (math.hypot(u, w), 0.5 * (S + D), 0.5 * (S - D), math.atan2(u, w))
+    fmin = model.c_T * limits.rotor_speed_min ** 2
+    fmax = model.c_T * limits.rotor_speed_max ** 2
+    t_a = math.tan(limits.servo_angle_max)
+    line = _torque_line(model, tx, ty, tz)
+    lo, hi = _feasible_w(line, fmin, fmax, t_a)
+    keep = 1.0
+    if lo > hi:  # no thrust works with this yaw: give yaw up
+        line = _torque_line(model, tx, ty, 0.0)
+        lo, hi = _feasible_w(line, fmin, fmax, t_a)
+        keep = 0.0
+        if lo > hi:  # nor without yaw: closest point between the conflicting bounds, clipped later
+            lo, hi = hi, lo
+        else:
+            bad = 1.0
+            for _ in range(YAW_BISECTIONS):
+                mid = 0.5 * (keep + bad)
+                ln = _torque_line(model, tx, ty, mid * tz)
+                l2, h2 = _feasible_w(ln, fmin, fmax, t_a)
+                if l2 <= h2:
+                    keep, line, lo, hi = mid, ln, l2, h2
+                else:
+                    bad = mid
+    w_cmd = _w_for_thrust(model, line, thrust)
+    w = min(max(w_cmd, lo), hi)
+    return _on_line(line, w), w != w_cmd, keep
 
 
 def solve_fixed_servo(model: AllocationModel, torque, thrust: float, alpha: float) -> Solution:
@@ -222,8 +319,12 @@ def hover_trim(model: AllocationModel, weight: float) -> Solution:
     return closed_form(model, (0.0, 0.0, 0.0), weight)
 
 
-def apply_limits(model: AllocationModel, limits: ActuatorLimits, torque, thrust: float, x: Solution, iterations: int) -> Allocation:
-    """Honour servo travel and rotor speed bounds, and report what saturated."""
+def apply_limits(model: AllocationModel, limits: ActuatorLimits, torque, thrust: float, x: Solution, iterations: int,
+                 desaturate_: bool = False) -> Allocation:
+    """Honour servo travel and rotor speed bounds, and report what saturated.
+
+    ``desaturate_``: a solution outside the limits is replaced by
+    :func:`desaturate`'s (roll and pitch kept) instead of the clip below."""
     f1, f2, f3, a = x
     isfinite = math.isfinite
     t0, t1, t2 = torque
@@ -234,11 +335,13 @@ def apply_limits(model: AllocationModel, limits: ActuatorLimits, torque, thrust:
         wmin = limits.rotor_speed_min
         return Allocation((f1, f2, f3), 0.0, (wmin, wmin, wmin), iterations, math.inf, (True, True, True, True))
     amax = limits.servo_angle_max
+    fmin = model.c_T * limits.rotor_speed_min ** 2
+    fmax = model.c_T * limits.rotor_speed_max ** 2
+    if desaturate_ and not (abs(a) <= amax and fmin <= f1 <= fmax and fmin <= f2 <= fmax and fmin <= f3 <= fmax):
+        return _desaturated(model, limits, torque, thrust, iterations, fmin, fmax)
     servo_sat = abs(a) > amax
     if servo_sat:
         f1, f2, f3, a = solve_fixed_servo(model, torque, thrust, math.copysign(amax, a))
-    fmin = model.c_T * limits.rotor_speed_min ** 2
-    fmax = model.c_T * limits.rotor_speed_max ** 2
     # each rotor: not (f >= fmin) also catches NaN from an infeasible fixed-servo solve
     s1 = not (f1 >= fmin) or f1 > fmax
     if s1:
@@ -249,10 +352,32 @@ def apply_limits(model: AllocationModel, limits: ActuatorLimits, torque, thrust:
     s3 = not (f3 >= fmin) or f3 > fmax
     if s3:
         f3 = fmin if not (f3 >= fmin) else fmax
-    res = wrench_error(model, (f1, f2, f3, a), torque, thrust)
+    return _allocation(model, torque, thrust, (f1, f2, f3, a), iterations, (s1, s2, s3, servo_sat))
+
+
+def _allocation(model: AllocationModel, torque, thrust: float, x: Solution, iterations: int, saturated,
+                thrust_given_up: bool = False, yaw_given_up: bool = False) -> Allocation:
+    f1, f2, f3, a = x
+    res = wrench_error(model, x, torque, thrust)
     cT = model.c_T
     speeds = (math.sqrt(f1 / cT), math.sqrt(f2 / cT), math.sqrt(f3 / cT))
-    return Allocation((f1, f2, f3), a, speeds, iterations, res, (s1, s2, s3, servo_sat))
+    return Allocation((f1, f2, f3), a, speeds, iterations, res, saturated, thrust_given_up, yaw_given_up)
+
+
+AT_LIMIT = 1e-9  # relative: an actuator this close to a bound is reported as at it
+
+
+def _desaturated(model: AllocationModel, limits: ActuatorLimits, torque, thrust: float, iterations: int,
+                 fmin: float, fmax: float) -> Allocation:
+    (f1, f2, f3, a), thrust_off, keep = desaturate(model, limits, torque, thrust)
+    lo, hi = fmin * (1.0 + AT_LIMIT), fmax * (1.0 - AT_LIMIT)
+    sat = (not (lo < f1 < hi), not (lo < f2 < hi), not (lo < f3 < hi),
+           abs(a) >= limits.servo_angle_max * (1.0 - AT_LIMIT))
+    # the clip: rounding at a bound, or everything when no yaw could make the torques feasible
+    f1, f2, f3 = (min(max(f, fmin), fmax) for f in (f1, f2, f3))
+    amax = limits.servo_angle_max
+    a = min(max(a, -amax), amax)
+    return _allocation(model, torque, thrust, (f1, f2, f3, a), iterations, sat, thrust_off, keep < 1.0)
 
 
 class ClosedFormResolver:
@@ -260,16 +385,17 @@ class ClosedFormResolver:
 
     name = "closed_form"
 
-    def __init__(self, model: AllocationModel, limits: ActuatorLimits):
+    def __init__(self, model: AllocationModel, limits: ActuatorLimits, desaturate: bool = True):
         self.model = model
         self.limits = limits
+        self.desaturate = desaturate
 
     def reset(self) -> None:
         pass
 
     def resolve(self, torque, thrust: float) -> Allocation:
         x = closed_form(self.model, torque, thrust)
-        return apply_limits(self.model, self.limits, torque, thrust, x, 0)
+        return apply_limits(self.model, self.limits, torque, thrust, x, 0, self.desaturate)
 
 
 class NewtonResolver:
@@ -284,7 +410,8 @@ class NewtonResolver:
     name = "newton"
 
     def __init__(self, model: AllocationModel, limits: ActuatorLimits, weight: float,
-                 max_iterations: int = 12, tolerance: float = 1e-10, warm_start: bool = True):
+                 max_iterations: int = 12, tolerance: float = 1e-10, warm_start: bool = True,
+                 desaturate: bool = True):
         if max_iterations < 1:
             raise ValueError("max_iterations must be at least 1")
         if not (tolerance > 0.0):
@@ -294,6 +421,7 @@ class NewtonResolver:
         self.max_iterations = int(max_iterations)
         self.tolerance = float(tolerance)
         self.warm_start = warm_start
+        self.desaturate = desaturate
         self.weight = weight
         self.trim = hover_trim(model, weight)
         self._last: Solution | None = None
@@ -333,13 +461,13 @@ class NewtonResolver:
     def resolve(self, torque, thrust: float) -> Allocation:
         x, it, res = self.solve(torque, thrust, self.initial_guess(torque, thrust))
         self._last = x if all(math.isfinite(v) for v in x) else None
-        return apply_limits(self.model, self.limits, torque, thrust, x, it)
+        return apply_limits(self.model, self.limits, torque, thrust, x, it, self.desaturate)
 
 
 def make_resolver(kind: str, model: AllocationModel, limits: ActuatorLimits, weight: float,
-                  max_iterations: int = 12, tolerance: float = 1e-10):
+                  max_iterations: int = 12, tolerance: float = 1e-10, desaturate: bool = True):
     if kind in ("closed_form", "closed-form"):
-        return ClosedFormResolver(model, limits)
+        return ClosedFormResolver(model, limits, desaturate)
     if kind == "newton":
-        return NewtonResolver(model, limits, weight, max_iterations, tolerance)
+        return NewtonResolver(model, limits, weight, max_iterations, tolerance, desaturate=desaturate)
     raise ValueError(f"unknown resolver {kind!r}: use 'closed_form' or 'newton'")

@@ -12,6 +12,7 @@ from trisitl.foundation.rotations import Mat3, Vec3
 
 from autopilot.allocation import ActuatorLimits, Allocation, AllocationModel, make_resolver
 from autopilot.attitude_control import attitude_control
+from autopilot.envelope import Envelope
 from autopilot.position_control import DesiredRates, PositionController, desired_attitude
 
 
@@ -63,6 +64,7 @@ class ControlOutput:
     chi: Vec3
     allocation: Allocation
     integrator_frozen: bool
+    limited: bool = False  # the envelope limited the thrust vector A (tilt or thrust)
 
 
 @dataclass(frozen=True)
@@ -72,23 +74,30 @@ class ResolverConfig:
     thrust_condition: str = "magnitude"  # or "vertical" (approximation 13)
     max_iterations: int = 12
     tolerance: float = 1e-10
+    # True: on saturation keep roll and pitch, give up thrust, then yaw, then clip
+    # (allocation.desaturate); False: clip as the paper's resolver stage did
+    desaturate: bool = True
 
 
 class GeometricController:
-    """SE(3) geometric controller of the paper with its resolver."""
+    """SE(3) geometric controller of the paper with its resolver.
+
+    ``envelope`` (autopilot.envelope.Envelope, e.g. ``envelope_from_params``)
+    limits the thrust vector's tilt and magnitude; None keeps the paper's
+    controller exactly. ``update(..., landing=True)`` uses the landing tilt."""
 
     def __init__(self, airframe: Airframe, gains: Gains | None = None,
                  resolver: ResolverConfig | None = None, limits: ActuatorLimits | None = None,
-                 rates_mode: str = "filtered"):
+                 rates_mode: str = "filtered", envelope: Envelope | None = None):
         self.af = airframe
         self.gains = gains or Gains()
         self.resolver_config = resolver or ResolverConfig()
         rc = self.resolver_config
         model = AllocationModel.from_airframe(airframe, exact=rc.exact_model, thrust=rc.thrust_condition)
         self.resolver = make_resolver(rc.kind, model, limits or ActuatorLimits.from_airframe(airframe),
-                                      airframe.weight, rc.max_iterations, rc.tolerance)
+                                      airframe.weight, rc.max_iterations, rc.tolerance, rc.desaturate)
         g = self.gains
-        self.position = PositionController(airframe.mass, airframe.g, g.k_x, g.k_v, g.k_i, g.chi_max)
+        self.position = PositionController(airframe.mass, airframe.g, g.k_x, g.k_v, g.k_i, g.chi_max, envelope)
         self.rates = DesiredRates(g.rates_tau, rates_mode)
         self._R_d: Mat3 | None = None
 
@@ -98,16 +107,27 @@ class GeometricController:
         self.resolver.reset()
         self._R_d = None
 
-    def update(self, state: VehicleState, ref: ReferenceSample, dt: float) -> ControlOutput:
+    @property
+    def envelope(self) -> Envelope | None:
+        return self.position.envelope
+
+    @envelope.setter
+    def envelope(self, value: Envelope | None) -> None:
+        """Swap the envelope (new parameters) without resetting the controller."""
+        self.position.envelope = value
+
+    def update(self, state: VehicleState, ref: ReferenceSample, dt: float, landing: bool = False) -> ControlOutput:
         g = self.gains
         R = state.R
-        pos = self.position.update(state.position, state.velocity, R, ref.position, ref.velocity, ref.acceleration)
+        pos = self.position.update(state.position, state.velocity, R, ref.position, ref.velocity, ref.acceleration,
+                                   landing)
         R_d = desired_attitude(pos.thrust_vector, ref.yaw, R, self._R_d)
         self._R_d = R_d
         omega_d, omega_d_dot = self.rates.update(R_d, dt)
         tau, e_R, e_W = attitude_control(self.af.J, g.k_R, g.k_Omega, R, state.angular_velocity,
                                          R_d, omega_d, omega_d_dot)
         alloc = self.resolver.resolve(tau, pos.thrust)
-        frozen = alloc.any_saturated
+        frozen = alloc.any_saturated or pos.limited  # anti-windup: actuators or envelope at a limit
         self.position.accumulate(dt, frozen)
-        return ControlOutput(pos.thrust, tau, R_d, omega_d, pos.e_x, pos.e_v, e_R, e_W, pos.chi, alloc, frozen)
+        return ControlOutput(pos.thrust, tau, R_d, omega_d, pos.e_x, pos.e_v, e_R, e_W, pos.chi, alloc, frozen,
+                             pos.limited)

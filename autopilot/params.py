@@ -84,6 +84,11 @@ def _defs() -> list[ParamDef]:
         ParamDef("CAL_MAG0_ID", 197388, 0, 2 ** 31 - 1, i, "magnetometer 0 device id (SITL)"),
         ParamDef("SYS_HITL", 0, 0, 0, i, "hardware in the loop: 0 (this is SITL)"),
         ParamDef("SYS_FAILURE_EN", 0, 0, 1, i, "failure injection (MAV_CMD_INJECT_FAILURE): 0 refused, 1 enabled"),
+        # --- thrust-vector envelope (autopilot/envelope.py, docs/safety.md); PX4's meanings
+        ParamDef("MPC_TILTMAX_AIR", 45.0, 20.0, 89.0, f, "maximum tilt of the thrust vector in flight (deg)"),
+        ParamDef("MPC_TILTMAX_LND", 12.0, 10.0, 89.0, f, "maximum tilt of the thrust vector near the ground (deg)"),
+        ParamDef("MPC_THR_MIN", 0.12, 0.05, 0.5, f, "minimum collective thrust, fraction of the maximum (upward, never negative)"),
+        ParamDef("MPC_THR_MAX", 1.0, 0.5, 1.0, f, "maximum collective thrust, fraction of the maximum"),
     ]
 
 

@@ -2,7 +2,9 @@
 
 - :class:`PositionController`: eqs (14)-(16), gains per unit mass, the
   integrator ``chi = int e_x dt`` saturated in norm to ``chi_max`` and frozen
-  while any actuator is saturated (the paper's anti-windup).
+  while any actuator is saturated (the paper's anti-windup); with an
+  :class:`~autopilot.envelope.Envelope`, ``A`` is limited (tilt, thrust)
+  between eq (15) and eq (16).
 - :func:`desired_attitude`: eqs (27)-(29) as corrected by the notes:
   ``R_d = [b1d, b3d x b1d, b3d]`` with ``b3d = TV`` and ``b1d = DDV``.
 - :class:`DesiredRates`: ``Omega_d`` and ``Omega_d_dot`` from the sequence of
@@ -29,6 +31,8 @@ from trisitl.foundation.rotations import (
     scale,
 )
 
+from autopilot.envelope import Envelope
+
 
 @dataclass(frozen=True)
 class PositionOutput:
@@ -37,14 +41,21 @@ class PositionOutput:
     e_x: Vec3
     e_v: Vec3
     chi: Vec3  # the integrator state used in A
+    limited: bool = False  # the envelope changed A (thrust_vector is the limited one)
 
 
 class PositionController:
     """eqs (14)-(16). ``update`` returns the command; ``accumulate`` advances
-    ``chi`` afterwards, once the resolver has said whether anything saturated."""
+    ``chi`` afterwards, once the resolver has said whether anything saturated.
 
-    def __init__(self, mass: float, g: float, k_x: float, k_v: float, k_i: float, chi_max: float):
+    ``envelope`` (None: the paper's eq 15 as it is) limits ``A`` before eq (16);
+    ``update(..., landing=True)`` applies its landing tilt."""
+
+    def __init__(self, mass: float, g: float, k_x: float, k_v: float, k_i: float, chi_max: float,
+                 envelope: Envelope | None = None):
         self.m = mass
+        self.envelope = envelope
+        self._A_prev: Vec3 = (0.0, 0.0, mass * g)
         self.g = g
         self.k_x, self.k_v, self.k_i = k_x, k_v, k_i
         self.chi_max = chi_max
@@ -54,8 +65,10 @@ class PositionController:
     def reset(self) -> None:
         self.chi = (0.0, 0.0, 0.0)
         self._e_x = (0.0, 0.0, 0.0)
+        self._A_prev = (0.0, 0.0, self.m * self.g)
 
-    def update(self, x: Vec3, v: Vec3, R: Mat3, x_d: Vec3, v_d: Vec3, a_d: Vec3) -> PositionOutput:
+    def update(self, x: Vec3, v: Vec3, R: Mat3, x_d: Vec3, v_d: Vec3, a_d: Vec3,
+               landing: bool = False) -> PositionOutput:
         m, kx, kv, ki = self.m, self.k_x, self.k_v, self.k_i
         e_x = (x[0] - x_d[0], x[1] - x_d[1], x[2] - x_d[2])  # eq (14)
         e_v = (v[0] - v_d[0], v[1] - v_d[1], v[2] - v_d[2])
@@ -65,10 +78,15 @@ class PositionController:
             m * (kx * e_x[1] + kv * e_v[1] + ki * chi[1] - a_d[1]),
             m * (self.g + kx * e_x[2] + kv * e_v[2] + ki * chi[2] - a_d[2]),
         )
+        limited = False
+        if self.envelope is not None:
+            # tilt and thrust limits (PX4 mc_pos_control); a non-finite A holds the last one
+            A, limited = self.envelope.limit(A, landing, self._A_prev)
+            self._A_prev = A
         # eq (16): project on the current body z axis R e3
         f = A[0] * R[0][2] + A[1] * R[1][2] + A[2] * R[2][2]
         self._e_x = e_x
-        return PositionOutput(A, f if f > 0.0 else 0.0, e_x, e_v, chi)
+        return PositionOutput(A, f if f > 0.0 else 0.0, e_x, e_v, chi, limited)
 
     def accumulate(self, dt: float, frozen: bool) -> None:
         """chi += e_x dt unless frozen; then saturate ``||chi|| <= chi_max``."""
