@@ -98,7 +98,7 @@ class GeometricController:
                                       airframe.weight, rc.max_iterations, rc.tolerance, rc.desaturate)
         g = self.gains
         self.position = PositionController(airframe.mass, airframe.g, g.k_x, g.k_v, g.k_i, g.chi_max, envelope)
-        self.rates = DesiredRates(g.rates_tau, rates_mode)
+        self.rates = DesiredRates(g.rates_tau, rates_mode, envelope.rate_max if envelope is not None else None)
         self._R_d: Mat3 | None = None
 
     def reset(self) -> None:
@@ -115,6 +115,7 @@ class GeometricController:
     def envelope(self, value: Envelope | None) -> None:
         """Swap the envelope (new parameters) without resetting the controller."""
         self.position.envelope = value
+        self.rates.rate_max = value.rate_max if value is not None else None
 
     def update(self, state: VehicleState, ref: ReferenceSample, dt: float, landing: bool = False) -> ControlOutput:
         g = self.gains

@@ -11,7 +11,9 @@ with ``MPC_TILTMAX_AIR``, ``MPC_THR_MIN`` and ``MPC_THR_MAX``:
    kept) to ``min(A_z tan(tilt), sqrt(thrust_max^2 - A_z^2))``: the tilt of
    ``A`` from the vertical is at most ``tilt`` and ``|A| <= thrust_max``,
    the vertical component having priority;
-3. a non-finite ``A`` is replaced by the previous limited one (or level
+3. (in the controller) the desired-rate feedforward ``Omega_d`` is bounded
+   in norm by ``rate_max``;
+4. a non-finite ``A`` is replaced by the previous limited one (or level
    hover at ``weight``) and reported as limited.
 
 Inside the envelope ``A`` is returned unchanged (the same tuple), so the
@@ -42,12 +44,17 @@ class Envelope:
     thrust_max: float  # N, bound of |A| (MPC_THR_MAX x maximum collective thrust)
     tilt_max: float = math.radians(45.0)  # rad, MPC_TILTMAX_AIR
     tilt_max_land: float = math.radians(12.0)  # rad, MPC_TILTMAX_LND
+    # rad/s, TRI_OMEGA_D_MAX: bound of the desired-rate feedforward |Omega_d| (DesiredRates), so that
+    # a corner of A at the envelope's edge does not kick the attitude past tilt_max (PX4's 220 deg/s)
+    rate_max: float = math.radians(220.0)
 
     def __post_init__(self):
         for name in ("tilt_max", "tilt_max_land"):
             v = getattr(self, name)
             if not (0.0 < v < 0.5 * math.pi):
                 raise ValueError(f"Envelope.{name} must be in (0, pi/2) rad, got {v!r}")
+        if not (self.rate_max > 0.0):
+            raise ValueError(f"Envelope.rate_max must be positive, got {self.rate_max!r}")
         if not (0.0 <= self.thrust_min < self.thrust_max < math.inf):
             raise ValueError(f"Envelope needs 0 <= thrust_min < thrust_max, got {self.thrust_min!r}, {self.thrust_max!r}")
 
@@ -88,7 +95,7 @@ def max_collective_thrust(airframe: Airframe, exact: bool = True) -> float:
 
 def envelope_from_params(params, airframe: Airframe) -> Envelope:
     """The envelope of MPC_TILTMAX_AIR, MPC_TILTMAX_LND (deg), MPC_THR_MIN and
-    MPC_THR_MAX (fractions of :func:`max_collective_thrust`).
+    MPC_THR_MAX (fractions of :func:`max_collective_thrust`), TRI_OMEGA_D_MAX (deg/s).
 
     ``params`` is anything indexable by name (a ``ParamStore`` or a dict).
     Wire-in: build it when the parameters change and pass it as
@@ -100,4 +107,5 @@ def envelope_from_params(params, airframe: Airframe) -> Envelope:
     return Envelope(thrust_min=float(params["MPC_THR_MIN"]) * t_max,
                     thrust_max=float(params["MPC_THR_MAX"]) * t_max,
                     tilt_max=math.radians(float(params["MPC_TILTMAX_AIR"])),
-                    tilt_max_land=math.radians(float(params["MPC_TILTMAX_LND"])))
+                    tilt_max_land=math.radians(float(params["MPC_TILTMAX_LND"])),
+                    rate_max=math.radians(float(params["TRI_OMEGA_D_MAX"])))

@@ -89,6 +89,7 @@ def _defs() -> list[ParamDef]:
         ParamDef("MPC_TILTMAX_LND", 12.0, 10.0, 89.0, f, "maximum tilt of the thrust vector near the ground (deg)"),
         ParamDef("MPC_THR_MIN", 0.12, 0.05, 0.5, f, "minimum collective thrust, fraction of the maximum (upward, never negative)"),
         ParamDef("MPC_THR_MAX", 1.0, 0.5, 1.0, f, "maximum collective thrust, fraction of the maximum"),
+        ParamDef("TRI_OMEGA_D_MAX", 220.0, 30.0, 1000.0, f, "bound of the desired-rate feedforward |Omega_d| (deg/s)"),
     ]
 
 

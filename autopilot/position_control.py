@@ -150,11 +150,12 @@ class DesiredRates:
     sets both to zero (pure regulation). The first sample gives zeros.
     """
 
-    def __init__(self, tau: float = 0.05, mode: str = "filtered"):
+    def __init__(self, tau: float = 0.05, mode: str = "filtered", rate_max: float | None = None):
         if mode not in ("filtered", "zero"):
             raise ValueError(f"desired-rate mode must be 'filtered' or 'zero', got {mode!r}")
         self.tau = tau
         self.mode = mode
+        self.rate_max = rate_max  # rad/s: bound of the raw Omega_d (None: unbounded, the paper)
         self.reset()
 
     def reset(self) -> None:
@@ -168,6 +169,10 @@ class DesiredRates:
         if self.mode == "zero" or prev is None or dt <= 0.0:
             return self.omega_d, self.omega_d_dot
         raw = scale(1.0 / dt, log_so3(mat_t_mul(prev, R_d)))
+        if self.rate_max is not None:
+            n = norm(raw)
+            if n > self.rate_max:  # a step of R_d (an envelope corner) must not kick the attitude loop
+                raw = scale(self.rate_max / n, raw)
         gain = dt / (self.tau + dt)
         w0 = self.omega_d
         w = (w0[0] + gain * (raw[0] - w0[0]), w0[1] + gain * (raw[1] - w0[1]), w0[2] + gain * (raw[2] - w0[2]))
