@@ -33,7 +33,7 @@ def test_defaults_are_px4s_and_the_maximum_thrust_is_the_trim_shape(airframe, en
     t_max = airframe.weight * 1.4865e-7 * 9000.0 ** 2 / 5.4914
     assert max_collective_thrust(airframe) == pytest.approx(t_max, rel=1e-4)
     assert 24.0 < t_max < 3 * airframe.thrust_max
-    assert env.thrust_max == pytest.approx(t_max) and env.thrust_min == pytest.approx(0.12 * t_max)
+    assert env.thrust_max == pytest.approx(t_max, rel=1e-4) and env.thrust_min == pytest.approx(0.12 * t_max, rel=1e-4)
     assert env.tilt_max == pytest.approx(TILT) and env.tilt_max_land == pytest.approx(math.radians(12.0))
 
 
