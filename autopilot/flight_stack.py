@@ -28,9 +28,11 @@ from trisitl.foundation.hil import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELD
 from autopilot.allocation import ActuatorLimits
 from autopilot.commander import Commander
 from autopilot.controller import ControlOutput, Gains, GeometricController, ResolverConfig
+from autopilot.envelope import envelope_from_params
 from autopilot.estimator import Estimator
 from autopilot.failure_injection import FailureInjector
 from autopilot.mission import MissionStore
+from autopilot.modes import LandedState
 from autopilot.params import ParamStore
 
 
@@ -101,7 +103,8 @@ class FlightStack:
                                   exact_model=p.get_int("TRI_ALLOC_MODEL") == 0,
                                   max_iterations=p.get_int("TRI_NR_ITER"))
         old = self.controller
-        self.controller = GeometricController(self.af, gains, resolver, ActuatorLimits.from_airframe(self.af))
+        self.controller = GeometricController(self.af, gains, resolver, ActuatorLimits.from_airframe(self.af),
+                                              envelope=envelope_from_params(p, self.af))
         if old is not None:
             self.controller.position.chi = old.position.chi
         self.control_period = 1.0 / p["TRI_CTRL_RATE"]
@@ -189,7 +192,8 @@ class FlightStack:
             return self.output  # no estimate: nothing to fly on, hold the last command
         # the estimate has the four fields of a VehicleState (position, velocity, R, angular_velocity):
         # handed over as it is, not copied into one every step
-        out = self.controller.update(e, ref, dt)
+        near_ground = c.landed is LandedState.TAKEOFF or c.landed is LandedState.LANDING  # MPC_TILTMAX_LND
+        out = self.controller.update(e, ref, dt, near_ground)
         self.control = out
         a = out.allocation
         self.output = ActuatorOutputs(a.rotor_speeds, a.servo_angle, True)

@@ -45,12 +45,29 @@ class SetpointShaper:
     def set_limits(self, v_xy: float, v_up: float, v_down: float, a_xy: float, a_z: float) -> None:
         self.v_xy, self.v_up, self.v_down, self.a_xy, self.a_z = v_xy, v_up, v_down, a_xy, a_z
 
-    def reset(self, position: Vec3, velocity: Vec3 = (0.0, 0.0, 0.0)) -> None:
-        """Start from where the vehicle is (and how it moves)."""
-        self.p = self.pf = tuple(position)
-        self.v = self.vf = tuple(velocity)
+    def reset(self, position: Vec3, velocity: Vec3 = (0.0, 0.0, 0.0),
+              acceleration: Vec3 = (0.0, 0.0, 0.0)) -> None:
+        """Start the output at ``position``, ``velocity`` and ``acceleration`` (continuity across a
+        mode change), with no jerk at the first step.
+
+        The smoothed output (``pf``, ``vf``) is put where asked; the profile point is put where
+        the reference model would have it after a steady history, ``p - pf = (a + 2 omega v) /
+        omega^2`` and ``v_profile - vf = 2 a / omega``, so the model's first acceleration
+        ``omega^2 (p - pf) - 2 omega vf`` is ``a`` and its first jerk zero. (Putting the profile
+        on the output, as a plain reset would, asks for ``-2 omega v`` at once: -16 m/s^2 at
+        2 m/s of climb.) The target is where the profile point stands."""
+        pf, vf, a = tuple(position), tuple(velocity), tuple(acceleration)
+        self.pf, self.vf = pf, vf
+        w = self.omega
+        if w > 0.0:
+            w2 = w * w
+            self.p = (pf[0] + (a[0] + 2.0 * w * vf[0]) / w2, pf[1] + (a[1] + 2.0 * w * vf[1]) / w2,
+                      pf[2] + (a[2] + 2.0 * w * vf[2]) / w2)
+            self.v = (vf[0] + 2.0 * a[0] / w, vf[1] + 2.0 * a[1] / w, vf[2] + 2.0 * a[2] / w)
+        else:
+            self.p, self.v = pf, vf
         self.a = (0.0, 0.0, 0.0)
-        self.target = tuple(position)
+        self.target = self.p
 
     def _line_limit(self, u: Vec3, vxy: float, vz: float) -> float:
         h = math.hypot(u[0], u[1])

@@ -7,6 +7,7 @@ import pytest
 
 from autopilot.command_result import Result
 from autopilot.navigator.offboard import SetpointFrame
+from autopilot.setpoint_tracker import SetpointTracker
 from autopilot.modes import LandedState, Mode
 from trisitl.headless import SimulatedVehicle
 
@@ -120,7 +121,13 @@ def test_offboard_position_velocity_and_body_frames(vehicle):
     p0 = v.plant.state.position
     v.run(3.0, stream(SetpointFrame.BODY_NED, v=(1.0, 0.0, 0.0)))
     moved = [b - a for a, b in zip(p0, v.plant.state.position)]
-    assert moved[1] == pytest.approx(3.0, abs=0.3) and abs(moved[0]) < 0.1
+    # the reference starts from rest and reaches 1 m/s within the acceleration and jerk limits:
+    # the tracker alone, from rest, says how far that is in 3 s
+    t = SetpointTracker()
+    for _ in range(int(3.0 / 0.004)):
+        t.step(0.004, None, (0.0, 1.0, 0.0), None)
+    assert 2.5 < t.p[1] < 2.8
+    assert moved[1] == pytest.approx(t.p[1], abs=0.1) and abs(moved[0]) < 0.1
     assert v.plant.state.velocity[1] == pytest.approx(1.0, abs=0.05)
 
 

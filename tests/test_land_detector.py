@@ -61,3 +61,10 @@ def test_disarmed_is_on_the_ground():
     d = _in_air()
     d.disarmed()
     assert d.state is LandedState.ON_GROUND
+
+
+def test_low_thrust_in_the_air_without_a_descent_is_not_a_landing():
+    d = _in_air()
+    for k in range(40):  # 2 s of low thrust and no motion while holding: not landed
+        d.update(1.0 + 0.05 * k, (0, 0, -2), (0, 0, 0), False, 0.5 * W, landing=False)
+    assert d.state is LandedState.IN_AIR

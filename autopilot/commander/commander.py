@@ -246,7 +246,8 @@ class Commander:
         if nav.active.next_mode is not None:
             self._enter(nav.active.next_mode)
         ld = self.land_detector
-        touched_down = ld.update(t, e.position, e.velocity, nav.climb_requested(e, ref), thrust, nav.active.landing)
+        touched_down = ld.update(t, e.position, e.velocity, nav.climb_requested(e, ref), thrust,
+                                 nav.active.landing or nav.descent_requested(e, ref))
         if touched_down:
             self.say(INFO, "Landing detected")
         if ld.state is LandedState.ON_GROUND:

@@ -37,7 +37,9 @@ class LandDetector:
 
         ``climb_requested``: the reference asks to go up (a takeoff, goto or setpoint above);
         ``thrust``: the last commanded thrust (None: no control yet, taken as the weight);
-        ``landing``: the navigator is descending to land."""
+        ``landing``: the navigator is descending to land, or the reference asks to go down:
+        only then can low thrust and no motion mean ground contact (a vehicle in the air whose
+        thrust dips is not dropped)."""
         if self.state is LandedState.ON_GROUND:
             if climb_requested:
                 self.state = LandedState.TAKEOFF
@@ -50,7 +52,7 @@ class LandDetector:
         if thrust is None:
             thrust = self.weight
         vx, vy, vz = velocity
-        if thrust < LOW_THRUST * self.weight and vx * vx + vy * vy + vz * vz < STILL_SPEED_SQ:
+        if landing and thrust < LOW_THRUST * self.weight and vx * vx + vy * vy + vz * vz < STILL_SPEED_SQ:
             if self._contact_since is None:
                 self._contact_since = t
             elif t - self._contact_since >= CONTACT_TIME:

@@ -49,3 +49,12 @@ class NavigatorMode:
 
     def on_ground(self) -> None:
         """Called on each control step spent on the ground after this flight took off."""
+
+    def hold_on_ground(self, e: Estimate) -> None:
+        """Each control step on the ground: keep the reference at the vehicle, with its target,
+        so that a climb asked for still lifts it off."""
+        if self.nav.active.mode is not Mode.TAKEOFF:
+            shaper = self.nav.shaper
+            keep_target = shaper.target
+            shaper.reset(e.position)
+            shaper.target = keep_target

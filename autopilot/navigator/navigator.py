@@ -22,6 +22,10 @@ from autopilot.setpoint_shaper import SetpointShaper
 
 YAW_RATE_MAX = math.radians(45.0)  # rad/s, shaped yaw (PX4 MPC_YAWRAUTO_MAX)
 LAND_REF_BELOW = 0.5  # m: how far a landing reference may run below the vehicle
+CLIMB_MARGIN = 0.05  # m: a reference or target this far above the vehicle on the ground lifts it off
+CLIMB_SPEED = 0.1  # m/s: so does a reference climbing this fast
+TRACKING_POSITION = 1.0  # m: a new mode starts from the vehicle, not the last reference, when this far off
+TRACKING_VELOCITY = 1.0  # m/s: likewise
 
 
 def wrap(a: float) -> float:
@@ -45,6 +49,7 @@ class Navigator:
         self.speed: float | None = None  # along-line speed override (goto, DO_CHANGE_SPEED)
         self.takeoff_altitude_amsl: float | None = None  # the next takeoff's altitude, when given
         self.reference: ReferenceSample | None = None
+        self.start = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # see start_from_vehicle
         self._pending = False  # a mode entered without an estimate: activated at the next step that has one
         self.modes: dict[Mode, NavigatorMode] = {cls.mode: cls(self) for cls in MODE_CLASSES}
         self.active: NavigatorMode = self.modes[Mode.HOLD]
@@ -72,15 +77,31 @@ class Navigator:
             self._pending = True
 
     def start_from_vehicle(self, e: Estimate) -> None:
-        """Start the shaped reference where the flight is: the last reference while flying
-        (no bump), the vehicle's position on the ground."""
+        """Start the shaped reference where the flight is, as PX4's flight tasks take over from
+        the previous setpoint: in the air, from the last reference's position, velocity and
+        acceleration (the acceleration bounded by MPC_ACC_HOR / MPC_ACC_VERT), or from the
+        vehicle's own position and velocity when it was not tracking that reference (more
+        than TRACKING_POSITION or TRACKING_VELOCITY off); on the ground, from where it stands."""
         ref = self.reference
         v = self.vehicle
-        if ref is not None and v.armed and v.landed is not LandedState.ON_GROUND:
-            self.shaper.reset(ref.position, ref.velocity)
-        else:
-            self.shaper.reset(e.position, (0.0, 0.0, 0.0) if v.landed is LandedState.ON_GROUND else e.velocity)
+        start = (e.position, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        if v.armed and v.landed is not LandedState.ON_GROUND:
+            start = (e.position, e.velocity, (0.0, 0.0, 0.0))
+            if ref is not None:
+                if (math.dist(ref.position, e.position) <= TRACKING_POSITION
+                        and math.dist(ref.velocity, e.velocity) <= TRACKING_VELOCITY):
+                    start = (ref.position, ref.velocity, (0.0, 0.0, 0.0))
+                start = (start[0], start[1], self.bounded_acceleration(ref.acceleration))
+        self.start = start  # where the new mode's reference begins: (p, v, a)
+        self.shaper.reset(*start)
         self.yaw_target = self.yaw_ref = euler_from_rot(e.R)[2]
+
+    def bounded_acceleration(self, a: Vec3) -> Vec3:
+        """``a`` within MPC_ACC_HOR horizontally (in norm) and MPC_ACC_VERT vertically."""
+        lim_h, lim_z = self.params["MPC_ACC_HOR"], self.params["MPC_ACC_VERT"]
+        h = math.hypot(a[0], a[1])
+        ax, ay = (a[0], a[1]) if h <= lim_h else (a[0] * lim_h / h, a[1] * lim_h / h)
+        return ax, ay, max(-lim_z, min(lim_z, a[2]))
 
     def stop_target(self) -> Vec3:
         """Where the shaped reference would stop from its current speed."""
@@ -111,8 +132,11 @@ class Navigator:
         floor = e.position[2] + LAND_REF_BELOW
         if p[2] <= floor:
             return p, v, a
-        self.shaper.reset((p[0], p[1], floor), (v[0], v[1], min(v[2], max(e.velocity[2], 0.0))))
-        return (p[0], p[1], floor), self.shaper.v, (a[0], a[1], 0.0)
+        p, v, a = (p[0], p[1], floor), (v[0], v[1], min(v[2], max(e.velocity[2], 0.0))), (a[0], a[1], 0.0)
+        target = self.shaper.target
+        self.shaper.reset(p, v, a)
+        self.shaper.target = target
+        return p, v, a
 
     def step_yaw(self, dt: float) -> float:
         d = wrap(self.yaw_target - self.yaw_ref)
@@ -123,18 +147,19 @@ class Navigator:
     # ------------------------------------------------------------- on ground
     def climb_requested(self, e: Estimate, ref: ReferenceSample) -> bool:
         """The reference or its target is above the vehicle: a takeoff, goto or setpoint."""
-        z = e.position[2] - 0.05
-        return self.shaper.target[2] < z or ref.position[2] < z
+        z = e.position[2] - CLIMB_MARGIN
+        return self.shaper.target[2] < z or ref.position[2] < z or ref.velocity[2] < -CLIMB_SPEED
+
+    def descent_requested(self, e: Estimate, ref: ReferenceSample) -> bool:
+        """The reference asks to go down (an offboard descent, a landing the mode does not call one)."""
+        return ref.velocity[2] > CLIMB_SPEED or ref.position[2] > e.position[2] + LAND_REF_BELOW
 
     def on_ground(self, e: Estimate, took_off: bool) -> None:
         """A control step on the ground: keep the reference at the vehicle (with its target,
         so a climb asked for still lifts it off) and let the mode react to a landing."""
         if took_off:
             self.active.on_ground()
-        if self.active.mode is not Mode.TAKEOFF:
-            keep_target = self.shaper.target
-            self.shaper.reset(e.position)
-            self.shaper.target = keep_target
+        self.active.hold_on_ground(e)
 
     def disarmed(self) -> None:
         self.reference = None

@@ -3,9 +3,10 @@
 :class:`OffboardInput` takes each SET_POSITION_TARGET_* setpoint (already
 split by type_mask), refuses bad ones without changing anything, and puts
 the rest into local NED; :class:`OffboardMode` turns the latest into the
-reference. Position alone is shaped here; position with velocity or
-acceleration is a trajectory the sender shaped; velocity (or acceleration)
-alone is integrated into a reference position.
+reference through the :class:`SetpointTracker` (PX4's cascade: position
+error to velocity to acceleration, each within its limit), so a far
+position, a velocity step or a trajectory the sender shaped all fly within
+the envelope, and a consistent trajectory is followed without lag.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from autopilot.estimator import Estimate
 from autopilot.modes import Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
+from autopilot.setpoint_tracker import SetpointTracker
 
 MAX_SETPOINT_DISTANCE = 10_000.0  # m from the origin
 MAX_SETPOINT_SPEED = 20.0  # m/s
@@ -100,7 +102,14 @@ class OffboardInput:
 
 
 class OffboardMode(NavigatorMode):
+    """Every setpoint, whatever it gives, goes through the :class:`SetpointTracker`: within
+    the speed, acceleration and jerk limits, from where the flight was when the mode began."""
+
     mode = Mode.OFFBOARD
+
+    def __init__(self, nav):
+        super().__init__(nav)
+        self.tracker = SetpointTracker()
 
     def refusal(self) -> CommandResult | None:
         nav = self.nav
@@ -108,10 +117,21 @@ class OffboardMode(NavigatorMode):
             return denied("Offboard denied: no setpoint stream")
         return None
 
+    def activate(self, e: Estimate) -> None:
+        p = self.nav.params
+        self.tracker.set_limits(p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"],
+                                p["MPC_ACC_HOR"], p["MPC_ACC_VERT"], p["MPC_JERK_MAX"])
+        self.tracker.reset(*self.nav.start)
+
+    def hold_on_ground(self, e: Estimate) -> None:
+        """On the ground the reference stays at the vehicle; a climb the setpoint asks for builds
+        up (and lifts it off), a descent does not dig in."""
+        t = self.tracker
+        t.reset(e.position, (0.0, 0.0, min(t.v[2], 0.0)), (0.0, 0.0, min(t.a[2], 0.0)))
+
     def step(self, e: Estimate, dt: float) -> ReferenceSample:
         nav = self.nav
         sp = nav.offboard.setpoint
-        s = nav.shaper
         if sp is None:
             return nav.shaped(e, dt)
         if sp.yaw is not None:
@@ -121,20 +141,5 @@ class OffboardMode(NavigatorMode):
             yaw = nav.yaw_ref = nav.yaw_target = wrap(nav.yaw_ref + sp.yaw_rate * dt)
         else:
             yaw = nav.step_yaw(dt)
-        if sp.position is not None and sp.velocity is None and sp.acceleration is None:
-            s.target = sp.position  # position only: shaped
-            p, v, a = s.step(dt)
-            return ReferenceSample(p, v, a, yaw)
-        if sp.position is not None:  # full trajectory setpoint: the sender shapes it
-            v = sp.velocity or (0.0, 0.0, 0.0)
-            a = sp.acceleration or (0.0, 0.0, 0.0)
-            s.reset(sp.position, v)
-            return ReferenceSample(sp.position, v, a, yaw)
-        # velocity (and/or acceleration) only: integrate the reference position
-        v = sp.velocity
-        a = sp.acceleration or (0.0, 0.0, 0.0)
-        if v is None:
-            v = tuple(s.v[i] + a[i] * dt for i in range(3))
-        p = tuple(s.p[i] + v[i] * dt for i in range(3))
-        s.reset(p, v)
+        p, v, a = self.tracker.step(dt, sp.position, sp.velocity, sp.acceleration)
         return ReferenceSample(p, v, a, yaw)
