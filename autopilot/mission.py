@@ -46,6 +46,8 @@ COMMAND_NAMES = {NAV_WAYPOINT: "NAV_WAYPOINT", NAV_LOITER_UNLIM: "NAV_LOITER_UNL
                  NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH", NAV_LAND: "NAV_LAND", NAV_TAKEOFF: "NAV_TAKEOFF",
                  DO_JUMP: "DO_JUMP", DO_CHANGE_SPEED: "DO_CHANGE_SPEED"}
 NAV_COMMANDS = {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF}
+PROGRESS_COMMANDS = NAV_COMMANDS - {NAV_TAKEOFF}  # items that take flight time even when flown in the air
+PROGRESS_WRITE_PERIOD = 1.0  # s of plant time between writes of the current item (a loop must not wear the disk)
 
 # MAV_FRAME values
 FRAME_GLOBAL = 0
@@ -134,6 +136,13 @@ def validate_mission(items: list[MissionItem]) -> tuple[int, str] | None:
     for it in items:
         if it.command == DO_JUMP and int(it.param1) >= len(items):
             return MISSION_INVALID_PARAM1, f"item {it.seq} DO_JUMP: target {int(it.param1)} beyond the mission"
+        if it.command == DO_JUMP and int(it.param1) <= it.seq and it.param2 != 0:
+            # a jump back must fly something on the way: a waypoint, loiter or landing (a takeoff
+            # done in the air takes no time), else the loop spins once per control step
+            loop = items[int(it.param1):it.seq]
+            if not any(i.command in PROGRESS_COMMANDS for i in loop):
+                return MISSION_INVALID_PARAM1, (f"item {it.seq} DO_JUMP: the loop back to item {int(it.param1)} "
+                                                f"flies no waypoint")
     return None
 
 
@@ -269,7 +278,22 @@ class MissionProgress:
         self.events = events
         self.finished = False
         self.jumps: dict[int, int] = {}
+        self.jumps_done = 0  # DO_JUMPs carried out, all told (the mission mode watches for loops)
         self.speed: float | None = None
+        self._unsaved = False
+        self._saved_t = -math.inf
+
+    def flush(self, t: float, force: bool = False) -> None:
+        """Write the current item if it moved, at most once per PROGRESS_WRITE_PERIOD of plant
+        time (``force``: now, e.g. at disarm)."""
+        if self._unsaved and (force or t - self._saved_t >= PROGRESS_WRITE_PERIOD):
+            self._save(t)
+
+    def _save(self, t: float | None = None) -> None:
+        self.store.save()
+        self._unsaved = False
+        if t is not None:
+            self._saved_t = t
 
     def restart(self) -> None:
         self.finished = False
@@ -279,7 +303,7 @@ class MissionProgress:
         if not (0 <= seq < len(self.store.items)):
             return False
         self.store.current = seq
-        self.store.save()
+        self._save()  # the user's choice: written at once
         self.finished = False
         return True
 
@@ -309,6 +333,11 @@ class MissionProgress:
             return (n, e, d)
         return (item.x, item.y, item.z if item.command != NAV_LAND else here[2])
 
+    def stop(self) -> None:
+        """End the mission where it is (a loop that flies nothing): finished, the current item kept."""
+        self.finished = True
+        self._unsaved = True
+
     def advance(self) -> None:
         """The current item is done: report it and move on."""
         self.events.put(MissionItemReached(self.store.current))
@@ -329,6 +358,7 @@ class MissionProgress:
             done = self.jumps.get(seq, 0)  # DO_JUMP: param1 target, param2 repeats (-1: forever)
             if it.param2 < 0 or done < int(it.param2):
                 self.jumps[seq] = done + 1
+                self.jumps_done += 1
                 seq = int(it.param1)
             else:
                 seq += 1
@@ -336,4 +366,4 @@ class MissionProgress:
             self.finished = True
             seq = len(items) - 1
         self.store.current = seq
-        self.store.save()
+        self._unsaved = True  # written by flush, at most once per PROGRESS_WRITE_PERIOD

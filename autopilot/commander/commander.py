@@ -15,6 +15,7 @@ import math
 
 from trisitl.foundation.rotations import Vec3, euler_from_rot
 
+from autopilot.command_limits import MIN_TAKEOFF_HEIGHT, target_refusal
 from autopilot.command_result import ACCEPTED, CommandResult, denied, rejected
 from autopilot.commander import arming, failure_detector
 from autopilot.commander.failsafe import Action, Condition, FailsafeArbiter
@@ -29,8 +30,6 @@ from autopilot.modes import LandedState, Mode
 from autopilot.navigator.navigator import Navigator
 from autopilot.navigator.offboard import OffboardInput, SetpointFrame
 from autopilot.params import ParamStore
-
-MAX_SETPOINT_DISTANCE = 10_000.0  # m from the origin: the farthest goto target
 
 POSITION_LOST = Condition("position lost", Action.LAND, "Failsafe: position lost (no GPS), landing on dead reckoning",
                           CRITICAL, user_can_override=False)
@@ -127,6 +126,7 @@ class Commander:
         self.armed = False
         self.failsafe = None
         self.failsafes.reset()
+        self.mission.flush(self.time, force=True)
         self.say(INFO, "Disarmed" + (f" ({reason})" if reason else ""))
         return ACCEPTED
 
@@ -144,8 +144,14 @@ class Commander:
             return denied("Takeoff denied: arm first")
         if not self.estimate_valid():
             return rejected("Takeoff denied: no position estimate")
-        self.navigator.takeoff_altitude_amsl = altitude_amsl if altitude_amsl is not None and math.isfinite(
-            altitude_amsl) else None
+        if altitude_amsl is not None and not math.isfinite(altitude_amsl):
+            altitude_amsl = None  # NaN: the default height, MIS_TAKEOFF_ALT
+        if altitude_amsl is not None and self.origin is not None and self.home is not None:
+            target = (self.home[0], self.home[1], -(altitude_amsl - self.origin[2]))
+            bad = target_refusal("Takeoff denied", target, self.home, MIN_TAKEOFF_HEIGHT)
+            if bad is not None:
+                return denied(bad)
+        self.navigator.takeoff_altitude_amsl = altitude_amsl
         self._enter(Mode.TAKEOFF)
         return ACCEPTED
 
@@ -160,8 +166,9 @@ class Commander:
         if self.estimate is None:
             return rejected("Reposition denied: no position estimate")
         if target is not None:
-            if not all(math.isfinite(c) for c in target) or math.sqrt(sum(c * c for c in target)) > MAX_SETPOINT_DISTANCE:
-                return denied("Reposition denied: target invalid or too far")
+            bad = target_refusal("Reposition denied", target, self.home if self.home is not None else (0.0, 0.0, 0.0))
+            if bad is not None:
+                return denied(bad)
         if not self.armed or self.landed is LandedState.ON_GROUND:
             return rejected("Reposition denied: not flying")
         self._enter(Mode.HOLD)
@@ -241,6 +248,7 @@ class Commander:
             self.failsafe = "attitude failure"
             return None
         self._apply_failsafe(self._conditions(e))
+        self.mission.flush(t)
         nav = self.navigator
         ref = nav.step(e, dt)
         if nav.active.next_mode is not None:

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import math
 
+from autopilot.command_limits import MAX_JUMPS_PER_SECOND, MIN_HEIGHT, MIN_TAKEOFF_HEIGHT, target_refusal
 from autopilot.command_result import CommandResult, denied
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
-from autopilot.events import INFO
+from autopilot.events import INFO, WARNING
 from autopilot.mission import (
     NAV_LAND,
     NAV_LOITER_TIME,
@@ -34,6 +35,7 @@ from autopilot.navigator.rtl import ReturnPhases
 
 TAKEOFF_LEG, RETURN_LEG, LAND_LEG = "takeoff", "rtl", "land"
 CHAINED = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM)  # items a linear leg runs straight on into
+POSITIONED = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_TAKEOFF)  # LAND's height is the ground's
 
 
 class MissionMode(NavigatorMode):
@@ -42,6 +44,7 @@ class MissionMode(NavigatorMode):
     def __init__(self, nav):
         super().__init__(nav)
         self.phases = ReturnPhases(nav)
+        self._jump_window_t, self._jumps_at_window = -math.inf, 0
         self._reset_leg()
 
     def _reset_leg(self) -> None:
@@ -64,6 +67,21 @@ class MissionMode(NavigatorMode):
             item = m.item
             if item is None or item.command != NAV_TAKEOFF:
                 return denied("Mission denied: on the ground, current item is not a takeoff")
+        return self._bounds_refusal()
+
+    def _bounds_refusal(self) -> CommandResult | None:
+        """Every item with a position within the command limits of home (docs/safety.md)."""
+        v = self.nav.vehicle
+        if v.home is None or v.origin is None:
+            return None  # no position yet: the position check refuses the mode first
+        m = self.nav.mission
+        for item in m.store.items:
+            if item.command in POSITIONED:
+                target = m.target_ned(item, v.origin, v.home, v.home)
+                min_h = MIN_TAKEOFF_HEIGHT if item.command == NAV_TAKEOFF else MIN_HEIGHT
+                bad = target_refusal(f"Mission denied: item {item.seq} {item.name}", target, v.home, min_h)
+                if bad is not None:
+                    return denied(bad)
         return None
 
     def activate(self, e: Estimate) -> None:
@@ -94,10 +112,22 @@ class MissionMode(NavigatorMode):
             self.nav.say(INFO, "Mission finished: landed")
 
     # ------------------------------------------------------------------ step
+    def _spinning(self) -> bool:
+        """More than MAX_JUMPS_PER_SECOND DO_JUMPs within a second of flight: a loop that flies
+        nothing (upload refuses the plain ones; this catches the rest)."""
+        m, t = self.nav.mission, self.nav.vehicle.time
+        if t - self._jump_window_t >= 1.0:
+            self._jump_window_t, self._jumps_at_window = t, m.jumps_done
+            return False
+        return m.jumps_done - self._jumps_at_window > MAX_JUMPS_PER_SECOND
+
     def step(self, e: Estimate, dt: float) -> ReferenceSample:
         nav = self.nav
         m = nav.mission
         s = nav.shaper
+        if not m.finished and self._spinning():
+            m.stop()
+            nav.say(WARNING, "Mission stopped: DO_JUMP loop flies nothing, holding")
         item = m.item
         if m.finished or item is None:
             p, v, a = s.step(dt)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from trisitl.foundation.rotations import Vec3, euler_from_rot
 
+from autopilot.command_limits import MAX_DISTANCE, MAX_HEIGHT
 from autopilot.command_result import ACCEPTED, CommandResult, denied, rejected
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
@@ -25,7 +26,6 @@ from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
 from autopilot.setpoint_tracker import SetpointTracker
 
-MAX_SETPOINT_DISTANCE = 10_000.0  # m from the origin
 MAX_SETPOINT_SPEED = 20.0  # m/s
 MAX_SETPOINT_ACCEL = 20.0  # m/s^2
 MAX_YAW_RATE = math.radians(360.0)
@@ -94,7 +94,8 @@ class OffboardInput:
                 yaw = heading + yaw
         if position is not None and frame in (SetpointFrame.LOCAL_OFFSET_NED, SetpointFrame.BODY_OFFSET_NED):
             position = (e.position[0] + position[0], e.position[1] + position[1], e.position[2] + position[2])
-        if position is not None and _norm(position) > MAX_SETPOINT_DISTANCE:
+        if position is not None and math.hypot(position[0], position[1]) > MAX_DISTANCE or \
+                position is not None and abs(position[2]) > MAX_HEIGHT:
             return denied("Offboard setpoint ignored: position out of range")
         self.setpoint = OffboardSetpoint(position, velocity, acceleration, None if yaw is None else wrap(yaw), yaw_rate)
         self.time = t
