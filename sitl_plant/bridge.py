@@ -7,7 +7,7 @@ Split in two so the step logic can be tested and timed without sockets:
 - :class:`PlantBridge`: a :class:`~trisitl.foundation.mavlink_io.UdpLink` on
   ``bind:(4560 + instance)``, the lockstep/free-run loop and pacing.
 
-Wire behaviour (PX4 lockstep, ``shared/docs/mavlink-conventions.md``):
+Wire behaviour (PX4 lockstep, ``docs/sitl.md``, "The HIL link"):
 
 - The autopilot's address is learnt from its first valid MAVLink datagram
   (and follows the sender of HIL_ACTUATOR_CONTROLS and HEARTBEAT, so a

@@ -1,6 +1,6 @@
 """6-DoF rigid-body physics of the single tri-rotor (pure, deterministic, no I/O).
 
-Frames: inertial NED, body FRD (``../shared/docs/flight-model-notes.md``).
+Frames: inertial NED, body FRD (``docs/flight-model.md``).
 Equations of motion, paper eq (6):
 
     xi_dot = v
@@ -8,8 +8,8 @@ Equations of motion, paper eq (6):
     R_dot = R sk(Omega)              (integrated as the unit quaternion q)
     J Omega_dot = -Omega x J Omega + tau + tau_dist
 
-with the exact force and torque of the notes (:func:`rotor_wrench`), not the
-paper's simplified eq (9). The integrator is classical RK4 at a fixed step
+with the exact force and torque of ``docs/flight-model.md`` (:func:`rotor_wrench`),
+not the paper's eq (9). The integrator is classical RK4 at a fixed step
 with the actuator outputs held over the step; the quaternion is renormalised
 after every step, which keeps ``R`` orthonormal to machine precision.
 
@@ -35,7 +35,7 @@ SETTLE_TAU = 0.05  # s: how fast a vehicle at rest settles level on its legs
 
 
 def rotor_wrench(af: Airframe, f1: float, f2: float, f3: float, alpha: float) -> tuple[Vec3, Vec3]:
-    """Body force ``F_ab`` (eq 8) and exact body torque (notes) of the rotors.
+    """Body force ``F_ab`` (eq 8) and exact body torque (docs/flight-model.md) of the rotors.
 
     ``f_i`` are rotor thrusts in N, ``alpha`` the tail tilt about body x.
     ``tau = sum r_i x (f_i n_i) + Q_i`` with reaction torques of arm

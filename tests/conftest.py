@@ -10,12 +10,12 @@ def airframe():
     return load_airframe()
 
 
-# Numbers from ../shared/docs/flight-model-notes.md (hand-derived and a
-# numerical trim solve), not from this code.
+# Numbers derived by hand in docs/flight-model.md (frames, exact torque model,
+# hover trim), not taken from this code.
 NOTES_K = 2.9250e-9 / 1.4865e-7  # c_Q / c_T = 0.019677 m
 NOTES_TAIL_TRIM = math.atan(NOTES_K / 0.35)  # 0.05616 rad
 NOTES_DELTA = 0.02806  # thrust tilt at hover, rad
-NOTES_LATERAL_SS = 9.81 * math.tan(NOTES_DELTA) / 5.6  # 0.0492 m
+NOTES_LATERAL_SS = 9.81 * math.sin(NOTES_DELTA) / 5.6  # 0.04915 m: k_x e_y = g sin(delta)
 
 # A complete, valid airframe file (the paper's vehicle), for tests that edit one
 GOOD_AIRFRAME_TOML = """

@@ -1,4 +1,4 @@
-"""The Command Signal Resolver against the notes' trim, the plant's independent
+"""The Command Signal Resolver against the hover trim of docs/flight-model.md, the plant's independent
 wrench model, and the paper's Newton claims."""
 
 import math

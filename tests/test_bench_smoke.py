@@ -37,6 +37,7 @@ def quick_result(tmp_path_factory):
     return json.loads(out.read_text())
 
 
+@pytest.mark.sitl
 def test_quick_suite_has_every_key(quick_result):
     r = quick_result
     assert r["quick"] is True
@@ -51,6 +52,7 @@ def test_quick_suite_has_every_key(quick_result):
         assert _finite_positive(v) or (k == "newton_mean_iterations" and v == 0), f"{k} = {v!r}"
 
 
+@pytest.mark.sitl
 def test_quick_suite_values_are_sane(quick_result):
     r = quick_result
     assert 0.0 <= r["newton_mean_iterations"] <= r["details"]["allocation"]["newton_iteration_cap"]
@@ -73,6 +75,7 @@ def test_quick_suite_values_are_sane(quick_result):
     assert r["details"]["control_step"]["closed_form"]["calls"] == SIZES["quick"]["calls"]
 
 
+@pytest.mark.sitl
 def test_quick_suite_records_machine_and_goals(quick_result):
     r = quick_result
     m = r["machine"]

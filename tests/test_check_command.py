@@ -34,6 +34,7 @@ def _junit(path: Path) -> ET.Element:
     return suites[0]
 
 
+@pytest.mark.sitl
 @pytest.mark.timeout(300)
 def test_good_plan_passes(tmp_path):
     out_json, out_xml = tmp_path / "r" / "check.json", tmp_path / "r" / "check.xml"
@@ -73,6 +74,7 @@ def test_good_plan_passes(tmp_path):
           f"{f['duration']['simulated_s']} s simulated in {f['duration']['wall_s']} s wall")
 
 
+@pytest.mark.sitl
 @pytest.mark.timeout(300)
 def test_path_beyond_the_stated_deviation_fails(tmp_path):
     """The paper's linear reference (preset paper) does not stop at the corners: at 3 m/s the vehicle
@@ -130,6 +132,7 @@ def test_bad_arguments_exit_2(tmp_path):
         assert r.returncode == 2, (args, r.stdout, r.stderr)
 
 
+@pytest.mark.sitl
 @pytest.mark.timeout(120)
 def test_vehicle_that_never_becomes_healthy_exits_2(tmp_path):
     out_json = tmp_path / "e.json"

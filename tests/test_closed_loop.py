@@ -1,4 +1,4 @@
-"""Closed-loop hover and trajectory numbers, against physics from the notes."""
+"""Closed-loop hover and trajectory numbers, against the physics of docs/flight-model.md."""
 
 import math
 

@@ -3,12 +3,15 @@ autopilot on its EKF, over loopback UDP."""
 
 import math
 
+import pytest
 from pymavlink import mavutil
 
 from gcs_scripts.vehicle import mavlink
 from trisitl.foundation.geodesy import LocalFrame
 from trisitl.foundation.hil import DEFAULT_HOME
 from trisitl.testing import SitlPair
+
+pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)
 
 
 class NoisyPair(SitlPair):

@@ -4,6 +4,7 @@ flown over MAVLink on the EKF with the default sensor noise."""
 import math
 from types import SimpleNamespace
 
+import pytest
 from pymavlink import mavutil
 
 from autopilot.failure_injection import FailureInjector
@@ -69,6 +70,7 @@ def gps_healthy(m):
     return bool(m.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_SENSOR_GPS)
 
 
+@pytest.mark.sitl
 def test_gps_outage_in_flight_degrades_lands_and_recovers(tmp_path):
     """GPS off in a hover: the GPS health bit drops at once, the EKF dead-reckons (the vehicle
     holds) until its 5 s no-aid timeout, then horizontal position is invalid and the vehicle lands;

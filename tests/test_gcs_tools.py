@@ -153,6 +153,7 @@ def flight(tmp_path_factory):
             "sysid": 1 + n, "url": url, "tmp": tmp}
 
 
+@pytest.mark.sitl
 def test_setpoint_flies_to_the_point_lands_and_disarms(flight):
     r = flight["run"]
     detail = f"stdout:\n{r.stdout}\nstderr:\n{r.stderr}\nvehicle:\n{flight['sitl'].output()}"
@@ -176,6 +177,7 @@ def test_setpoint_flies_to_the_point_lands_and_disarms(flight):
     assert flight["wall_s"] < 100
 
 
+@pytest.mark.sitl
 def test_setpoint_times_out_when_nothing_listens(tmp_path):
     n = pick_instance()
     url = f"udpin:127.0.0.1:{14550 + n}"  # no vehicle sends here
@@ -197,6 +199,7 @@ def test_setpoint_rejects_bad_arguments():
 
 
 # ============================================================== plotting
+@pytest.mark.sitl
 def test_plot_of_the_flight_log(flight, tmp_path):
     from gcs_scripts import plot
 

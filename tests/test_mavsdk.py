@@ -21,6 +21,8 @@ import pytest
 
 mavsdk = pytest.importorskip("mavsdk", minversion="4.0")
 
+pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)
+
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402

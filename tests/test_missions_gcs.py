@@ -383,6 +383,7 @@ def fake(request):
     v.close()
 
 
+@pytest.mark.sitl  # UDP to a scripted vehicle
 @pytest.mark.parametrize("kw", [{}, {"legacy": True}, {"ignore_counts": 2}, {"lose_request": 3}],
                          ids=["plain", "legacy-MISSION_REQUEST", "lost-COUNT", "lost-request"])
 def test_protocol_round_trip_scripted(fake, kw):
@@ -401,6 +402,7 @@ def test_protocol_round_trip_scripted(fake, kw):
     assert client.download() == []
 
 
+@pytest.mark.sitl  # UDP to a scripted vehicle
 def test_protocol_nack_names_the_result(fake):
     fv, client = fake(refuse_command=DIGICAM)
     items = sample_items()[:3] + [MissionItem(3, FRAME_MISSION, DIGICAM, 0, 1, 0, 0, 0, 0, 0.0, 0.0, 0.0)]
@@ -411,6 +413,7 @@ def test_protocol_nack_names_the_result(fake):
     assert result_name(mavlink.MAV_MISSION_INVALID_SEQUENCE) == "MAV_MISSION_INVALID_SEQUENCE"
 
 
+@pytest.mark.sitl  # UDP to a scripted vehicle
 def test_protocol_silent_vehicle_times_out(fake):
     fv, client = fake(stop_at=2)
     t0 = time.monotonic()
@@ -419,6 +422,7 @@ def test_protocol_silent_vehicle_times_out(fake):
     assert time.monotonic() - t0 < 0.3 * 6 + 1.5
 
 
+@pytest.mark.sitl  # UDP to a scripted vehicle
 def test_cli_against_scripted_vehicle(tmp_path):
     port = _free_udp_port()
     fv = FakeVehicle(port)
@@ -577,6 +581,7 @@ def sitl(tmp_path_factory):
         pair.stop()
 
 
+@pytest.mark.sitl
 def test_sitl_upload_download_identical(sitl):
     v = sitl.vehicle
     client = MissionClient(v)
@@ -597,6 +602,7 @@ def test_sitl_upload_download_identical(sitl):
     assert items_equal(back, want), "\n".join(f"{a.describe()}\n{b.describe()}" for a, b in zip(want, back))
 
 
+@pytest.mark.sitl
 def test_sitl_clear(sitl):
     client = MissionClient(sitl.vehicle)
     client.upload(home_items(sitl.vehicle, [(1, 0)], 3.0))
@@ -605,6 +611,7 @@ def test_sitl_clear(sitl):
     assert client.download() == []
 
 
+@pytest.mark.sitl
 def test_sitl_set_current(sitl):
     v = sitl.vehicle
     client = MissionClient(v)
@@ -620,6 +627,7 @@ def test_sitl_set_current(sitl):
     assert client.current().seq == 2
 
 
+@pytest.mark.sitl
 def test_sitl_interrupted_upload_keeps_the_old_mission(sitl):
     v = sitl.vehicle
     client = MissionClient(v)
@@ -649,6 +657,7 @@ def test_sitl_interrupted_upload_keeps_the_old_mission(sitl):
     assert items_equal(back, [it.as_wire() for it in old]), (end, [b.describe() for b in back])
 
 
+@pytest.mark.sitl
 def test_sitl_unsupported_item_refused(sitl):
     v = sitl.vehicle
     client = MissionClient(v)
@@ -662,6 +671,7 @@ def test_sitl_unsupported_item_refused(sitl):
     assert items_equal(client.download(), [it.as_wire() for it in old])
 
 
+@pytest.mark.sitl
 def test_sitl_fly_square_with_rtl(tmp_path):
     pair = _start_pair(tmp_path, params={"RTL_RETURN_ALT": 4})
     try:
@@ -682,6 +692,7 @@ def test_sitl_fly_square_with_rtl(tmp_path):
         pair.stop()
 
 
+@pytest.mark.sitl
 def test_sitl_fly_paper_json(tmp_path):
     pair = _start_pair(tmp_path, preset="paper")
     try:
@@ -707,6 +718,7 @@ def test_sitl_fly_paper_json(tmp_path):
         pair.stop()
 
 
+@pytest.mark.sitl
 def test_sitl_mission_persists_across_an_autopilot_restart(tmp_path):
     state = tmp_path / "state"
     pair = _start_pair(tmp_path / "a", state_dir=state)

@@ -1,9 +1,9 @@
 """`trisitl paper` end to end, as a user runs it."""
 
 import json
-import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -11,6 +11,7 @@ from trisitl.paper import METRIC_KEYS, case_names
 
 from conftest import NOTES_LATERAL_SS, NOTES_TAIL_TRIM
 
+ROOT = Path(__file__).resolve().parents[1]
 FIGURES = ["fig05_hover_ki0.png", "fig06_hover_ki1.2.png", "fig07_trajectory.png", "fig08_trajectory_ki0.png",
            "fig09_attitude_error.png", "fig10_trajectory_ki1.2.png", "fig11_trajectory_ki1.2_angles.png",
            "fig12_trajectory_ki1.2_rotor_speeds.png"]
@@ -19,9 +20,9 @@ FIGURES = ["fig05_hover_ki0.png", "fig06_hover_ki1.2.png", "fig07_trajectory.png
 @pytest.fixture(scope="module")
 def paper_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    exe = shutil.which("trisitl")
-    cmd = [exe] if exe else [sys.executable, "-m", "trisitl.cli"]
-    r = subprocess.run(cmd + ["paper", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    # the CLI of this checkout (an installed `trisitl` script may be another checkout's)
+    cmd = [sys.executable, "-m", "trisitl.cli", "paper", "--out", str(out)]
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     return out
 

@@ -16,7 +16,7 @@ TOML_WITH_DRAG = GOOD_AIRFRAME_TOML + "[aero]\ndrag_coefficient = 0.05\n"
 
 
 def _trim_cmd(af):
-    f1, f2, alpha = 5.491430820019639, 2.7500512034694604, 0.056161148056054794  # notes' trim
+    f1, f2, alpha = 5.491430820019639, 2.7500512034694604, 0.056161148056054794  # hover trim, docs/flight-model.md
     return ActuatorCommand((math.sqrt(f1 / af.c_T), math.sqrt(f2 / af.c_T), math.sqrt(f2 / af.c_T)), alpha)
 
 
@@ -110,7 +110,7 @@ def test_rotor_wrench_is_the_notes_exact_model(airframe):
     f1, f2, f3, a = 5.0, 3.0, 2.0, 0.2
     k = airframe.k
     F, tau = rotor_wrench(airframe, f1, f2, f3, a)
-    # sum r_i x (f_i n_i) + Q_i with the notes' rotor positions and spin signs, by numpy
+    # sum r_i x (f_i n_i) + Q_i with the rotor positions and spin signs of docs/flight-model.md, by numpy
     import numpy as np
 
     r = [np.array([0.35, 0, 0]), np.array([-0.35, 0.35, 0]), np.array([-0.35, -0.35, 0])]

@@ -275,6 +275,7 @@ def plant_proc():
             p.proc.communicate(timeout=5.0)
 
 
+@pytest.mark.sitl
 def test_free_run_sends_sensors_gps_and_ground_truth_at_rest(plant_proc):
     p = plant_proc()
     ap = p.ap
@@ -306,6 +307,7 @@ def test_free_run_sends_sensors_gps_and_ground_truth_at_rest(plant_proc):
     assert rc == 0 and "simulated" in out
 
 
+@pytest.mark.sitl
 def test_home_and_rate_options(plant_proc):
     # "--home=...": with a space argparse would take "-33.86,..." for an option
     p = plant_proc("--home=-33.86,151.21,100", "--rate", "100", "--gps-rate", "5")
@@ -320,6 +322,7 @@ def test_home_and_rate_options(plant_proc):
     assert p.stop()[0] == 0
 
 
+@pytest.mark.sitl
 def test_lockstep_waits_for_answers_and_holds_when_silent(plant_proc):
     p = plant_proc()
     ap = p.ap
@@ -347,6 +350,7 @@ def test_lockstep_waits_for_answers_and_holds_when_silent(plant_proc):
     assert "lockstep resumed" in err
 
 
+@pytest.mark.sitl
 def test_stale_answers_do_not_release_a_step(plant_proc):
     p = plant_proc()
     ap = p.ap
@@ -360,6 +364,7 @@ def test_stale_answers_do_not_release_a_step(plant_proc):
     assert rc == 0 and "1 stale answers" in out
 
 
+@pytest.mark.sitl
 def test_full_throttle_climbs(plant_proc):
     p = plant_proc("--speed", "max")
     ap = p.ap
@@ -376,6 +381,7 @@ def test_full_throttle_climbs(plant_proc):
     assert p.stop()[0] == 0
 
 
+@pytest.mark.sitl
 def test_lockstep_is_deterministic_from_the_lock(plant_proc):
     """Same answers after the lock -> bit-identical sensors and truth, whenever the lock happened."""
     runs = []
@@ -399,6 +405,7 @@ def test_lockstep_is_deterministic_from_the_lock(plant_proc):
     assert runs[0][-1][11] > runs[0][0][11]  # it did fly
 
 
+@pytest.mark.sitl
 def test_garbage_does_not_crash_the_plant(plant_proc):
     p = plant_proc()
     ap = p.ap
@@ -442,6 +449,7 @@ def test_garbage_does_not_crash_the_plant(plant_proc):
     assert unknown >= 2 and dropped + unknown >= 2 * len(junk)
 
 
+@pytest.mark.sitl
 def test_nan_and_inf_controls_keep_the_state_finite(plant_proc):
     p = plant_proc("--speed", "max")
     ap = p.ap
@@ -462,6 +470,7 @@ def test_nan_and_inf_controls_keep_the_state_finite(plant_proc):
     assert p.alive() and p.stop()[0] == 0
 
 
+@pytest.mark.sitl
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_clean_exit_on_signals_while_spinning_in_lockstep(plant_proc, sig):
     p = plant_proc("--speed", "max")
@@ -472,6 +481,7 @@ def test_clean_exit_on_signals_while_spinning_in_lockstep(plant_proc, sig):
     assert "simulated in" in out and "Traceback" not in err
 
 
+@pytest.mark.sitl
 def test_duration_stops_and_quiet_prints_nothing(plant_proc):
     p = plant_proc("--duration", "0.3")
     out, _ = p.proc.communicate(timeout=10.0)

@@ -43,6 +43,7 @@ def test_registered_through_the_entry_point_and_light_to_import():
     assert float(seconds) < 0.2
 
 
+@pytest.mark.sitl
 @pytest.mark.timeout(300)
 def test_fixture_flies_a_mission_and_keeps_the_log_of_a_failure(pytester, tmp_path):
     kept = tmp_path / "kept"
@@ -112,6 +113,7 @@ def test_fixture_flies_a_mission_and_keeps_the_log_of_a_failure(pytester, tmp_pa
     print("\n".join(line for line in out.splitlines() if "FLIGHT" in line or "passed" in line or "failed" in line))
 
 
+@pytest.mark.sitl
 @pytest.mark.timeout(300)
 def test_two_pairs_at_once(pytester):
     pytester.makepyfile(test_two='''
@@ -174,6 +176,7 @@ def test_two_pairs_at_once(pytester):
     result.assert_outcomes(passed=1)
 
 
+@pytest.mark.sitl
 @pytest.mark.timeout(300)
 def test_under_xdist(pytester, tmp_path):
     pytest.importorskip("xdist", reason="pytest-xdist is not installed")

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from trisitl.foundation import hil, launcher
+from trisitl import launcher
+from trisitl.foundation import hil
 from trisitl.foundation.geodesy import geodetic_to_ned
 from trisitl.foundation.hil import DEFAULT_HOME
 from trisitl.foundation.mavlink_io import UdpLink, mavlink
@@ -348,6 +349,7 @@ def test_the_example_file_is_the_default_preset():
 
 
 # ------------------------------------------------------- the plant process
+@pytest.mark.sitl
 def test_the_plant_process_sends_the_seeded_samples_of_each_step(airframe):
     """Over UDP, free-running: HIL_SENSOR of step k is the in-process PlantCore's step k for that seed."""
     for _ in range(50):

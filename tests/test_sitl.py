@@ -11,7 +11,7 @@ import pytest
 from gcs_scripts.vehicle import decode_param, mavlink
 from sitl_helpers import SitlPair
 
-# PX4 custom_mode values (shared/docs/mavlink-conventions.md)
+# PX4 custom_mode values (main << 16 | sub << 24, docs/sitl.md)
 PX4_VALUES = {"POSCTL": 196608, "OFFBOARD": 393216, "AUTO_TAKEOFF": 33816576, "AUTO_LOITER": 50593792,
               "AUTO_RTL": 84148224, "AUTO_LAND": 100925440}
 MODE_ARGS = {"POSCTL": (3, 0), "OFFBOARD": (6, 0), "AUTO_TAKEOFF": (4, 2), "AUTO_LOITER": (4, 3), "AUTO_RTL": (4, 5),
@@ -25,6 +25,8 @@ def pair(tmp_path_factory):
     yield p
     p.stop()
 
+
+pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)
 
 def test_heartbeat_identifies_a_px4_tricopter(pair):
     v = pair.vehicle

@@ -11,6 +11,8 @@ from pymavlink import mavutil
 from gcs_scripts.vehicle import mavlink
 from sitl_helpers import SitlPair
 
+pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)
+
 
 def _truth_after_liftoff(tlog, seconds=8.0):
     mlog = mavutil.mavlink_connection(str(tlog))

@@ -50,7 +50,7 @@ class Airframe:
 
     @property
     def k(self) -> float:
-        """Reaction-torque arm ``c_Q / c_T`` in metres (notes: 0.019677 m)."""
+        """Reaction-torque arm ``c_Q / c_T`` in metres (0.019677 m, docs/flight-model.md)."""
         return self.c_Q / self.c_T
 
     @property

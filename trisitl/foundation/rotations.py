@@ -5,7 +5,7 @@ Plain tuples of floats instead of tiny numpy arrays: the control and physics
 loops call these thousands of times a second, and a numpy call on a 3-vector
 costs about a microsecond of overhead alone.
 
-Conventions (PX4 / the flight-model notes):
+Conventions (PX4's; docs/flight-model.md):
 - Vectors are 3-tuples; matrices are row-major 3-tuples of 3-tuples.
 - ``R`` maps body (FRD) vectors to the inertial (NED) frame.
 - Quaternions are Hamilton ``(w, x, y, z)`` with the same meaning as ``R``
