@@ -466,9 +466,6 @@ class Ekf(Estimator):
         pass  # the EKF does not look at the simulator's truth
 
     # --------------------------------------------------------------- outputs
-    def attitude_valid(self) -> bool:
-        return self.aligned
-
     def position_valid(self, t: float) -> bool:
         return self.aligned and t - self.t_gps_fused <= self.cfg.no_aid_timeout
 

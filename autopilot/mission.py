@@ -57,13 +57,10 @@ RELATIVE_FRAMES = {FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT}
 SUPPORTED_FRAMES = GLOBAL_FRAMES | {FRAME_LOCAL_NED, FRAME_MISSION}
 
 # MAV_MISSION_RESULT values (tests/test_mission_protocol.py checks all these numbers against pymavlink)
-MISSION_ACCEPTED = 0
 MISSION_UNSUPPORTED_FRAME = 2
 MISSION_UNSUPPORTED = 3
-MISSION_NO_SPACE = 4
 MISSION_INVALID_PARAM1 = 6
 MISSION_INVALID_PARAM2 = 7
-MISSION_INVALID_PARAM4 = 9
 MISSION_INVALID_PARAM5_X = 10
 MISSION_INVALID_PARAM6_Y = 11
 MISSION_INVALID_PARAM7 = 12
@@ -256,14 +253,6 @@ class SmoothLeg:
 
 
 # -------------------------------------------------------------- execution
-@dataclass
-class MissionTarget:
-    """What the runner asks of the flight controller for the current item."""
-
-    position: Vec3
-    kind: str  # "takeoff", "waypoint", "loiter", "land", "rtl"
-
-
 class MissionRunner:
     """Walks the stored mission; pure (geodetic origin and home come in as arguments)."""
 

@@ -23,7 +23,6 @@ class TlogWriter:
         self._fh = self.path.open("wb", buffering=1 << 16)
         self._epoch_us = int(time.time() * 1e6)
         self._sim_us = 0
-        self.records = 0
 
     def set_time(self, sim_time_us: int) -> None:
         self._sim_us = sim_time_us
@@ -31,7 +30,6 @@ class TlogWriter:
     def write(self, raw: bytes) -> None:
         self._fh.write(_TS.pack(self._epoch_us + self._sim_us))
         self._fh.write(raw)
-        self.records += 1
 
     def flush(self) -> None:
         self._fh.flush()

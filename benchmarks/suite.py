@@ -487,7 +487,7 @@ def profile_autopilot_step(airframe, steps: int = 5000, top: int = 20) -> list[d
         h.close()
     st = pstats.Stats(prof)
     rows = []
-    for (file, line, fn), (cc, nc, tt, ct, _callers) in st.stats.items():
+    for (file, line, fn), (_cc, nc, tt, ct, _callers) in st.stats.items():
         if fn == "<method 'enable' of '_lsprof.Profiler' objects>" or "_lsprof" in fn:
             continue
         rows.append({"function": f"{_short(file)}:{line}({fn})", "calls_per_step": nc / steps,

@@ -245,8 +245,8 @@ def test_do_jump_repeats(airframe):
 def test_enum_numbers_match_mavlink():
     import autopilot.mission as M
 
-    for name in ("ACCEPTED", "UNSUPPORTED_FRAME", "UNSUPPORTED", "NO_SPACE", "INVALID_PARAM1", "INVALID_PARAM2",
-                 "INVALID_PARAM4", "INVALID_PARAM5_X", "INVALID_PARAM6_Y", "INVALID_PARAM7"):
+    for name in ("UNSUPPORTED_FRAME", "UNSUPPORTED", "INVALID_PARAM1", "INVALID_PARAM2", "INVALID_PARAM5_X",
+                 "INVALID_PARAM6_Y", "INVALID_PARAM7"):
         assert getattr(M, "MISSION_" + name) == getattr(mavlink, "MAV_MISSION_" + name), name
     for name in ("NAV_WAYPOINT", "NAV_LOITER_UNLIM", "NAV_LOITER_TIME", "NAV_RETURN_TO_LAUNCH", "NAV_LAND",
                  "NAV_TAKEOFF", "DO_JUMP", "DO_CHANGE_SPEED"):

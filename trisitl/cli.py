@@ -105,13 +105,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
     p.set_defaults(func=_cmd_paper)
 
+    from autopilot.controller import Gains
+    from autopilot.gain_check import Envelope
+
     p = sub.add_parser("check-gains", help="test controller gains against the paper's stability conditions")
     _add_airframe(p)
-    for name, default in (("k_x", 5.6), ("k_v", 2.8), ("k_i", 1.2), ("k_R", 12.8), ("k_Omega", 7.2)):
-        p.add_argument(f"--{name}", type=float, default=default)
+    gains = Gains()
+    for name in ("k_x", "k_v", "k_i", "k_R", "k_Omega"):
+        p.add_argument(f"--{name}", type=float, default=getattr(gains, name), help="default: %(default)s (Table 2)")
     p.add_argument("--b-max", type=float, default=None, help="envelope bound B_max (m/s^2): also check eq (21)")
-    p.add_argument("--chi-max", type=float, default=2.0)
-    p.add_argument("--alpha-0", type=float, default=0.0)
+    p.add_argument("--chi-max", type=float, default=gains.chi_max,
+                   help="envelope bound on ||chi|| (m s); default: the controller's integrator saturation, %(default)s")
+    p.add_argument("--alpha-0", type=float, default=Envelope.alpha_0,
+                   help="envelope's maximum attitude-error eigen-angle (rad); default %(default)s")
     p.set_defaults(func=_cmd_check_gains)
     return parser
 

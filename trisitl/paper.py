@@ -51,12 +51,12 @@ class PaperSettings:
     seed: int = 0
 
 
+def case_name(kind: str, ki: float) -> str:
+    return f"{kind}_ki{'0' if ki == 0 else f'{ki:g}'}"
+
+
 def case_names() -> list[str]:
-    return [f"{kind}_ki{_ki_label(ki)}" for kind in ("hover", "trajectory") for ki in KI_VALUES]
-
-
-def _ki_label(ki: float) -> str:
-    return "0" if ki == 0 else f"{ki:g}"
+    return [case_name(kind, ki) for kind in ("hover", "trajectory") for ki in KI_VALUES]
 
 
 def paper_reference(accel_limit: float = 2.0, sample_period: float = 1.0 / CONTROL_RATE_HZ) -> PiecewiseLinearReference:
@@ -126,7 +126,7 @@ def run_paper(airframe: Airframe, out: Path, settings: PaperSettings = PaperSett
     t0 = time.perf_counter()
     for kind in ("hover", "trajectory"):
         for ki in KI_VALUES:
-            name = f"{kind}_ki{_ki_label(ki)}"
+            name = case_name(kind, ki)
             log = run_case(airframe, kind, ki, settings)
             if log.status != "complete":
                 raise RuntimeError(f"{name}: flight stopped early: {log.status}")

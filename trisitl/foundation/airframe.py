@@ -54,10 +54,6 @@ class Airframe:
         return self.c_Q / self.c_T
 
     @property
-    def thrust_min(self) -> float:
-        return self.c_T * self.actuators.rotor_speed_min ** 2
-
-    @property
     def thrust_max(self) -> float:
         return self.c_T * self.actuators.rotor_speed_max ** 2
 

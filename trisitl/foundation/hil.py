@@ -67,8 +67,6 @@ FIELDS_ACCEL = 0b111
 FIELDS_GYRO = 0b111000
 FIELDS_MAG = 0b111000000
 FIELDS_BARO = 0b1101000000000  # abs pressure, pressure altitude, temperature
-FIELDS_DIFF_PRESSURE = 0b10000000000
-FIELDS_RESET = 1 << 31
 
 # PX4's default SITL home (Zurich)
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # lat deg, lon deg, alt m AMSL

@@ -94,7 +94,6 @@ class UdpLink:
         self.on_traffic = on_traffic  # (one message's bytes, incoming) -> None, e.g. a .tlog writer
         self.bad_datagrams = 0
         self.sent = 0
-        self.received = 0
         # message ids nobody on this link reads (e.g. HIL_STATE_QUATERNION when the autopilot runs its EKF):
         # their frames are not decoded, only handed to on_traffic as they came (a .tlog keeps them)
         self.undecoded: frozenset[int] = frozenset()
@@ -236,7 +235,6 @@ class UdpLink:
                         self.on_traffic(raw, True)
                 self._raw.clear()
             if msgs:
-                self.received += len(msgs)
                 if self.remember_peers:
                     self.peers[addr] = time.monotonic() if now is None else now
                 if self.on_traffic is not None:
@@ -253,6 +251,3 @@ class UdpLink:
     def close(self) -> None:
         self.sock.close()
 
-
-def wall_time_usec() -> int:
-    return int(time.time() * 1e6)

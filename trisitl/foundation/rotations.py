@@ -83,21 +83,6 @@ def mat_t_vec(M: Mat3, v: Vec3) -> Vec3:
     )
 
 
-def transpose(M: Mat3) -> Mat3:
-    r0, r1, r2 = M
-    return ((r0[0], r1[0], r2[0]), (r0[1], r1[1], r2[1]), (r0[2], r1[2], r2[2]))
-
-
-def mat_mul(A: Mat3, B: Mat3) -> Mat3:
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
-    return (
-        (a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21, a00 * b02 + a01 * b12 + a02 * b22),
-        (a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21, a10 * b02 + a11 * b12 + a12 * b22),
-        (a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21, a20 * b02 + a21 * b12 + a22 * b22),
-    )
-
-
 def mat_t_mul(A: Mat3, B: Mat3) -> Mat3:
     """``A^T B``."""
     (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
