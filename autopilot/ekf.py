@@ -73,7 +73,7 @@ class EkfConfig:
     #                           downsampled data too; a fusion costs ~14 us, too much for every sample)
     reset_after: float = 2.0  # s of rejected GPS before a reset to it
     no_aid_timeout: float = 5.0  # s without GPS before horizontal position is invalid
-    mag_field_ned: Vec3 | None = None  # gauss, NED; None: the world model's field at the origin (trisitl/earth.py)
+    mag_field_ned: Vec3 | None = None  # gauss, NED; None: the world model's field at the origin (trisitl/foundation/earth.py)
 
 
 def _quat_mul(a, b):

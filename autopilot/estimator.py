@@ -1,7 +1,7 @@
 """State estimation behind one interface (pure: time and data come in as arguments).
 
 :class:`GroundTruthEstimator` passes the simulator's ground truth
-(HIL_STATE_QUATERNION) through, as PX4 SITL can; the EKF (a later issue)
+(HIL_STATE_QUATERNION) through, as PX4 SITL can; the EKF (``autopilot/ekf.py``)
 implements the same interface from HIL_SENSOR and HIL_GPS.
 
 The local NED origin is the first valid position (PX4's EKF origin); the

@@ -33,7 +33,7 @@ from trisitl.foundation.hil import DEFAULT_HOME
 
 from sitl_plant.dynamics import PlantOutputs
 
-# The Earth's field at the home, NED, gauss: WMM2025 at epoch 2026.0 (trisitl/earth.py, the one world
+# The Earth's field at the home, NED, gauss: WMM2025 at epoch 2026.0 (trisitl/foundation/earth.py, the one world
 # model both sides use; 48364 nT, declination 3.55 deg, inclination 63.52 deg at PX4's Zurich home).
 from trisitl.foundation.earth import MAG_FIELD_ZURICH_NED, magnetic_field_ned  # noqa: E402,F401
 
