@@ -5,4 +5,6 @@
 - :mod:`benchmarks.rotorpy_reference`: RotorPy measured in the same process
   (optional: the ``bench`` extra).
 - :mod:`benchmarks.lockstep_speed`: the two SITL processes over UDP.
+- :mod:`benchmarks.lockstep_profile`: where a lockstep step's time goes, per stage.
+- :mod:`benchmarks.ekf_goals`: the EKF's accuracy goals of ``docs/estimation.md``.
 """

@@ -1,5 +1,5 @@
-"""The plant simulator: tri-rotor physics, actuators and (later) sensors.
+"""The plant simulator: tri-rotor physics (``dynamics``), actuators and sensors.
 
-The physics modules are pure; the MAVLink/UDP process is a thin shell around
-them. Nothing here imports :mod:`autopilot`.
+The physics and sensor modules are pure; the MAVLink/UDP process (``bridge``)
+is a thin shell around them. Nothing here imports :mod:`autopilot`.
 """
