@@ -224,16 +224,17 @@ def test_plot_of_the_flight_log(flight, tmp_path):
     assert s["max_attitude_error_norm"] > 0.0
 
 
-def test_plot_rejects_garbage_and_missing_files(tmp_path):
+def test_plot_rejects_garbage_and_missing_files(tmp_path, capsys):
+    from gcs_scripts.plot import main  # in this process: one matplotlib import, not one per file
+
     garbage = tmp_path / "garbage.tlog"
     garbage.write_bytes(random.Random(1).randbytes(50_000))
     empty = tmp_path / "empty.tlog"
     empty.write_bytes(b"")
-    code = "import sys; from gcs_scripts.plot import main; sys.exit(main(sys.argv[1:]))"
     for path in (garbage, empty, tmp_path / "missing.tlog", tmp_path):
         out = tmp_path / f"out-{path.name}"
-        r = subprocess.run([sys.executable, "-c", code, str(path), "--out", str(out)], cwd=ROOT, env=_env(),
-                           capture_output=True, text=True, timeout=60)
-        assert r.returncode == 2, (path, r.stdout, r.stderr)
-        assert "error" in r.stderr and str(path.name) in r.stderr
+        code = main([str(path), "--out", str(out)])
+        err = capsys.readouterr().err
+        assert code == 2, (path, err)
+        assert "error" in err and str(path.name) in err
         assert not (out / "summary.json").exists()
