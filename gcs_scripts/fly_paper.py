@@ -77,7 +77,7 @@ import sys
 import time
 from pathlib import Path
 
-from gcs_scripts.mission import MissionClient, _Deadline, fly, mode_name
+from gcs_scripts.mission import MissionClient, fly
 from gcs_scripts.mission_files import (
     CMD_DO_CHANGE_SPEED,
     CMD_NAV_LAND,
@@ -87,7 +87,7 @@ from gcs_scripts.mission_files import (
     FRAME_MISSION,
     MissionItem,
 )
-from gcs_scripts.vehicle import GcsError, Vehicle, decode_param, mavlink
+from gcs_scripts.vehicle import Deadline, GcsError, Vehicle, decode_param, mavlink, mode_name
 from trisitl.foundation.geodesy import geodetic_to_ned, ned_to_geodetic
 from trisitl.foundation.paper_trajectory import PAPER_WAYPOINTS, SEGMENT_DURATION_S
 
@@ -389,15 +389,6 @@ def _path(samples, t_end: float) -> dict:
 
 
 # ======================================================================= params
-def _param_read(v: Vehicle, name: str, timeout: float = 2.0, tries: int = 3):
-    for _ in range(tries):
-        v.master.mav.param_request_read_send(v.target_system, v.target_component, name.encode(), -1)
-        m = v.recv("PARAM_VALUE", timeout, lambda m: m.param_id == name)
-        if m is not None:
-            return m
-    return None
-
-
 def _set_param(v: Vehicle, name: str, value: float, param_type: int, tol: float) -> float:
     got = v.param_set(name, value, param_type)
     if not abs(got - value) <= tol:
@@ -451,7 +442,7 @@ def run(args) -> int:
         print(f"fly-paper: error: {problem}", file=sys.stderr)
         return 2
     wall0 = time.monotonic()
-    deadline = _Deadline(args.timeout)
+    deadline = Deadline(args.timeout)
     result: dict = {"ok": False, "k_i": args.ki, "altitude_offset_m": args.altitude_offset, "settle_s": args.settle,
                     "hold_s": args.hold, "acceptance_m": args.acceptance, "url": args.url}
     v = None
@@ -463,13 +454,13 @@ def run(args) -> int:
         except Exception as exc:  # noqa: BLE001
             raise GcsError(f"cannot open {args.url}: {exc}") from None
         try:
-            hb = v.connect(timeout=deadline.left())
+            hb = v.connect(deadline)
         except GcsError:
             raise GcsError(f"no vehicle heartbeat on {args.url}") from None
         _say(f"connected to system {v.target_system} (mode {mode_name(hb.custom_mode)})")
         if v.armed:
             raise GcsError("the vehicle is armed: land and disarm it first")
-        v.wait_healthy(timeout=deadline.left("health"))
+        v.wait_healthy(deadline)
         code = _fly(v, args, deadline, result, restore)
     except GcsError as exc:
         result["reason"] = str(exc)
@@ -498,16 +489,16 @@ def run(args) -> int:
     return code
 
 
-def _fly(v: Vehicle, args, deadline: _Deadline, result: dict, restore: list) -> int:
+def _fly(v: Vehicle, args, deadline: Deadline, result: dict, restore: list) -> int:
     # ---- parameters
-    old = _param_read(v, "TRI_KI")
+    old = v.param_value("TRI_KI", 2.0)
     if old is None:
         raise GcsError("the vehicle has no parameter TRI_KI (no PARAM_VALUE for it)")
     _set_param(v, "TRI_KI", args.ki, mavlink.MAV_PARAM_TYPE_REAL32, 1e-6 * max(1.0, abs(args.ki)))
     if not args.keep_params:
         restore.append(("TRI_KI", decode_param(old), mavlink.MAV_PARAM_TYPE_REAL32))
     _say(f"TRI_KI = {args.ki:g}")
-    ref = _param_read(v, "TRI_MIS_REF")
+    ref = v.param_value("TRI_MIS_REF", 2.0)
     if ref is None:
         print("fly-paper: warning: the vehicle has no TRI_MIS_REF: it flies its own mission reference, not the "
               "paper's linear interpolation", file=sys.stderr, flush=True)

@@ -59,28 +59,18 @@ from gcs_scripts.mission_files import (
     read_mission,
     write_mission,
 )
-from gcs_scripts.vehicle import GcsError, Vehicle, mavlink, px4_custom_mode
+from gcs_scripts.vehicle import Deadline, GcsError, Vehicle, mavlink, mode_name, px4_custom_mode
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 MISSION_TYPE_MISSION = 0  # MAV_MISSION_TYPE_MISSION
-LANDED_ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
-LANDED_IN_AIR = 2
 ITEM_TIMEOUT_S = 1.5  # MAVLink's default mission-protocol timeout
 RETRIES = 5
-MODE_NAMES = {px4_custom_mode(n): n for n in ("POSCTL", "AUTO_LOITER", "AUTO_TAKEOFF", "AUTO_LAND", "AUTO_RTL",
-                                                "AUTO_MISSION", "OFFBOARD")}
 AUTO_MISSION = px4_custom_mode("AUTO_MISSION")
 
 
 def result_name(code: int) -> str:
     entry = mavlink.enums["MAV_MISSION_RESULT"].get(code)
     return entry.name if entry is not None and entry.name else f"MAV_MISSION_RESULT {code}"
-
-
-def mode_name(custom_mode: int) -> str:
-    if custom_mode in MODE_NAMES:
-        return MODE_NAMES[custom_mode]
-    return f"main {(custom_mode >> 16) & 0xFF} sub {(custom_mode >> 24) & 0xFF}"
 
 
 class MissionError(GcsError):
@@ -281,41 +271,11 @@ def first_nav_item(items: list[MissionItem], start: int = 0) -> MissionItem | No
     return None
 
 
-def _in_air(v: Vehicle) -> bool:
-    ext = v.last.get("EXTENDED_SYS_STATE")
-    return bool(ext is not None and ext.landed_state == LANDED_IN_AIR)
-
-
-class _Deadline:
-    def __init__(self, seconds: float):
-        self.seconds = seconds
-        self.end = time.monotonic() + seconds
-
-    def left(self, what: str = "") -> float:
-        left = self.end - time.monotonic()
-        if left <= 0:
-            raise GcsError(f"timed out after {self.seconds:g} s" + (f" waiting for {what}" if what else ""))
-        return left
-
-
-def _wait(v: Vehicle, deadline: _Deadline, types, condition, what: str, watch=None):
-    if isinstance(types, str):
-        types = [types]
-    while True:
-        m = v.recv(None, min(deadline.left(what), 0.2))
-        if m is None:
-            continue
-        if watch is not None:
-            watch(m)
-        if m.get_type() in types and (condition is None or condition(m)):
-            return m
-
-
 def start_mission(client: MissionClient, items: list[MissionItem] | None = None, timeout: float = 60.0,
                   use_mission_start: bool = False, say=print) -> None:
     """Fly the vehicle's mission from its current item; arms and takes off as needed (see the module docstring)."""
     v = client.v
-    deadline = _Deadline(timeout)
+    deadline = Deadline(timeout)
     if items is None:
         items = client.download()
     if not items:
@@ -324,7 +284,7 @@ def start_mission(client: MissionClient, items: list[MissionItem] | None = None,
     start = cur.seq if cur is not None and 0 <= cur.seq < len(items) else 0
     v.pump(0.3)  # fresh HEARTBEAT / EXTENDED_SYS_STATE
     armed = v.armed
-    in_air = armed and _in_air(v)
+    in_air = armed and v.in_air
     nav = first_nav_item(items, start)
 
     def enter_mission():
@@ -333,14 +293,17 @@ def start_mission(client: MissionClient, items: list[MissionItem] | None = None,
         else:
             v.set_mode("AUTO_MISSION")
 
+    def arm():
+        if not armed:
+            v.wait_healthy(deadline)
+            v.arm()
+            say("armed")
+
     if in_air:
         say(f"in the air: starting the mission at item {start}")
         enter_mission()
     elif nav is not None and nav.command == CMD_NAV_TAKEOFF:
-        if not armed:
-            v.wait_healthy(timeout=deadline.left("health"))
-            v.arm()
-            say("armed")
+        arm()
         try:  # at once: an armed vehicle that does not take off disarms (COM_DISARM_PRFLT)
             enter_mission()
         except GcsError:
@@ -352,23 +315,13 @@ def start_mission(client: MissionClient, items: list[MissionItem] | None = None,
             raise
         say(f"mission started from the ground (item {nav.seq} is NAV_TAKEOFF)")
     else:
-        if not armed:
-            v.wait_healthy(timeout=deadline.left("health"))
-            v.arm()
-            say("armed")
+        arm()
         v.takeoff()
         say("the mission does not begin with NAV_TAKEOFF: taking off first")
-        hold = px4_custom_mode("HOLD")
-
-        def watch(m):
-            if m.get_type() == "HEARTBEAT" and not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
-                raise GcsError("the vehicle disarmed during the takeoff" + client._reason())
-
-        _wait(v, deadline, "HEARTBEAT", lambda m: m.custom_mode == hold and _in_air(v),
-              "the takeoff to finish (in air and in Hold)", watch)
+        v.wait_takeoff(deadline)
         enter_mission()
         say(f"airborne: mission started at item {start}")
-    _wait(v, deadline, "HEARTBEAT", lambda m: m.custom_mode == AUTO_MISSION, "mode AUTO_MISSION")
+    v.wait_mode("AUTO_MISSION", deadline)
 
 
 @dataclass
@@ -428,7 +381,7 @@ def fly(client: MissionClient, items: list[MissionItem], timeout: float = 300.0,
     items = normalise(items)
     n = len(items)
     res = FlyResult(False, "")
-    deadline = _Deadline(timeout)
+    deadline = Deadline(timeout)
     mark = len(v.statustexts)
     if not items:
         res.reason = "the mission is empty"
@@ -513,7 +466,7 @@ def fly(client: MissionClient, items: list[MissionItem], timeout: float = 300.0,
                     res.reason = (f"the vehicle left the mission at item {cur} (now {mode_name(mode)})"
                                   + client._reason())
                     break
-            if state["completed"] and state["armed"] and not lands and not state["land_sent"] and _in_air(v):
+            if state["completed"] and state["armed"] and not lands and not state["land_sent"] and v.in_air:
                 say(f"the mission ends at item {last_item.seq} without landing: sending NAV_LAND")
                 state["land_sent"] = True
                 try:
@@ -546,13 +499,8 @@ def _jumps(items: list[MissionItem]) -> bool:
 
 def _abort(v: Vehicle, say) -> None:
     """After a failure in flight, do not leave the vehicle flying: one NAV_LAND, no waiting."""
-    if v.armed and _in_air(v):
-        try:
-            v.master.mav.command_long_send(v.target_system, v.target_component, mavlink.MAV_CMD_NAV_LAND, 0,
-                                           0, 0, 0, math.nan, math.nan, math.nan, math.nan)
-            say("sent NAV_LAND")
-        except OSError:
-            pass
+    if v.armed and v.in_air and v.send_land():
+        say("sent NAV_LAND")
 
 
 # ==================================================================== the CLI
@@ -590,9 +538,9 @@ def _main(args, body) -> int:
             v = Vehicle(args.url, timeout=args.timeout)
         except Exception as exc:  # noqa: BLE001 - pymavlink: OSError, serial errors, ...
             raise GcsError(f"cannot open {args.url}: {exc}") from None
-        deadline = _Deadline(args.timeout)
+        deadline = Deadline(args.timeout)
         try:
-            v.connect(timeout=deadline.left())
+            v.connect(deadline)
         except GcsError:
             raise GcsError(f"no vehicle heartbeat on {args.url} in {args.timeout:g} s") from None
         client = MissionClient(v)

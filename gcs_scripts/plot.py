@@ -1,7 +1,7 @@
 """``trisitl plot LOG --out DIR``: paper-style figures and a summary of one flight log.
 
 Reads a MAVLink .tlog (what ``trisitl run`` writes, or any PX4 telemetry log)
-with ``pymavlink.mavutil.mavlink_connection`` and draws, on the vehicle's
+with :class:`gcs_scripts.tlog.Tlog` (pymavlink) and draws, on the vehicle's
 clock (``time_boot_ms`` / ``time_usec`` of the messages, simulated seconds
 in SITL; not the tlog's wall-clock stamps):
 
@@ -41,7 +41,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -53,6 +52,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from trisitl.foundation import px4_modes  # noqa: E402
+
 TYPES = ["HEARTBEAT", "HIL_STATE_QUATERNION", "LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED", "ATTITUDE",
          "NAMED_VALUE_FLOAT", "DEBUG_VECT", "SERVO_OUTPUT_RAW", "STATUSTEXT", "EXTENDED_SYS_STATE",
          "COMMAND_LONG", "COMMAND_INT", "SET_MODE"]
@@ -60,9 +61,7 @@ MAV_AUTOPILOT_INVALID = 8
 # commands that change the flight mode (MAV_CMD): NAV_LOITER_UNLIM, RTL, LAND, TAKEOFF, DO_SET_MODE, MISSION_START
 MODE_COMMANDS = {17, 20, 21, 22, 176, 300}
 ARM_COMMAND = 400
-MODE_NAMES = {(1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 1): "READY", (4, 2): "TAKEOFF",
-              (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND", (5, 0): "ACRO", (6, 0): "OFFBOARD",
-              (7, 0): "STABILIZED"}
+SHORT_MODE_NAMES = {"AUTO_LOITER": "HOLD"}  # the label of a mode: QGroundControl's, else PX4's without AUTO_
 MODE_COLORS = {"TAKEOFF": "#d9f0d3", "HOLD": "#e8e8e8", "OFFBOARD": "#dbe9f6", "LAND": "#fde0c5",
                "RTL": "#f6d5e5", "MISSION": "#fff3b0", "POSCTL": "#eadcf5"}
 AXIS_COLORS = ("tab:blue", "tab:orange", "tab:green")
@@ -120,23 +119,9 @@ def _unwrap_us(raw: int, state: dict, key: str) -> float:
     return (raw + offset) * 1e-6
 
 
-def _open(path: Path):
-    """mavlink_connection on a file, through a '.tlog' link name: pymavlink picks the reader from the
-    name (.bin -> DataFlash, ':' -> UDP, '/bin/' -> runs it!), so never hand it the user's path."""
-    from pymavlink import mavutil
-
-    tmp = tempfile.TemporaryDirectory(prefix="trisitl-plot-")
-    link = Path(tmp.name) / "flight.tlog"
-    os.symlink(path.resolve(), link)
-    try:
-        conn = mavutil.mavlink_connection(str(link))
-    except Exception:
-        tmp.cleanup()
-        raise
-    return conn, tmp
-
-
 def read_log(path: Path) -> dict:
+    from gcs_scripts.tlog import Tlog
+
     path = Path(path)
     if not path.exists():
         raise LogError(f"{path}: no such file")
@@ -149,48 +134,18 @@ def read_log(path: Path) -> dict:
     except OSError as exc:
         raise LogError(f"{path}: cannot read: {exc.strerror}") from None
     try:
-        conn, tmp = _open(path)
-    except LogError:
-        raise
+        log = Tlog(path, TYPES)
     except Exception as exc:  # noqa: BLE001 - pymavlink raises many kinds
         raise LogError(f"{path}: not readable as a MAVLink log: {exc}") from None
-    msgs = []
-    wanted = set(TYPES)
-    unparsed = 0
-    try:
-        while True:
-            # No type= filter: on a log with torn records (two MAVLink frames under one timestamp)
-            # pymavlink's indexed reader silently skips most of the wanted messages with one.
-            try:
-                m = conn.recv_match()
-            except Exception as exc:  # noqa: BLE001 - a torn tail or garbage: keep what came before
-                msgs.append(("__error__", str(exc)))
-                break
-            if m is None:
-                break
-            t = m.get_type()
-            if t in wanted:
-                msgs.append(m)
-            elif t == "BAD_DATA" or t.startswith("UNKNOWN"):
-                unparsed += 1
-    finally:
-        try:
-            conn.close()
-        except Exception:  # noqa: BLE001
-            pass
-        tmp.cleanup()
-    data = _collect(path, msgs)
-    data["unparsed_records"] = unparsed
+    msgs = list(log)
+    data = _collect(path, msgs, log.error)
+    data["unparsed_records"] = log.unparsed
     return data
 
 
-def _collect(path: Path, msgs: list) -> dict:
-    read_error = None
+def _collect(path: Path, msgs: list, read_error: str | None = None) -> dict:
     vehicle = None
     for m in msgs:
-        if isinstance(m, tuple):
-            read_error = m[1]
-            continue
         if m.get_type() == "HEARTBEAT" and m.autopilot != MAV_AUTOPILOT_INVALID:
             vehicle = m.get_srcSystem()
             break
@@ -203,8 +158,6 @@ def _collect(path: Path, msgs: list) -> dict:
     now = None  # newest vehicle time seen: stamps the messages that carry none
     counted = 0
     for m in msgs:
-        if isinstance(m, tuple):
-            continue
         t = m.get_type()
         if vehicle is not None and m.get_srcSystem() != vehicle:
             # a ground station's messages in the same log: only its mode and arm requests matter, to place
@@ -241,9 +194,9 @@ def _collect(path: Path, msgs: list) -> dict:
             now = _unwrap_us(m.time_usec, wrap, "servo")
             d["servo"].add(now, m.servo1_raw, m.servo2_raw, m.servo3_raw, m.servo4_raw)
         elif t == "HEARTBEAT" and now is not None and m.autopilot != MAV_AUTOPILOT_INVALID:
-            main, sub = (m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF
+            main, sub = px4_modes.decode(m.custom_mode)
             armed = bool(m.base_mode & 128)
-            d["modes"].add(now, main, sub if main == 4 else 0, armed)
+            d["modes"].add(now, main, sub, armed)
         elif t == "EXTENDED_SYS_STATE" and now is not None:
             d["landed"].add(now, m.landed_state)
         elif t == "STATUSTEXT":
@@ -275,7 +228,7 @@ def mode_intervals(data: dict) -> list[tuple[float, float, str, bool]]:
     out = []
 
     def name(state):
-        return MODE_NAMES.get((int(state[0]), int(state[1])), f"{int(state[0])}/{int(state[1])}")
+        return mode_label(int(state[0]), int(state[1]))
 
     start, cur, prev_t = t[0], v[0], t[0]
     for ti, vi in zip(t[1:], v[1:]):
@@ -288,6 +241,14 @@ def mode_intervals(data: dict) -> list[tuple[float, float, str, bool]]:
         prev_t = ti
     out.append((start, end, name(cur), bool(cur[2])))
     return out
+
+
+def mode_label(main: int, sub: int) -> str:
+    """The band label of PX4 mode (main, sub): HOLD, TAKEOFF, MISSION, OFFBOARD, POSCTL, ..."""
+    if (main, sub) not in px4_modes.MODES.values():
+        return f"{main}/{sub}"
+    full = px4_modes.name(px4_modes.encode(main, sub))
+    return SHORT_MODE_NAMES.get(full, full.removeprefix("AUTO_"))
 
 
 def _last_time(data: dict) -> float:

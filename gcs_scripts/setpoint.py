@@ -40,7 +40,7 @@ import sys
 import threading
 import time
 
-from gcs_scripts.vehicle import GcsError, Vehicle, mavlink, px4_custom_mode
+from gcs_scripts.vehicle import LANDED_IN_AIR, Deadline, GcsError, Vehicle, mavlink, mode_name, px4_custom_mode
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 EPILOG = """\
@@ -51,34 +51,10 @@ Against 'trisitl run --speed max' (10-20x real time) stream with --rate 50 or
 more (100 is safe): the vehicle drops out of OFFBOARD when no setpoint came
 for COM_OF_LOSS_T (1 s) of its own clock. Or start it with
 --param COM_OF_LOSS_T=5."""
-LANDED_IN_AIR = 2  # MAV_LANDED_STATE_IN_AIR
-MODE_NAMES = {px4_custom_mode(n): n for n in ("POSCTL", "AUTO_LOITER", "AUTO_TAKEOFF", "AUTO_LAND", "AUTO_RTL",
-                                                "AUTO_MISSION", "OFFBOARD")}
 
 
-def mode_name(custom_mode: int) -> str:
-    if custom_mode in MODE_NAMES:
-        return MODE_NAMES[custom_mode]
-    return f"main {(custom_mode >> 16) & 0xFF} sub {(custom_mode >> 24) & 0xFF}"
-
-
-class Failure(Exception):
-    """A failed step; the message is the one line printed."""
-
-
-class _Deadline:
-    def __init__(self, seconds: float):
-        self.seconds = seconds
-        self.end = time.monotonic() + seconds
-
-    def left(self) -> float:
-        return self.end - time.monotonic()
-
-    def check(self, what: str) -> float:
-        left = self.left()
-        if left <= 0:
-            raise Failure(f"timed out after {self.seconds:g} s waiting for {what}")
-        return left
+class Failure(GcsError):
+    """A failed step; the message (like any GcsError's) is the one line printed."""
 
 
 class _Link(Vehicle):
@@ -210,7 +186,7 @@ def run(args) -> int:
     if problem:
         print(f"setpoint: error: {problem}", file=sys.stderr)
         return 2
-    deadline = _Deadline(args.timeout)
+    deadline = Deadline(args.timeout)
     link = None
     streamer = None
     try:
@@ -220,7 +196,7 @@ def run(args) -> int:
             raise Failure(f"cannot open {args.url}: {exc}") from None
         streamer = _fly(link, args, deadline)
         return 0
-    except Failure as exc:
+    except GcsError as exc:
         text = link.last_text(max_age=3.0) if link is not None else ""
         reason = str(exc)
         if text and text not in reason and "vehicle says" not in reason:
@@ -243,67 +219,36 @@ def _abort_land(link: _Link | None, args) -> str:
     """After a failure in flight, do not leave the vehicle hovering: one NAV_LAND, no waiting."""
     if link is None or not link.flying or not link.armed or args.no_land:
         return ""
+    return "; sent LAND" if link.send_land() else ""
+
+
+def _command(link: _Link, deadline: Deadline, what: str, fn, *a):
+    deadline.left(what)
     try:
-        link.master.mav.command_long_send(link.target_system, link.target_component, mavlink.MAV_CMD_NAV_LAND, 0,
-                                          0, 0, 0, math.nan, math.nan, math.nan, math.nan)
-    except OSError:
-        return ""
-    return "; sent LAND"
-
-
-def _wait(link: _Link, deadline: _Deadline, types, condition, what: str, watch=None):
-    """The next message of ``types`` meeting ``condition``; ``watch(msg)`` may raise Failure on any message."""
-    if isinstance(types, str):
-        types = [types]
-    while True:
-        left = deadline.check(what)
-        msg = link.recv(None, min(left, 0.2))
-        if msg is None:
-            continue
-        if link.target_system and msg.get_srcSystem() != link.target_system:
-            continue
-        if watch is not None:
-            watch(msg)
-        if msg.get_type() in types and (condition is None or condition(msg)):
-            return msg
-
-
-def _command(link: _Link, deadline: _Deadline, what: str, fn, *a):
-    try:
-        deadline.check(what)
         return fn(*a)
     except GcsError as exc:
         text = link.last_text()
         raise Failure(f"{what}: {exc}" + (f" (vehicle says: {text!r})" if text and text not in str(exc) else "")) from None
 
 
-def _fly(link: _Link, args, deadline: _Deadline):
+def _fly(link: _Link, args, deadline: Deadline):
     target = (args.x, args.y, args.z)
 
     # ---- connect and health
     try:
-        hb = link.connect(timeout=max(0.01, deadline.left()))
+        hb = link.connect(deadline)
     except GcsError:
         raise Failure(f"timed out after {args.timeout:g} s waiting for a vehicle heartbeat on {args.url}") from None
     _say(f"connected to system {link.target_system} (autopilot {hb.autopilot}, type {hb.type}, "
          f"mode {mode_name(hb.custom_mode)})")
     if hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
-        ext = _wait(link, deadline, "EXTENDED_SYS_STATE", None, "EXTENDED_SYS_STATE (the vehicle is armed)")
+        ext = link.wait("EXTENDED_SYS_STATE", None, deadline, "EXTENDED_SYS_STATE (the vehicle is armed)")
         if ext.landed_state != LANDED_IN_AIR:
             raise Failure(f"the vehicle is armed but not flying (landed state {ext.landed_state}): disarm it first")
         link.flying = True
         _say("already armed and in the air: no arming, no takeoff")
     else:
-        prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        _wait(link, deadline, "SYS_STATUS", lambda m: m.onboard_control_sensors_health & prearm,
-              "the pre-arm checks to pass (SYS_STATUS)")
-        if "HOME_POSITION" not in link.last:
-            try:
-                link.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION, check=False,
-                             timeout=min(2.0, max(0.1, deadline.left())), retries=1)
-            except GcsError:
-                pass
-            _wait(link, deadline, "HOME_POSITION", None, "HOME_POSITION")
+        link.wait_healthy(deadline)
         _say("vehicle healthy (pre-arm checks pass, home set)")
 
         # ---- arm and take off (back to back: PX4 disarms an armed vehicle that does not take off)
@@ -317,22 +262,7 @@ def _fly(link: _Link, args, deadline: _Deadline):
         _command(link, deadline, "takeoff refused", link.takeoff, alt_amsl)
         _say("taking off" + (f" to {args.takeoff_alt:g} m above home" if args.takeoff_alt is not None else ""))
 
-        state = {"landed": None, "mode": None, "armed": True}
-
-        def watch_takeoff(m):
-            t = m.get_type()
-            if t == "EXTENDED_SYS_STATE":
-                state["landed"] = m.landed_state
-            elif t == "HEARTBEAT":
-                state["mode"] = m.custom_mode
-                if not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
-                    raise Failure("the vehicle disarmed during takeoff")
-
-        hold = px4_custom_mode("HOLD")
-        _wait(link, deadline, ["EXTENDED_SYS_STATE", "HEARTBEAT"],
-              lambda m: state["landed"] == LANDED_IN_AIR and state["mode"] == hold,
-              "the takeoff to finish (in air and in Hold)", watch_takeoff)
-        pos = link.last.get("LOCAL_POSITION_NED")
+        pos = link.wait_takeoff(deadline)
         _say("airborne, in Hold" + (f" at z={pos.z:.2f} m" if pos is not None else ""))
 
     # ---- offboard
@@ -340,7 +270,7 @@ def _fly(link: _Link, args, deadline: _Deadline):
     if args.yaw_deg is not None:
         yaw = math.radians(args.yaw_deg)
     else:  # keep the heading it has
-        yaw = _wait(link, deadline, "ATTITUDE", None, "ATTITUDE (the current heading)").yaw
+        yaw = link.wait("ATTITUDE", None, deadline, "ATTITUDE (the current heading)").yaw
     streamer = SetpointStreamer(link, target, yaw, args.rate)
     link.streamer = streamer
     streamer.start()
@@ -348,13 +278,13 @@ def _fly(link: _Link, args, deadline: _Deadline):
          f"at {args.rate:g} Hz")
     t_start = link.vehicle_time
     # PX4 wants about a second of setpoints (its clock) before it accepts OFFBOARD
-    _wait(link, deadline, ["LOCAL_POSITION_NED", "ATTITUDE"],
-          lambda m: streamer.sent >= 3 and (t_start is None or link.vehicle_time >= t_start + 1.0),
-          "a second of setpoints")
+    link.wait(["LOCAL_POSITION_NED", "ATTITUDE"],
+              lambda m: streamer.sent >= 3 and (t_start is None or link.vehicle_time >= t_start + 1.0), deadline,
+              "a second of setpoints")
     _stream_ok(streamer)
     _command(link, deadline, "OFFBOARD refused", link.set_mode, "OFFBOARD")
     offboard = px4_custom_mode("OFFBOARD")
-    _wait(link, deadline, "HEARTBEAT", lambda m: m.custom_mode == offboard, "the vehicle to report OFFBOARD")
+    link.wait_mode("OFFBOARD", deadline)
     _say("in OFFBOARD")
     mark = len(link.statustexts)
 
@@ -387,8 +317,8 @@ def _fly(link: _Link, args, deadline: _Deadline):
             last_print[0], last_print[1] = now, tv
             _say(f"t={tv:7.2f} s  position ({m.x:6.2f}, {m.y:6.2f}, {m.z:6.2f}) m  distance {distance(m):.3f} m")
 
-    m = _wait(link, deadline, "LOCAL_POSITION_NED", lambda m: distance(m) <= args.tolerance,
-              f"the vehicle to come within {args.tolerance:g} m of the target", progress)
+    m = link.wait("LOCAL_POSITION_NED", lambda m: distance(m) <= args.tolerance, deadline,
+                  f"the vehicle to come within {args.tolerance:g} m of the target", progress)
     _say(f"reached: distance {distance(m):.3f} m at t={m.time_boot_ms * 1e-3:.2f} s; holding {args.hold:g} s")
 
     t_reached = m.time_boot_ms * 1e-3
@@ -399,8 +329,8 @@ def _fly(link: _Link, args, deadline: _Deadline):
         if m.get_type() == "LOCAL_POSITION_NED":
             worst[0] = max(worst[0], distance(m))
 
-    m = _wait(link, deadline, "LOCAL_POSITION_NED", lambda m: m.time_boot_ms * 1e-3 >= t_reached + args.hold,
-              f"the {args.hold:g} s hold", during_hold)
+    m = link.wait("LOCAL_POSITION_NED", lambda m: m.time_boot_ms * 1e-3 >= t_reached + args.hold, deadline,
+                  f"the {args.hold:g} s hold", during_hold)
     final = distance(m)
     _say(f"final offboard position ({m.x:.3f}, {m.y:.3f}, {m.z:.3f}) m, distance {final:.3f} m "
          f"(max {worst[0]:.3f} m during the hold)")
@@ -428,8 +358,7 @@ def _fly(link: _Link, args, deadline: _Deadline):
                 _say(f"t={m.time_boot_ms * 1e-3:7.2f} s  landing, z={m.z:.2f} m")
 
     link.flying = False  # landing: nothing more to do on a failure
-    _wait(link, deadline, "HEARTBEAT", lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
-          "the vehicle to land and disarm", watch_land)
+    link.wait_disarmed(deadline, "the vehicle to land and disarm", watch_land)
     _say("landed and disarmed")
     print(f"result: ok final_distance={final:.4f} landed=yes", flush=True)
     return streamer

@@ -1,7 +1,10 @@
 """A small ground-station client for any PX4-style vehicle, on pymavlink.
 
-Used by the ``trisitl gcs`` scripts and by the tests. Every wait has a
-timeout (wall-clock seconds) and raises :class:`GcsError` with the reason.
+Used by the ``trisitl gcs`` scripts, ``trisitl check`` and the tests: the one
+place for the waits (a heartbeat, the pre-arm health, a mode, the end of a
+takeoff, the disarm). Every wait has a timeout, wall-clock seconds or a
+:class:`Deadline` several steps share, and raises :class:`GcsError` with the
+reason. PX4's mode numbers come from :mod:`trisitl.foundation.px4_modes`.
 """
 
 from __future__ import annotations
@@ -22,21 +25,38 @@ if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
     mavutil.set_dialect(mavutil.current_dialect)
 mavlink = mavutil.mavlink
 
-PX4_MODES = {  # name -> (main, sub), as in HEARTBEAT.custom_mode
-    "POSCTL": (3, 0), "HOLD": (4, 3), "AUTO_LOITER": (4, 3), "TAKEOFF": (4, 2), "AUTO_TAKEOFF": (4, 2),
-    "LAND": (4, 6), "AUTO_LAND": (4, 6), "RTL": (4, 5), "AUTO_RTL": (4, 5), "MISSION": (4, 4),
-    "AUTO_MISSION": (4, 4), "OFFBOARD": (6, 0),
-}
+from trisitl.foundation import px4_modes  # noqa: E402
+
 POSITION_YAW_MASK = 0b100111111000  # position + yaw (MAVSDK's set_position_ned)
+LANDED_IN_AIR = 2  # MAV_LANDED_STATE_IN_AIR
+px4_custom_mode = px4_modes.custom_mode  # HEARTBEAT.custom_mode of a mode name ("HOLD", "AUTO_MISSION", ...)
+mode_name = px4_modes.name  # the PX4 name of a HEARTBEAT.custom_mode ("AUTO_LOITER", or "main M sub S")
 
 
 class GcsError(RuntimeError):
     pass
 
 
-def px4_custom_mode(name: str) -> int:
-    main, sub = PX4_MODES[name.upper()]
-    return (main << 16) | (sub << 24)
+class GcsTimeout(GcsError):
+    """A wait ran out of time."""
+
+
+class Deadline:
+    """A wall-clock budget several waits share: ``left(what)`` is the time left, or GcsError once it is spent."""
+
+    def __init__(self, seconds: float):
+        self.seconds = seconds
+        self.end = time.monotonic() + seconds
+
+    def left(self, what: str = "") -> float:
+        left = self.end - time.monotonic()
+        if left <= 0:
+            raise GcsTimeout(f"timed out after {self.seconds:g} s" + (f" waiting for {what}" if what else ""))
+        return left
+
+
+def _said(v: "Vehicle") -> str:
+    return f" (vehicle says: {v.statustexts[-1]!r})" if v.statustexts else ""
 
 
 class Vehicle:
@@ -90,14 +110,45 @@ class Vehicle:
                 if condition is None or condition(msg):
                     return msg
 
-    def wait(self, types, condition=None, timeout: float | None = None, what: str = ""):
-        msg = self.recv(types, timeout or self.timeout, condition)
-        if msg is None:
-            raise GcsError(f"timed out waiting for {what or types}")
-        return msg
+    def wait(self, types, condition=None, timeout: float | Deadline | None = None, what: str = "", watch=None):
+        """The next message of ``types`` (list or name; None: any) meeting ``condition``; GcsError after
+        ``timeout`` (seconds, default ``self.timeout``, or a shared :class:`Deadline`). ``watch(msg)`` sees
+        every message from the vehicle while waiting and may raise to end the wait."""
+        if watch is None and not isinstance(timeout, Deadline):
+            msg = self.recv(types, timeout or self.timeout, condition)
+            if msg is None:
+                raise GcsTimeout(f"timed out waiting for {what or types}")
+            return msg
+        if isinstance(types, str):
+            types = [types]
+        deadline = timeout if isinstance(timeout, Deadline) else Deadline(timeout or self.timeout)
+        while True:
+            msg = self.recv(None, min(deadline.left(what or str(types)), 0.2))
+            if msg is None:
+                continue
+            if watch is not None:
+                watch(msg)
+            if (types is None or msg.get_type() in types) and (condition is None or condition(msg)):
+                return msg
 
-    def connect(self, timeout: float | None = None):
-        hb = self.wait("HEARTBEAT", lambda m: m.autopilot != mavlink.MAV_AUTOPILOT_INVALID, timeout, "a vehicle heartbeat")
+    def hello(self) -> None:
+        """One ground-station HEARTBEAT (a vehicle behind ``udpout`` learns our address from it)."""
+        self.master.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def connect(self, timeout: float | Deadline | None = None, alive=None, hello: bool = False):
+        """Until a vehicle's HEARTBEAT comes; it becomes the target. ``hello``: say hello every half second
+        meanwhile; ``alive()`` False aborts (the vehicle's process died)."""
+        deadline = timeout if isinstance(timeout, Deadline) else Deadline(timeout or self.timeout)
+        while True:
+            if alive is not None and not alive():
+                raise GcsError("the vehicle's process exited")
+            left = deadline.left("a vehicle heartbeat")
+            if hello:
+                self.hello()
+            hb = self.recv("HEARTBEAT", min(left, 0.5) if hello or alive is not None else left,
+                           lambda m: m.autopilot != mavlink.MAV_AUTOPILOT_INVALID)
+            if hb is not None:
+                break
         self.target_system = hb.get_srcSystem()
         self.target_component = hb.get_srcComponent()
         self.master.target_system = self.target_system
@@ -114,13 +165,35 @@ class Vehicle:
         hb = self.last.get("HEARTBEAT")
         return bool(hb and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
-    def wait_healthy(self, timeout: float | None = None) -> None:
-        """Until SYS_STATUS says the pre-arm checks pass and a HOME_POSITION has come."""
+    @property
+    def in_air(self) -> bool:
+        """The last EXTENDED_SYS_STATE said MAV_LANDED_STATE_IN_AIR."""
+        ext = self.last.get("EXTENDED_SYS_STATE")
+        return bool(ext is not None and ext.landed_state == LANDED_IN_AIR)
+
+    def wait_healthy(self, timeout: float | Deadline | None = None, alive=None) -> None:
+        """Until SYS_STATUS says the pre-arm checks pass and a HOME_POSITION has come (asked for with
+        MAV_CMD_REQUEST_MESSAGE every 2 s until it does); ``alive()`` False aborts."""
+        deadline = timeout if isinstance(timeout, Deadline) else Deadline(timeout or self.timeout)
         bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        self.wait("SYS_STATUS", lambda m: m.onboard_control_sensors_health & bit, timeout, "pre-arm checks to pass")
-        if "HOME_POSITION" not in self.last:
-            self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION, check=False)
-            self.wait("HOME_POSITION", timeout=timeout, what="HOME_POSITION")
+        asked = -math.inf
+        while True:
+            if alive is not None and not alive():
+                raise GcsError("the vehicle's process exited")
+            st = self.last.get("SYS_STATUS")
+            prearm = bool(st is not None and st.onboard_control_sensors_health & bit)
+            if prearm and "HOME_POSITION" in self.last:
+                return
+            try:
+                left = deadline.left("the pre-arm checks to pass (SYS_STATUS)" if not prearm else "HOME_POSITION")
+            except GcsTimeout as exc:
+                raise GcsTimeout(f"{exc}{_said(self)}") from None
+            if "HOME_POSITION" not in self.last and time.monotonic() - asked > 2.0:
+                asked = time.monotonic()
+                self.master.mav.command_long_send(self.target_system, self.target_component,
+                                                  mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                  mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0)
+            self.recv(["SYS_STATUS", "HOME_POSITION"], min(left, 0.5))
 
     def position(self, timeout: float = 5.0):
         m = self.wait("LOCAL_POSITION_NED", timeout=timeout)
@@ -147,7 +220,7 @@ class Vehicle:
         return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
 
     def set_mode(self, name: str):
-        main, sub = PX4_MODES[name.upper()]
+        main, sub = px4_modes.decode(px4_custom_mode(name))
         return self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
     def takeoff(self, altitude_amsl: float = math.nan):
@@ -156,16 +229,58 @@ class Vehicle:
     def land(self):
         return self.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
 
-    def wait_mode(self, name: str, timeout: float | None = None):
-        cm = px4_custom_mode(name)
-        return self.wait("HEARTBEAT", lambda m: m.custom_mode == cm, timeout, f"mode {name}")
+    def send_land(self) -> bool:
+        """One NAV_LAND, no waiting for the ACK (after a failure in flight); False if it could not be sent."""
+        try:
+            self.master.mav.command_long_send(self.target_system, self.target_component, mavlink.MAV_CMD_NAV_LAND, 0,
+                                              0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+        except OSError:
+            return False
+        return True
 
-    def wait_landed_state(self, state: int, timeout: float | None = None):
+    def wait_mode(self, name: str, timeout: float | Deadline | None = None, watch=None):
+        cm = px4_custom_mode(name)
+        return self.wait("HEARTBEAT", lambda m: m.custom_mode == cm, timeout, f"mode {name}", watch)
+
+    def wait_landed_state(self, state: int, timeout: float | Deadline | None = None):
         return self.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == state, timeout, f"landed state {state}")
 
-    def wait_disarmed(self, timeout: float | None = None):
+    def wait_disarmed(self, timeout: float | Deadline | None = None, what: str = "disarm", watch=None):
         return self.wait("HEARTBEAT", lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED, timeout,
-                         "disarm")
+                         what, watch)
+
+    def wait_takeoff(self, timeout: float | Deadline | None = None, altitude: float | None = None,
+                     tolerance: float = 0.3, watch=None):
+        """Until the takeoff has finished: in the air (EXTENDED_SYS_STATE) and in Hold (HEARTBEAT), both seen
+        during the wait, and with ``altitude`` within ``tolerance`` m of that height above home
+        (LOCAL_POSITION_NED against HOME_POSITION). GcsError when the vehicle disarms meanwhile or the time
+        is up (with its last STATUSTEXT). Returns the last LOCAL_POSITION_NED (None if none came)."""
+        hold = px4_custom_mode("HOLD")
+        seen = {}
+
+        def note(m):
+            t = m.get_type()
+            if t == "HEARTBEAT" and not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+                raise GcsError("the vehicle disarmed during the takeoff" + _said(self))
+            seen[t] = m
+            if watch is not None:
+                watch(m)
+
+        def done(_m) -> bool:
+            hb, ext = seen.get("HEARTBEAT"), seen.get("EXTENDED_SYS_STATE")
+            if hb is None or hb.custom_mode != hold or ext is None or ext.landed_state != LANDED_IN_AIR:
+                return False
+            if altitude is None:
+                return True
+            pos, home = seen.get("LOCAL_POSITION_NED"), self.last.get("HOME_POSITION")
+            return pos is not None and abs(-(pos.z - (home.z if home is not None else 0.0)) - altitude) < tolerance
+
+        what = "the takeoff to finish (in air and in Hold" + (f", at {altitude:g} m)" if altitude is not None else ")")
+        try:
+            self.wait(["HEARTBEAT", "EXTENDED_SYS_STATE", "LOCAL_POSITION_NED"], done, timeout, what, note)
+        except GcsTimeout as exc:
+            raise GcsTimeout(f"{exc}{_said(self)}") from None
+        return self.last.get("LOCAL_POSITION_NED")
 
     # ------------------------------------------------------------ offboard
     def send_position_ned(self, x: float, y: float, z: float, yaw: float = 0.0,
@@ -189,13 +304,20 @@ class Vehicle:
                 return params
         raise GcsError(f"parameter list incomplete: {len(params)} of {count}")
 
-    def param_get(self, name: str, timeout: float = 3.0):
-        for _ in range(3):
+    def param_value(self, name: str, timeout: float = 3.0, tries: int = 3):
+        """The vehicle's PARAM_VALUE for ``name`` (asked up to ``tries`` times), or None."""
+        for _ in range(tries):
             self.master.mav.param_request_read_send(self.target_system, self.target_component, name.encode(), -1)
             m = self.recv("PARAM_VALUE", timeout, lambda m: m.param_id == name)
             if m is not None:
-                return decode_param(m)
-        raise GcsError(f"no PARAM_VALUE for {name}")
+                return m
+        return None
+
+    def param_get(self, name: str, timeout: float = 3.0) -> float:
+        m = self.param_value(name, timeout)
+        if m is None:
+            raise GcsError(f"no PARAM_VALUE for {name}")
+        return decode_param(m)
 
     def param_set(self, name: str, value: float, param_type: int = mavlink.MAV_PARAM_TYPE_REAL32,
                   timeout: float = 3.0) -> float:

@@ -107,26 +107,20 @@ def vehicle_state(url: str, timeout: float = 10.0) -> tuple[bool, int]:
 
 def offboard_positions(tlog: Path, sysid: int) -> list[tuple[float, float, float, float]]:
     """(t, x, y, z) of the vehicle's LOCAL_POSITION_NED while its HEARTBEAT said OFFBOARD, from the log."""
-    from pymavlink import mavutil
+    from gcs_scripts.tlog import Tlog
+    from gcs_scripts.vehicle import mavlink
+    from trisitl.foundation import px4_modes
 
-    offboard = 6 << 16
+    offboard = px4_modes.custom_mode("OFFBOARD")
     mode = None
     out = []
-    m = mavutil.mavlink_connection(str(tlog))
-    try:
-        while True:
-            msg = m.recv_match()
-            if msg is None:
-                break
-            if msg.get_srcSystem() != sysid:
-                continue
-            t = msg.get_type()
-            if t == "HEARTBEAT" and msg.autopilot != mavutil.mavlink.MAV_AUTOPILOT_INVALID:
-                mode = msg.custom_mode
-            elif t == "LOCAL_POSITION_NED" and mode == offboard:
-                out.append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z))
-    finally:
-        m.close()
+    for msg in Tlog(tlog, ["HEARTBEAT", "LOCAL_POSITION_NED"]):
+        if msg.get_srcSystem() != sysid:
+            continue
+        if msg.get_type() == "HEARTBEAT" and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
+            mode = msg.custom_mode
+        elif msg.get_type() == "LOCAL_POSITION_NED" and mode == offboard:
+            out.append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z))
     return out
 
 

@@ -9,13 +9,22 @@ import numpy as np
 import pytest
 
 from gcs_scripts.vehicle import decode_param, mavlink
+from trisitl.foundation import px4_modes
 from sitl_helpers import SitlPair
 
-# PX4 custom_mode values (shared/docs/mavlink-conventions.md)
-PX4_VALUES = {"POSCTL": 196608, "OFFBOARD": 393216, "AUTO_TAKEOFF": 33816576, "AUTO_LOITER": 50593792,
-              "AUTO_RTL": 84148224, "AUTO_LAND": 100925440}
-MODE_ARGS = {"POSCTL": (3, 0), "OFFBOARD": (6, 0), "AUTO_TAKEOFF": (4, 2), "AUTO_LOITER": (4, 3), "AUTO_RTL": (4, 5),
-             "AUTO_LAND": (4, 6)}
+# the modes this vehicle flies: (main, sub) and HEARTBEAT.custom_mode from the repository's one definition
+FLOWN = ("POSCTL", "OFFBOARD", "AUTO_TAKEOFF", "AUTO_LOITER", "AUTO_RTL", "AUTO_LAND")
+PX4_VALUES = {name: px4_modes.custom_mode(name) for name in FLOWN}
+MODE_ARGS = {name: px4_modes.MODES[name] for name in FLOWN}
+
+
+def test_px4_mode_numbers_are_px4s():
+    """The one definition (trisitl.foundation.px4_modes) against the custom_mode values PX4 sends
+    (docs/sitl.md: main << 16 | sub << 24)."""
+    assert PX4_VALUES == {"POSCTL": 196608, "OFFBOARD": 393216, "AUTO_TAKEOFF": 33816576,
+                          "AUTO_LOITER": 50593792, "AUTO_RTL": 84148224, "AUTO_LAND": 100925440}
+    assert px4_modes.custom_mode("HOLD") == PX4_VALUES["AUTO_LOITER"]
+    assert all(px4_modes.name(px4_modes.custom_mode(n)) == n for n in px4_modes.MODES)
 
 
 @pytest.fixture(scope="module")

@@ -44,7 +44,6 @@ runs a set of expectations at once and returns :class:`CheckResult` rows
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -669,12 +668,10 @@ def read_tlog(path, system_id: int | None = None, t_from: float | None = None, t
     ``t_from`` / ``t_to``: the stretch of simulated time to read (default: all).
     A record cut short at the end of the file (a log still being written) is ignored.
     """
-    os.environ.setdefault("MAVLINK20", "1")
-    from gcs_scripts.vehicle import mavutil  # noqa: F401  (sets the MAVLink 2 dialect)
+    from gcs_scripts.tlog import Tlog
     from trisitl.foundation.geodesy import local_frame
 
     path = Path(path)
-    log = mavutil.mavlink_connection(str(path), robust_parsing=True)
     types = ["HIL_STATE_QUATERNION", "HEARTBEAT", "STATUSTEXT", "MISSION_ITEM_REACHED", "HOME_POSITION",
              "EXTENDED_SYS_STATE"]
     epoch = None  # tlog time - simulated time
@@ -685,32 +682,23 @@ def read_tlog(path, system_id: int | None = None, t_from: float | None = None, t
     last_hb = None
     last_landed = None
     pending: list[tuple] = []  # vehicle messages before the epoch is known
-    try:
-        while True:
-            try:
-                m = log.recv_match(type=types)
-            except Exception:  # noqa: BLE001 - a truncated last record
-                break
-            if m is None:
-                break
-            t_rec = getattr(m, "_timestamp", 0.0)
-            kind = m.get_type()
-            if kind == "HIL_STATE_QUATERNION":
-                t = m.time_usec * 1e-6
-                off = t_rec - t
-                epoch = off if epoch is None else max(epoch, off)
-                if (t_from is None or t >= t_from) and (t_to is None or t <= t_to):
-                    raw_truth.append((t, m.lat, m.lon, m.alt))
+    for m in Tlog(path, types, indexed=True):  # the autopilot's own log: whole records
+        t_rec = getattr(m, "_timestamp", 0.0)
+        kind = m.get_type()
+        if kind == "HIL_STATE_QUATERNION":
+            t = m.time_usec * 1e-6
+            off = t_rec - t
+            epoch = off if epoch is None else max(epoch, off)
+            if (t_from is None or t >= t_from) and (t_to is None or t <= t_to):
+                raw_truth.append((t, m.lat, m.lon, m.alt))
+            continue
+        src = m.get_srcSystem()
+        if kind == "HEARTBEAT":
+            if m.get_srcComponent() != 1 or m.autopilot == 8:  # MAV_AUTOPILOT_INVALID: a ground station
                 continue
-            src = m.get_srcSystem()
-            if kind == "HEARTBEAT":
-                if m.get_srcComponent() != 1 or m.autopilot == 8:  # MAV_AUTOPILOT_INVALID: a ground station
-                    continue
-                if system_id is None:
-                    system_id = src
-            pending.append((t_rec, kind, m, src))
-    finally:
-        log.close()
+            if system_id is None:
+                system_id = src
+        pending.append((t_rec, kind, m, src))
     epoch = epoch or 0.0
     for t_rec, kind, m, src in pending:
         if src != system_id:

@@ -373,53 +373,9 @@ class GroundStation:
         return getattr(self.vehicle, name)
 
     # ------------------------------------------------------------ the link
-    def hello(self) -> None:
-        from gcs_scripts.vehicle import mavlink
-
-        self.vehicle.master.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-
     def connect(self, timeout: float = 30.0, alive=None):
         """Say hello until the vehicle's HEARTBEAT comes; ``alive()`` False aborts (the process died)."""
-        from gcs_scripts.vehicle import GcsError, mavlink
-
-        v = self.vehicle
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if alive is not None and not alive():
-                raise GcsError("the SITL exited")
-            self.hello()
-            hb = v.recv("HEARTBEAT", 0.5, lambda m: m.autopilot != mavlink.MAV_AUTOPILOT_INVALID)
-            if hb is not None:
-                v.target_system, v.target_component = hb.get_srcSystem(), hb.get_srcComponent()
-                v.master.target_system, v.master.target_component = v.target_system, v.target_component
-                return hb
-        raise GcsError(f"no vehicle heartbeat in {timeout:g} s")
-
-    def wait_healthy(self, timeout: float = 30.0, alive=None) -> None:
-        """Until SYS_STATUS says the pre-arm checks pass and HOME_POSITION has come."""
-        from gcs_scripts.vehicle import GcsError, mavlink
-
-        v = self.vehicle
-        bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        deadline = time.monotonic() + timeout
-        asked = -math.inf
-        while True:
-            if alive is not None and not alive():
-                raise GcsError("the SITL exited")
-            st = v.last.get("SYS_STATUS")
-            if st is not None and st.onboard_control_sensors_health & bit and "HOME_POSITION" in v.last:
-                return
-            if time.monotonic() > deadline:
-                why = "pre-arm checks never passed" if st is None or not st.onboard_control_sensors_health & bit \
-                    else "no HOME_POSITION"
-                said = f" (vehicle says: {v.statustexts[-1]!r})" if v.statustexts else ""
-                raise GcsError(f"{why} in {timeout:g} s{said}")
-            if "HOME_POSITION" not in v.last and time.monotonic() - asked > 2.0:
-                asked = time.monotonic()
-                v.master.mav.command_long_send(v.target_system, v.target_component,
-                                               mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                                               mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0)
-            v.recv(["SYS_STATUS", "HOME_POSITION"], 0.5)
+        return self.vehicle.connect(timeout, alive=alive, hello=True)
 
     # ---------------------------------------------------------- positions
     def sim_time(self) -> float | None:
@@ -449,28 +405,12 @@ class GroundStation:
     # ------------------------------------------------------------ flying
     def takeoff_to(self, altitude: float, timeout: float = 60.0, tolerance: float = 0.3) -> None:
         """Arm if needed, take off to ``altitude`` metres above home, and wait until it holds there."""
-        from gcs_scripts.vehicle import GcsError, px4_custom_mode
-
         v = self.vehicle
         if not v.armed:
             v.arm()
         home = self.home
         v.takeoff(home[2] + altitude if home is not None else math.nan)
-        hold = px4_custom_mode("HOLD")
-        deadline = time.monotonic() + timeout
-        while True:
-            hb, ext, pos = v.last.get("HEARTBEAT"), v.last.get("EXTENDED_SYS_STATE"), v.last.get("LOCAL_POSITION_NED")
-            if hb is not None and hb.custom_mode == hold and ext is not None and ext.landed_state == 2 \
-                    and pos is not None and abs(self._altitude(pos) - altitude) < tolerance:
-                return
-            if time.monotonic() > deadline:
-                said = f" (vehicle says: {v.statustexts[-1]!r})" if v.statustexts else ""
-                raise GcsError(f"takeoff to {altitude:g} m not done in {timeout:g} s{said}")
-            v.recv(["HEARTBEAT", "EXTENDED_SYS_STATE", "LOCAL_POSITION_NED"], 0.5)
-
-    def _altitude(self, pos) -> float:
-        h = self.vehicle.last.get("HOME_POSITION")
-        return -(pos.z - (h.z if h is not None else 0.0))
+        v.wait_takeoff(timeout, altitude=altitude, tolerance=tolerance)
 
     def land_and_wait(self, timeout: float = 120.0) -> None:
         """NAV_LAND, then wait for the disarm."""
@@ -497,7 +437,7 @@ class GroundStation:
         """Until the last item is reached and, when the mission lands, the vehicle has disarmed.
         Returns the items reached (MISSION_ITEM_REACHED seqs in order)."""
         from gcs_scripts.mission_files import CMD_NAV_LAND, CMD_NAV_RETURN_TO_LAUNCH
-        from gcs_scripts.vehicle import GcsError
+        from gcs_scripts.vehicle import Deadline, GcsError, GcsTimeout
 
         items = self.items
         if not items:
@@ -505,16 +445,18 @@ class GroundStation:
         lands = any(it.command in (CMD_NAV_LAND, CMD_NAV_RETURN_TO_LAUNCH) for it in items)
         v = self.vehicle
         reached: list[int] = []
-        deadline = time.monotonic() + timeout
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise GcsError(f"timed out after {timeout:g} s waiting for the mission to end (reached {reached})")
-            m = v.recv(["MISSION_ITEM_REACHED", "HEARTBEAT"], min(left, 0.5))
-            if m is not None and m.get_type() == "MISSION_ITEM_REACHED" and (not reached or reached[-1] != m.seq):
+
+        def note(m):
+            if m.get_type() == "MISSION_ITEM_REACHED" and (not reached or reached[-1] != m.seq):
                 reached.append(m.seq)
-            if reached and reached[-1] == len(items) - 1 and (not lands or not v.armed):
-                return reached
+
+        try:
+            v.wait(["MISSION_ITEM_REACHED", "HEARTBEAT"],
+                   lambda m: reached and reached[-1] == len(items) - 1 and (not lands or not v.armed),
+                   Deadline(timeout), "the mission to end", note)
+        except GcsTimeout as exc:
+            raise GcsTimeout(f"{exc} (reached {reached})") from None
+        return reached
 
     def fly_mission(self, mission, timeout: float = 180.0, say=None, on_message=None):
         """Upload, start and follow to the end (:func:`gcs_scripts.mission.fly`); returns its FlyResult.
