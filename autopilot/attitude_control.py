@@ -25,10 +25,14 @@ def attitude_error(R: Mat3, R_d: Mat3) -> Vec3:
     return vee_skew_part(mat_t_mul(R_d, R))
 
 
-def angular_velocity_error(R: Mat3, R_d: Mat3, omega: Vec3, omega_d: Vec3) -> Vec3:
-    """eq (12): ``e_Omega = Omega - R^T R_d Omega_d``."""
-    w = mat_t_vec(R, mat_vec(R_d, omega_d))
-    return (omega[0] - w[0], omega[1] - w[1], omega[2] - w[2])
+def desired_rate_in_body(R: Mat3, R_d: Mat3, omega_d: Vec3) -> Vec3:
+    """``R^T R_d Omega_d``: the desired angular velocity in the body frame (eqs 10 and 12 both use it)."""
+    return mat_t_vec(R, mat_vec(R_d, omega_d))
+
+
+def angular_velocity_error(omega: Vec3, omega_d_body: Vec3) -> Vec3:
+    """eq (12): ``e_Omega = Omega - R^T R_d Omega_d``, given ``R^T R_d Omega_d`` (desired_rate_in_body)."""
+    return (omega[0] - omega_d_body[0], omega[1] - omega_d_body[1], omega[2] - omega_d_body[2])
 
 
 def attitude_error_function(R: Mat3, R_d: Mat3) -> float:
@@ -44,9 +48,9 @@ def attitude_control(J: Mat3, k_R: float, k_Omega: float, R: Mat3, omega: Vec3,
                                 - sk(Omega) R^T R_d Omega_d + R^T R_d Omega_d_dot)``
     """
     e_R = attitude_error(R, R_d)
-    RtRd_wd = mat_t_vec(R, mat_vec(R_d, omega_d))
-    e_W = (omega[0] - RtRd_wd[0], omega[1] - RtRd_wd[1], omega[2] - RtRd_wd[2])
-    RtRd_wdd = mat_t_vec(R, mat_vec(R_d, omega_d_dot))
+    RtRd_wd = desired_rate_in_body(R, R_d, omega_d)
+    e_W = angular_velocity_error(omega, RtRd_wd)
+    RtRd_wdd = desired_rate_in_body(R, R_d, omega_d_dot)
     c = cross(omega, RtRd_wd)
     a = (
         -k_R * e_R[0] - k_Omega * e_W[0] - c[0] + RtRd_wdd[0],

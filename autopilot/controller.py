@@ -5,7 +5,7 @@ supplies the state estimate, the reference sample and the step ``dt``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.rotations import Mat3, Vec3
@@ -28,9 +28,6 @@ class Gains:
     k_Omega: float = 7.2
     chi_max: float = 2.0
     rates_tau: float = 0.15
-
-    def with_(self, **changes) -> "Gains":
-        return replace(self, **changes)
 
 
 @dataclass(frozen=True)

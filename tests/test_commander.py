@@ -1,0 +1,100 @@
+"""The commander alone (autopilot/commander/commander.py): arming, mode rules and their
+refusals, commands, on synthetic estimates; no plant, no controller, milliseconds."""
+
+import math
+
+import pytest
+
+from trisitl.foundation.rotations import IDENTITY
+
+from autopilot.command_result import Result
+from autopilot.commander import Commander
+from autopilot.estimator import Estimate
+from autopilot.events import HomeChanged, StatusText
+from autopilot.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
+from autopilot.modes import LandedState, Mode
+from autopilot.navigator.offboard import SetpointFrame
+from autopilot.params import ParamStore
+
+ORIGIN = (47.397742, 8.545594, 488.0)
+
+
+def estimate(t, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0), horizontal_valid=True):
+    return Estimate(t, position, velocity, IDENTITY, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                    *ORIGIN, horizontal_valid=horizontal_valid)
+
+
+@pytest.fixture
+def commander():
+    return Commander(1.12 * 9.81, ParamStore(1.12))
+
+
+def test_home_is_set_at_the_first_estimate_and_said(commander):
+    c = commander
+    c.observe(0.0, None, None)
+    assert c.home is None and c.preflight_problems()[0] == "no valid state estimate"
+    c.observe(0.01, estimate(0.01, (1.0, 2.0, -0.1)), ORIGIN)
+    assert c.home == (1.0, 2.0, -0.1) and c.preflight_problems() == []
+    events = c.events.drain()
+    assert any(isinstance(ev, HomeChanged) for ev in events)
+    assert StatusText(6, "Home position set") in events
+
+
+def test_arming_refusals_and_force(commander):
+    c = commander
+    r = c.arm()
+    assert r.result is Result.DENIED and r.reason == "Arming denied: no valid state estimate"
+    assert c.arm(force=True).ok and c.armed
+    assert c.disarm().ok and not c.armed
+
+
+def test_mode_rules_give_the_reasons_users_see(commander):
+    c = commander
+    c.observe(0.0, None, None)
+    assert c.set_mode(Mode.HOLD).ok  # the mode it is in: nothing to do
+    r = c.set_mode(Mode.POSCTL)
+    assert r.result is Result.TEMPORARILY_REJECTED and r.reason == "POSCTL denied: no position estimate"
+    assert c.set_mode(Mode.MISSION).reason == "Mission denied: no mission loaded"
+    assert c.set_mode(Mode.OFFBOARD).reason == "Offboard denied: no setpoint stream"
+    assert c.set_mode(Mode.RTL).reason == "AUTO_RTL denied: no position estimate"
+    assert c.land().result is Result.TEMPORARILY_REJECTED
+    c.observe(0.1, estimate(0.1, horizontal_valid=False), ORIGIN)  # attitude and height, no position
+    assert c.land().ok and c.mode is Mode.LAND  # landing needs no position
+    assert c.set_mode(Mode.HOLD).result is Result.TEMPORARILY_REJECTED
+    assert c.mode is Mode.LAND  # a refusal changes nothing
+    c.observe(0.2, estimate(0.2), ORIGIN)
+    assert c.set_mode(Mode.HOLD).ok
+
+
+def test_a_mission_on_the_ground_must_start_with_a_takeoff(commander):
+    store = MissionStore()
+    store.replace([MissionItem(0, FRAME_LOCAL_NED, NAV_WAYPOINT, 1, 1, 0, 0, 0, math.nan, 3.0, 0.0, -3.0),
+                   MissionItem(1, FRAME_LOCAL_NED, NAV_TAKEOFF, 0, 1, 0, 0, 0, math.nan, 0.0, 0.0, -3.0)])
+    c = Commander(1.12 * 9.81, ParamStore(1.12), store)
+    c.observe(0.0, estimate(0.0), ORIGIN)
+    assert c.arm().ok and c.landed is LandedState.ON_GROUND
+    r = c.set_mode(Mode.MISSION)
+    assert r.result is Result.DENIED and "current item is not a takeoff" in r.reason
+    assert c.set_mission_current(1).ok and c.set_mode(Mode.MISSION).ok
+
+
+def test_offboard_needs_a_fresh_stream_of_valid_setpoints(commander):
+    c = commander
+    c.observe(0.0, estimate(0.0), ORIGIN)
+    assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, (math.nan, 0, 0), None, None, None, None).result \
+        is Result.DENIED
+    assert c.set_mode(Mode.OFFBOARD).result is Result.DENIED  # the refused one does not count
+    assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, (1.0, 0.0, -2.0), None, None, None, None).ok
+    assert c.set_mode(Mode.OFFBOARD).ok
+    c.observe(5.0, estimate(5.0), ORIGIN)  # stale after COM_OF_LOSS_T = 1 s
+    assert c.set_mode(Mode.HOLD).ok
+    assert c.set_mode(Mode.OFFBOARD).reason == "Offboard denied: no setpoint stream"
+
+
+def test_each_mode_change_is_said_once(commander):
+    c = commander
+    c.observe(0.0, estimate(0.0), ORIGIN)
+    c.events.drain()
+    assert c.set_mode(Mode.POSCTL).ok and c.set_mode(Mode.POSCTL).ok
+    texts = [ev.text for ev in c.events.drain() if isinstance(ev, StatusText)]
+    assert texts == ["Mode POSCTL"]
