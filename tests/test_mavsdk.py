@@ -203,3 +203,72 @@ def test_mavsdk_failure_plugin_turns_the_gps_off_and_on(tmp_path):
         sitl.stop()
     assert not out["lost"].is_global_position_ok and out["back"].is_global_position_ok
     assert "unsupported" in out["garbage"].lower(), out["garbage"]
+
+
+async def from_ground(instance: int, log: list[str]) -> dict:
+    """Offboard from the ground, as MAVSDK's offboard examples fly PX4: arm, stream a setpoint,
+    start offboard, and let the setpoint lift the vehicle off (no takeoff command): velocity
+    alone (0, 0, -2), then position with velocity feedforward (0, 0, -10) + (0, 0, -1)."""
+    from mavsdk.asyncio.plugins.offboard import VelocityNedYaw
+
+    out: dict = {"tilt_max_deg": 0.0}
+    async with autopilot(instance) as drone:
+        telemetry, action, offboard = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
+
+        async def healthy():
+            h = await telemetry.health()
+            return h.is_global_position_ok and h.is_home_position_ok
+
+        await until("health", healthy)
+        await asyncio.wait_for(action.arm(), 10)
+        await asyncio.wait_for(offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0)), 5)
+        await asyncio.wait_for(offboard.start(), 15)
+
+        async def in_offboard():
+            return await telemetry.flight_mode() == FlightMode.OFFBOARD
+
+        await until("flight mode OFFBOARD", in_offboard)
+        log.append("offboard on the ground")
+        await asyncio.wait_for(offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, -2.0, 0.0)), 5)
+
+        async def track(height: float):
+            att = await telemetry.attitude_euler()
+            out["tilt_max_deg"] = max(out["tilt_max_deg"], abs(att.roll_deg), abs(att.pitch_deg))
+            if await telemetry.flight_mode() != FlightMode.OFFBOARD or not await telemetry.armed():
+                raise AssertionError(f"left offboard: {await telemetry.flight_mode()}")
+            p = await telemetry.position()
+            return p.relative_altitude_m if p.relative_altitude_m >= height else None
+
+        out["climbed_on_velocity"] = await until("a climb on velocity setpoints alone", lambda: track(4.0))
+        log.append(f"climbing at {out['climbed_on_velocity']:.1f} m")
+        await asyncio.wait_for(offboard.set_position_velocity_ned(PositionNedYaw(0.0, 0.0, -10.0, 0.0),
+                                                                  VelocityNedYaw(0.0, 0.0, -1.0, 0.0)), 5)
+        out["reached"] = await until("10 m on position + velocity", lambda: track(9.8))
+        log.append(f"at {out['reached']:.2f} m")
+        await asyncio.wait_for(offboard.stop(), 15)
+        await asyncio.wait_for(action.land(), 10)
+
+        async def disarmed():
+            return not await telemetry.armed()
+
+        await until("disarm after landing", disarmed, timeout=60)
+    return out
+
+
+def test_mavsdk_offboard_from_the_ground(tmp_path):
+    n = pick_instance()
+    sitl = Sitl(tmp_path, n, speed="4").start()
+    log: list[str] = []
+    with sdk_log() as sdk_lines:
+        try:
+            try:
+                out = asyncio.run(asyncio.wait_for(from_ground(n, log), timeout=100))
+            except Exception as exc:  # noqa: BLE001
+                raise AssertionError(f"{type(exc).__name__}: {exc}\nsteps: {log}\nMAVSDK:\n" + "\n".join(sdk_lines)
+                                     + f"\nvehicle:\n{sitl.output()}") from exc
+        finally:
+            sitl.stop()
+    assert out["climbed_on_velocity"] >= 4.0 and out["reached"] >= 9.8
+    # a vertical climb: MPC_TILTMAX_LND (12 deg) near the ground, nothing near MPC_TILTMAX_AIR
+    assert out["tilt_max_deg"] < 12.0, out
+    print(f"MAVSDK offboard from the ground: peak tilt {out['tilt_max_deg']:.2f} deg")
