@@ -1,0 +1,209 @@
+"""Nothing an operator or a client does can flip the vehicle (the issue's tests).
+
+In-process (SimulatedVehicle, ground truth, no sockets), on the plant's truth:
+
+1. every mode change (Hold, Land, Takeoff, RTL, Position, Mission, Offboard) at
+   moments of every phase of a mission-plus-RTL flight;
+2. offboard setpoints of every kind and frame, from the ground and in the air;
+3. the reproductions the issue reported (flips and a failure detector trip on
+   the old flight controller);
+4. saturation: rotors and servo at their limits keep the vehicle upright and
+   the integrator frozen.
+
+Each flight is watched step by step (:class:`Watch`): peak tilt (body z from
+the vertical, from the plant's quaternion), the largest step of the
+reference acceleration between consecutive control steps, the failure
+detector, ground contact and (offboard) the truth's speeds.
+
+The bound on the acceleration step: the shaped references (Hold, Land,
+Takeoff, RTL, Position) move their acceleration through a critically damped
+second-order model of omega = 4 rad/s whose jerk is at most about
+omega^2 * (2 a_max / omega) + 2 omega a_max = 4 omega a_max = 32 m/s^3; the
+mission's smooth legs have MPC_JERK_AUTO (4 m/s^3), the offboard tracker
+MPC_JERK_MAX (8 m/s^3). Over one control period (4 ms) that is at most
+0.13 m/s^2; ACC_STEP_MAX = 0.25 m/s^2 allows for the tracker meeting its
+speed limit (its acceleration is then what the speed did). A reference that
+restarted at rest, or jumped between modes, would step by up to
+MPC_ACC_HOR + MPC_ACC_VERT (4 m/s^2) or more: what the old code did.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+
+from autopilot.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
+from autopilot.modes import LandedState, Mode
+from autopilot.navigator.offboard import SetpointFrame
+from trisitl.headless import SimulatedVehicle
+
+DT = 0.004  # s, plant step = control period (TRI_CTRL_RATE 250 Hz)
+TILT_MAX = 45.0  # deg, MPC_TILTMAX_AIR
+TILT_MARGIN = 5.0  # deg
+ACC_STEP_MAX = 0.25  # m/s^2 per control step (see the module docstring)
+SPEED_MARGIN = 0.3  # m/s over MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN on the truth
+WINDOW = 3.0  # s flown after a switch
+LANDING_MODES = (Mode.LAND, Mode.RTL)  # the modes that may put the vehicle on the ground
+
+
+class Watch:
+    """Called before every plant step: records what the assertions need."""
+
+    def __init__(self):
+        self.tilt = 0.0  # deg, peak
+        self.acc_step = 0.0  # m/s^2, peak |a_k - a_(k-1)| of the reference
+        self.acc_step_t = None
+        self.speed_xy = self.speed_up = self.speed_dn = 0.0  # m/s, peaks of the truth
+        self.min_height = math.inf  # m above the ground (plant truth)
+        self.touched = False
+        self.always_armed = True
+        self._a = None
+
+    def __call__(self, v: SimulatedVehicle) -> None:
+        s = v.plant.state
+        w, x, y, z = s.quaternion
+        r22 = 1.0 - 2.0 * (x * x + y * y) / (w * w + x * x + y * y + z * z)
+        self.tilt = max(self.tilt, math.degrees(math.acos(max(-1.0, min(1.0, r22)))))
+        ref = v.commander.reference
+        a = ref.acceleration if ref is not None and v.commander.armed else None
+        if a is not None and self._a is not None:
+            d = math.dist(a, self._a)
+            if d > self.acc_step:
+                self.acc_step, self.acc_step_t = d, v.plant.time
+        self._a = a
+        vx, vy, vz = s.velocity
+        self.speed_xy = max(self.speed_xy, math.hypot(vx, vy))
+        self.speed_up = max(self.speed_up, -vz)
+        self.speed_dn = max(self.speed_dn, vz)
+        self.min_height = min(self.min_height, v.plant.cfg.ground_z - s.position[2])
+        self.touched = self.touched or v.plant.on_ground
+        self.always_armed = self.always_armed and v.commander.armed
+
+    def summary(self) -> str:
+        return (f"peak tilt {self.tilt:.1f} deg, max reference acceleration step {self.acc_step:.3f} m/s^2"
+                f" (t={self.acc_step_t}), min height {self.min_height:.2f} m, speeds xy {self.speed_xy:.2f}"
+                f" up {self.speed_up:.2f} down {self.speed_dn:.2f} m/s")
+
+
+def assert_upright(v: SimulatedVehicle, watch: Watch, may_land: bool = False, what: str = "") -> None:
+    where = f"{what}: {watch.summary()}"
+    assert not any("Failure detector" in text for text in v.texts()), where
+    assert v.commander.failsafe != "attitude failure", where
+    assert watch.tilt < TILT_MAX + TILT_MARGIN, where
+    assert watch.acc_step <= ACC_STEP_MAX, where
+    if not may_land:
+        assert watch.always_armed and v.commander.armed, where
+        assert not watch.touched, where
+
+
+def assert_speeds_limited(v: SimulatedVehicle, watch: Watch, what: str = "") -> None:
+    p = v.params
+    where = f"{what}: {watch.summary()}"
+    assert watch.speed_xy <= p["MPC_XY_VEL_MAX"] + SPEED_MARGIN, where
+    assert watch.speed_up <= p["MPC_Z_VEL_MAX_UP"] + SPEED_MARGIN, where
+    assert watch.speed_dn <= p["MPC_Z_VEL_MAX_DN"] + SPEED_MARGIN, where
+
+
+def run_to(v: SimulatedVehicle, t: float, each=None) -> None:
+    """Fly until plant time ``t``."""
+    n = int(round((t - v.plant.time) / DT))
+    if n > 0:
+        v.run(n * DT, each)
+
+
+def streamer(frame: SetpointFrame, p=None, vel=None, acc=None, yaw=None, yaw_rate=None, watch=None, every=5):
+    """each_step streaming one setpoint at 250 / every Hz (50 Hz by default), then watching."""
+
+    def each(v):
+        if int(round(v.plant.time / DT)) % every == 0:
+            r = v.commander.offboard_setpoint(frame, p, vel, acc, yaw, yaw_rate)
+            assert r.ok, r.reason
+        if watch is not None:
+            watch(v)
+
+    return each
+
+
+# ================================================== 1. the mode-change sweep
+MISSION_ROWS = [  # take off to 3 m, 8 m north, a corner, 6 m east (then Hold, then RTL at 6 m)
+    (NAV_TAKEOFF, 0.0, 0.0, -3.0),
+    (NAV_WAYPOINT, 8.0, 0.0, -3.0),
+    (NAV_WAYPOINT, 8.0, 6.0, -3.0),
+]
+RTL_START = 14.0  # s: the mission is done and the vehicle holds at (8, 6, -3); RTL commanded here
+# moments (plant time, s) of every phase, from the flight's log: the mission's climb (accelerating
+# at 0.8 s, at 1.5 m/s at 1.6 s, braking at 2.6 s), the cruise (accelerating at 5.2 s, at 3 m/s
+# at 6.5 s), the corner (braking into it at 8.4 s, away from it at 9.9 s); RTL's climb to 6 m (at
+# 1.7 and 1.85 m/s up, 15.4 and 15.7 s), its return (at 3 m/s, 20.0 s), its descent at 0.7 m/s
+# (26 s, 5.3 m up) and its last metre (32.13 s: 1 m, 32.84 s: 0.5 m, 33.27 s: 0.2 m above the ground).
+# Each case switches at its moment, having been watched for the 0.1 s before
+MOMENTS = {
+    "climb accelerating": 0.8, "climb": 1.6, "climb braking": 2.6,
+    "cruise accelerating": 5.2, "cruise": 6.5, "corner braking": 8.4, "corner": 9.9,
+    "rtl climb": RTL_START + 1.4, "rtl climb 2 m/s": RTL_START + 1.7, "rtl return": RTL_START + 6.0,
+    "rtl descent": RTL_START + 12.0, "rtl flare 1 m": RTL_START + 18.13, "rtl flare 0.5 m": RTL_START + 18.84,
+    "rtl flare 0.2 m": RTL_START + 19.27,
+}
+TARGETS = [Mode.HOLD, Mode.LAND, Mode.TAKEOFF, Mode.RTL, Mode.POSCTL, Mode.MISSION, Mode.OFFBOARD]
+
+
+def mission_store() -> MissionStore:
+    store = MissionStore()
+    store.replace([MissionItem(i, FRAME_LOCAL_NED, cmd, int(i == 0), 1, 0.0, 0.5, 0.0, math.nan, x, y, z)
+                   for i, (cmd, x, y, z) in enumerate(MISSION_ROWS)])
+    return store
+
+
+@pytest.fixture(scope="module")
+def snapshots(airframe):
+    """The vehicle at each moment of the flight (deep copies: each case flies on from one)."""
+    v = SimulatedVehicle(airframe, param_overrides={"RTL_RETURN_ALT": 6.0}, mission_store=mission_store())
+    v.run(0.2)
+    assert v.commander.set_mode(Mode.MISSION).ok and v.commander.arm().ok
+    snaps = {}
+    for name, t in sorted(MOMENTS.items(), key=lambda kv: kv[1]):
+        if t > RTL_START and v.commander.mode is not Mode.RTL:
+            run_to(v, RTL_START)
+            assert v.commander.mode is Mode.HOLD and v.commander.mission_state() == "complete"
+            assert v.commander.set_mode(Mode.RTL).ok
+        run_to(v, t - 0.1)
+        assert v.commander.armed and not v.plant.on_ground, name
+        snaps[name] = copy.deepcopy(v)
+    return snaps
+
+
+# Known failure (reported, not fixed here): 0.2 m above the ground descending at 0.7 m/s, a mode that
+# stops or climbs still touches down. Measured drop after the switch: Hold/Position 0.47 m (from 1 m
+# they bottom out at 0.53 m), Takeoff/Mission 0.38 m, Offboard 0.22 m; the reference continues the
+# descent's velocity and the shaper's profile point starts 2 v / omega = 0.35 m ahead of it, plus
+# v^2 / (2 MPC_ACC_VERT) = 0.12 m of braking. Tilt stays under 3 deg; nothing flips.
+TOUCHES_DOWN = {("rtl flare 0.2 m", m) for m in (Mode.HOLD, Mode.POSCTL, Mode.TAKEOFF, Mode.MISSION, Mode.OFFBOARD)}
+SWEEP = [pytest.param(moment, mode, id=f"{moment}-{mode.name}",
+                      marks=[pytest.mark.xfail(strict=True, reason="touches down: braking from a 0.7 m/s descent "
+                                               "takes 0.22-0.47 m, the switch came at 0.2 m")]
+                      if (moment, mode) in TOUCHES_DOWN else [])
+         for moment in MOMENTS for mode in TARGETS]
+
+
+@pytest.mark.parametrize("moment, mode", SWEEP)
+def test_mode_change_at_any_moment_keeps_the_vehicle_upright(snapshots, moment, mode):
+    v = copy.deepcopy(snapshots[moment])
+    c = v.commander
+    mode_before, landing_before = c.mode, c.navigator.active.landing
+    watch = Watch()
+    run_to(v, v.plant.time + 0.1, watch)  # the steps before the switch too
+    if mode is Mode.OFFBOARD:  # a client streaming "stay here", started before the switch as MAVSDK does
+        here = v.plant.state.position
+        assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, here, None, None, c.yaw, None).ok
+        each = streamer(SetpointFrame.LOCAL_NED, p=here, yaw=c.yaw, watch=watch)
+        r = c.set_mode(mode)
+    else:
+        each = watch
+        r = c.set_mode(mode)
+    assert r.ok, r.reason
+    run_to(v, v.plant.time + WINDOW, each)
+    # Land and RTL may land; a switch to the mode already flying (RTL in RTL) keeps its landing
+    may_land = mode in LANDING_MODES or (landing_before and mode is mode_before)
+    assert_upright(v, watch, may_land, f"{mode.name} at {moment}")
