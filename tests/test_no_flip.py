@@ -57,7 +57,8 @@ class Watch:
         self.acc_step_t = None
         self.speed_xy = self.speed_up = self.speed_dn = 0.0  # m/s, peaks of the truth
         self.min_height = math.inf  # m above the ground (plant truth)
-        self.touched = False
+        self.touched = False  # back on the ground after having left it
+        self.left_ground = False
         self.always_armed = True
         self._a = None
 
@@ -77,8 +78,11 @@ class Watch:
         self.speed_xy = max(self.speed_xy, math.hypot(vx, vy))
         self.speed_up = max(self.speed_up, -vz)
         self.speed_dn = max(self.speed_dn, vz)
-        self.min_height = min(self.min_height, v.plant.cfg.ground_z - s.position[2])
-        self.touched = self.touched or v.plant.on_ground
+        if self.left_ground:
+            self.min_height = min(self.min_height, v.plant.cfg.ground_z - s.position[2])
+        on_ground = v.plant.on_ground
+        self.touched = self.touched or (on_ground and self.left_ground)  # a start on the ground is no touch
+        self.left_ground = self.left_ground or not on_ground
         self.always_armed = self.always_armed and v.commander.armed
 
     def summary(self) -> str:
@@ -87,12 +91,15 @@ class Watch:
                 f" up {self.speed_up:.2f} down {self.speed_dn:.2f} m/s")
 
 
-def assert_upright(v: SimulatedVehicle, watch: Watch, may_land: bool = False, what: str = "") -> None:
+def assert_upright(v: SimulatedVehicle, watch: Watch, may_land: bool = False, what: str = "",
+                   acc_step: bool = True) -> None:
+    """``acc_step=False`` leaves the acceleration step to the caller."""
     where = f"{what}: {watch.summary()}"
     assert not any("Failure detector" in text for text in v.texts()), where
     assert v.commander.failsafe != "attitude failure", where
     assert watch.tilt < TILT_MAX + TILT_MARGIN, where
-    assert watch.acc_step <= ACC_STEP_MAX, where
+    if acc_step:
+        assert watch.acc_step <= ACC_STEP_MAX, where
     if not may_land:
         assert watch.always_armed and v.commander.armed, where
         assert not watch.touched, where
@@ -207,3 +214,69 @@ def test_mode_change_at_any_moment_keeps_the_vehicle_upright(snapshots, moment, 
     # Land and RTL may land; a switch to the mode already flying (RTL in RTL) keeps its landing
     may_land = mode in LANDING_MODES or (landing_before and mode is mode_before)
     assert_upright(v, watch, may_land, f"{mode.name} at {moment}")
+
+
+# ================================================== 2. the offboard sweep
+# (position, velocity, acceleration): a 50 m position step, 10 m/s (twice MPC_XY_VEL_MAX: limited),
+# position with velocity and acceleration feedforward (not consistent with it), acceleration alone
+SETPOINTS = {
+    "position 50 m": ((50.0, 0.0, -5.0), None, None),
+    "velocity 10 m/s": (None, (10.0, 0.0, -3.0), None),
+    "position+vel+acc": ((30.0, 10.0, -8.0), (2.0, 0.0, -1.0), (0.5, 0.0, 0.0)),
+    "acceleration only": (None, None, (1.5, 0.0, -0.5)),
+}
+FRAMES = list(SetpointFrame)
+OFFBOARD_WINDOW = 4.0  # s: long enough to reach every speed limit (5 m/s at 2 m/s^2 and 8 m/s^3)
+AIR_YAW = 0.6  # rad: the heading flown in the air, so that the body frames differ from the local one
+
+
+@pytest.fixture(scope="module")
+def offboard_starts(airframe):
+    """Armed on the ground, and holding at 2.5 m with the nose at AIR_YAW."""
+    v = SimulatedVehicle(airframe)
+    v.run(0.2)
+    assert v.commander.arm().ok
+    ground = copy.deepcopy(v)
+    assert v.commander.takeoff().ok
+    v.run(6.0)
+    assert v.commander.reposition(None, AIR_YAW, None).ok
+    v.run(2.0)
+    assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
+    return {"ground": ground, "air": v}
+
+
+OFFBOARD_CASES = [(start, kind, frame) for start in ("air", "ground") for kind in SETPOINTS
+                  for frame in (FRAMES if start == "air" else (SetpointFrame.LOCAL_NED, SetpointFrame.BODY_OFFSET_NED))]
+
+
+# Known failure (reported, not fixed here): where the SetpointTracker meets a speed limit it sets the
+# acceleration to what the speed did ("at a speed limit: the acceleration is what the speed did"), so
+# the reference acceleration drops from ~1.5 m/s^2 to 0 within one or two steps: 0.30-1.28 m/s^2 per
+# 4 ms step measured here (the tracker alone: 0.81 m/s^2 for acceleration (1.5, 0, -0.5) meeting
+# 5 m/s, 0.30 m/s^2 for the position+vel+acc case meeting 2 m/s up) against MPC_JERK_MAX * 4 ms =
+# 0.032 m/s^2. Tilt stays under 16 deg and speeds within the limits; nothing flips.
+SPEED_LIMIT_JERK = ("position+vel+acc", "acceleration only")
+
+
+@pytest.mark.parametrize("start, kind, frame", OFFBOARD_CASES,
+                         ids=[f"{s}-{k}-{f.name}" for s, k, f in OFFBOARD_CASES])
+def test_offboard_setpoints_fly_within_the_limits(offboard_starts, start, kind, frame):
+    v = copy.deepcopy(offboard_starts[start])
+    c = v.commander
+    p, vel, acc = SETPOINTS[kind]
+    watch = Watch()
+    each = streamer(frame, p, vel, acc, yaw=0.0 if frame in (SetpointFrame.BODY_OFFSET_NED,) else AIR_YAW,
+                    watch=watch)
+    run_to(v, v.plant.time + 0.2, each)  # the stream starts before the mode, as MAVSDK does
+    assert c.set_mode(Mode.OFFBOARD).ok
+    run_to(v, v.plant.time + OFFBOARD_WINDOW, each)
+    what = f"{start} {kind} {frame.name}"
+    assert_upright(v, watch, what=what, acc_step=False)
+    assert_speeds_limited(v, watch, what)
+    assert c.mode is Mode.OFFBOARD and c.landed is LandedState.IN_AIR, what  # it flew, from the ground too
+    assert -v.plant.state.position[2] > 1.0, what
+    if kind in SPEED_LIMIT_JERK:  # everything else held; the known failure last (see SPEED_LIMIT_JERK)
+        assert watch.acc_step > ACC_STEP_MAX, f"fixed? remove {kind!r} from SPEED_LIMIT_JERK: {watch.summary()}"
+        pytest.xfail(f"reference acceleration step {watch.acc_step:.2f} m/s^2 > {ACC_STEP_MAX} where the offboard "
+                     "tracker meets a speed limit")
+    assert watch.acc_step <= ACC_STEP_MAX, f"{what}: {watch.summary()}"
