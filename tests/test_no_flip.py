@@ -37,6 +37,7 @@ import pytest
 from autopilot.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
 from autopilot.modes import LandedState, Mode
 from autopilot.navigator.offboard import SetpointFrame
+from autopilot.setpoint_tracker import K_P
 from trisitl.headless import SimulatedVehicle
 
 DT = 0.004  # s, plant step = control period (TRI_CTRL_RATE 250 Hz)
@@ -280,3 +281,171 @@ def test_offboard_setpoints_fly_within_the_limits(offboard_starts, start, kind, 
         pytest.xfail(f"reference acceleration step {watch.acc_step:.2f} m/s^2 > {ACC_STEP_MAX} where the offboard "
                      "tracker meets a speed limit")
     assert watch.acc_step <= ACC_STEP_MAX, f"{what}: {watch.summary()}"
+
+
+# ================================================== 3. the issue's reproductions
+# On the old flight controller (before the commander / navigator cut) each of these flipped the
+# vehicle or tripped the failure detector; the numbers in the docstrings were measured there.
+
+
+def hovering(airframe, **overrides) -> SimulatedVehicle:
+    v = SimulatedVehicle(airframe, param_overrides=overrides or None)
+    v.run(0.2)
+    assert v.commander.arm().ok and v.commander.takeoff().ok
+    v.run(6.0)
+    assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
+    return v
+
+
+def fly_until(v: SimulatedVehicle, condition, timeout: float, each=None) -> None:
+    """Fly until ``condition(v)`` (checked every step), at most ``timeout`` s."""
+    end = v.plant.time + timeout
+    while not condition(v):
+        assert v.plant.time < end, "condition not reached"
+        v.run(DT, each)
+
+
+@pytest.mark.parametrize("mode", [Mode.HOLD, Mode.LAND, Mode.TAKEOFF], ids=lambda m: m.name)
+def test_switch_during_rtl_climb_does_not_flip(airframe, mode):
+    """RTL climbing at 2 m/s from 2.5 m toward RTL_RETURN_ALT (30 m); at 5.5 m, Hold, Land or Takeoff.
+    Old code: 168-172 deg of tilt, motors stopped by the failure detector, fell from 5.5 m."""
+    v = hovering(airframe)
+    watch = Watch()
+    assert v.commander.set_mode(Mode.RTL).ok
+    fly_until(v, lambda s: s.plant.state.position[2] <= -5.5, 5.0, watch)
+    assert v.plant.state.velocity[2] == pytest.approx(-2.0, abs=0.1)  # climbing at MPC_Z_VEL_MAX_UP
+    assert v.commander.set_mode(mode).ok
+    run_to(v, v.plant.time + 4.0, watch)
+    assert_upright(v, watch, may_land=mode is Mode.LAND, what=f"{mode.name} during RTL's climb")
+    assert -v.plant.state.position[2] > 4.0  # caught near where it was (Land descends at 0.7 m/s)
+
+
+def test_hold_during_takeoff_climb_does_not_flip(airframe):
+    """Takeoff climbing at MPC_TKO_SPEED (1.5 m/s); Hold at 1.2 m."""
+    v = SimulatedVehicle(airframe)
+    v.run(0.2)
+    watch = Watch()
+    assert v.commander.arm().ok and v.commander.takeoff().ok
+    fly_until(v, lambda s: s.plant.state.position[2] <= -1.2, 4.0, watch)
+    assert v.plant.state.velocity[2] < -1.0
+    assert v.commander.set_mode(Mode.HOLD).ok
+    run_to(v, v.plant.time + 4.0, watch)
+    assert_upright(v, watch, what="Hold during the takeoff climb")
+    # stopped above 1.2 m. It stops 1.3 m higher, at 2.5 m: from 1.5 m/s the shaper's profile point
+    # starts 2 v / omega = 0.75 m ahead, plus v^2 / (2 MPC_ACC_VERT) = 0.56 m of braking
+    assert abs(v.plant.state.velocity[2]) < 0.05 and 1.2 < -v.plant.state.position[2] < 2.6
+
+
+def offboard_from_ground(airframe, p, vel, seconds: float):
+    """Armed on the ground, a LOCAL_NED stream at 20 Hz started before OFFBOARD (as MAVSDK's
+    offboard.start() needs), then OFFBOARD."""
+    v = SimulatedVehicle(airframe)
+    v.run(0.2)
+    watch = Watch()
+    assert v.commander.arm().ok
+    each = streamer(SetpointFrame.LOCAL_NED, p, vel, None, yaw=0.0, watch=watch, every=12)
+    run_to(v, v.plant.time + 0.2, each)
+    assert v.commander.set_mode(Mode.OFFBOARD).ok
+    run_to(v, v.plant.time + seconds, each)
+    return v, watch
+
+
+def test_offboard_position_with_velocity_from_the_ground_climbs_to_10_m(airframe):
+    """MAVSDK PositionNedYaw(0, 0, -10, 0) with VelocityNedYaw(0, 0, -1, 0). Old code: the failure
+    detector tripped 0.6 s after offboard started."""
+    v, watch = offboard_from_ground(airframe, (0.0, 0.0, -10.0), (0.0, 0.0, -1.0), 15.0)
+    assert_upright(v, watch, what="position (0, 0, -10) + velocity (0, 0, -1)")
+    assert_speeds_limited(v, watch, "position (0, 0, -10) + velocity (0, 0, -1)")
+    # the velocity is a feedforward on top of the position's pull (k_p = 1/s, PX4's cascade too): a
+    # constant 1 m/s up held against a fixed point settles |v_ff| / k_p = 1 m above it, at 11 m
+    offset = 1.0 / K_P
+    assert -v.plant.state.position[2] == pytest.approx(10.0 + offset, abs=0.1)
+    assert v.commander.mode is Mode.OFFBOARD and v.commander.landed is LandedState.IN_AIR
+
+
+def test_offboard_velocity_only_from_the_ground_lifts_off_and_climbs(airframe):
+    """Velocity (0, 0, -2) alone. Old code: never lifted off, and disarmed itself."""
+    v, watch = offboard_from_ground(airframe, None, (0.0, 0.0, -2.0), 5.0)
+    assert_upright(v, watch, what="velocity (0, 0, -2)")
+    assert_speeds_limited(v, watch, "velocity (0, 0, -2)")
+    assert v.plant.state.velocity[2] == pytest.approx(-2.0, abs=0.1) and -v.plant.state.position[2] > 5.0
+
+
+# ================================================== 4. saturation
+AGGRESSIVE = {"MPC_ACC_HOR": 10.0, "MPC_ACC_VERT": 10.0, "MPC_JERK_MAX": 50.0, "MPC_Z_VEL_MAX_UP": 8.0,
+              "MPC_XY_VEL_MAX": 15.0}  # the largest limits an operator may set (params.py ranges)
+TILT_ERROR_MAX = 45.0  # deg: body z from the desired b3 = A / |A|
+
+
+class SaturationWatch(Watch):
+    """Also: steps with each actuator saturated, steps limited by the envelope, the largest angle
+    between the body z axis and the desired one, and every control step where chi moved although
+    the step before had frozen it."""
+
+    def __init__(self):
+        super().__init__()
+        self.saturated = [0, 0, 0, 0]  # rotors 1-3, servo
+        self.limited = 0
+        self.frozen = 0
+        self.tilt_error = 0.0
+        self.chi_moved_while_frozen = []
+        self._out = None
+
+    def __call__(self, v: SimulatedVehicle) -> None:
+        super().__call__(v)
+        out = v.stack.control  # the output of the last control step (one per plant step at 250 Hz)
+        if out is None or out is self._out:
+            return
+        prev, self._out = self._out, out
+        for i, s in enumerate(out.allocation.saturated):
+            self.saturated[i] += s
+        self.limited += out.limited
+        self.frozen += out.integrator_frozen
+        assert out.integrator_frozen == (out.allocation.any_saturated or out.limited)
+        w, x, y, z = v.plant.state.quaternion  # body z in NED: the third column of R
+        bz = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+        Rd = out.R_d
+        c = bz[0] * Rd[0][2] + bz[1] * Rd[1][2] + bz[2] * Rd[2][2]
+        self.tilt_error = max(self.tilt_error, math.degrees(math.acos(max(-1.0, min(1.0, c)))))
+        if prev is not None and prev.integrator_frozen and out.chi != prev.chi:
+            self.chi_moved_while_frozen.append((v.plant.time, prev.chi, out.chi))
+
+    def summary(self) -> str:
+        return (super().summary() + f", saturated steps {self.saturated} (rotors, servo), limited {self.limited},"
+                f" tilt error {self.tilt_error:.1f} deg")
+
+
+SATURATING = {
+    # a yaw rate of 360 deg/s (far beyond the tail servo's authority) with a 20 m position step
+    "yaw rate 360 deg/s + 20 m step": ({}, (20.0, 0.0, -5.0), None, None, 2.0 * math.pi),
+    # the operator's largest acceleration limits and an acceleration feedforward of 12.8 m/s^2
+    "acceleration 12.8 m/s^2": (AGGRESSIVE, None, None, (8.0, 0.0, -10.0), None),
+    # both
+    "acceleration 14 m/s^2 + yaw rate 360 deg/s": (AGGRESSIVE, None, None, (10.0, 0.0, -10.0), 2.0 * math.pi),
+}
+# Known failure (reported, not fixed here): the offboard yaw rate goes into the reference unlimited
+# (up to MAX_YAW_RATE = 360 deg/s, not MPC_YAWRAUTO_MAX); with the aggressive acceleration limits the
+# vehicle then tilts to 72.6 deg (the failure detector does not fire: not 0.5 s past 60 deg).
+# With the default limits the yaw rate alone, holding still, tilts it to 39 deg.
+TILTS_PAST_THE_LIMIT = {"acceleration 14 m/s^2 + yaw rate 360 deg/s"}
+
+
+@pytest.mark.parametrize("case", [
+    pytest.param(k, marks=[pytest.mark.xfail(strict=True, reason="72.6 deg peak tilt: offboard yaw rate 360 deg/s "
+                                             "unlimited, with MPC_ACC_* = 10 m/s^2")]
+                 if k in TILTS_PAST_THE_LIMIT else []) for k in SATURATING])
+def test_saturating_commands_keep_the_vehicle_upright_and_chi_frozen(airframe, case):
+    params, p, vel, acc, yaw_rate = SATURATING[case]
+    v = hovering(airframe, **params)
+    c = v.commander
+    watch = SaturationWatch()
+    assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, p, vel, acc, None, yaw_rate).ok
+    assert c.set_mode(Mode.OFFBOARD).ok
+    run_to(v, v.plant.time + 5.0, streamer(SetpointFrame.LOCAL_NED, p, vel, acc, None, yaw_rate, watch=watch))
+    what = f"{case}: {watch.summary()}"
+    assert sum(watch.saturated) > 0 and watch.frozen > 0, what  # the case does saturate
+    assert not watch.chi_moved_while_frozen, f"{what}: {watch.chi_moved_while_frozen[:3]}"
+    assert watch.tilt_error < TILT_ERROR_MAX, what
+    # the reference's acceleration step is the offboard sweep's (SPEED_LIMIT_JERK: an acceleration
+    # feedforward meeting the speed limit); here what saturation does to the attitude
+    assert_upright(v, watch, what=case, acc_step=False)
