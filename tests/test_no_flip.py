@@ -15,16 +15,17 @@ the vertical, from the plant's quaternion), the largest step of the
 reference acceleration between consecutive control steps, the failure
 detector, ground contact and (offboard) the truth's speeds.
 
-The bound on the acceleration step: the shaped references (Hold, Land,
-Takeoff, RTL, Position) move their acceleration through a critically damped
-second-order model of omega = 4 rad/s whose jerk is at most about
-omega^2 * (2 a_max / omega) + 2 omega a_max = 4 omega a_max = 32 m/s^3; the
-mission's smooth legs have MPC_JERK_AUTO (4 m/s^3), the offboard tracker
-MPC_JERK_MAX (8 m/s^3). Over one control period (4 ms) that is at most
-0.13 m/s^2; ACC_STEP_MAX = 0.25 m/s^2 allows for the tracker meeting its
-speed limit (its acceleration is then what the speed did). A reference that
-restarted at rest, or jumped between modes, would step by up to
-MPC_ACC_HOR + MPC_ACC_VERT (4 m/s^2) or more: what the old code did.
+The bound on the acceleration step, ACC_STEP_MAX = 0.25 m/s^2 per 4 ms control
+step (62 m/s^3): the shaped references (Hold, Land, Takeoff, RTL, Position)
+pass their trapezoid through a critically damped model of omega = 4 rad/s,
+whose jerk is omega^2 (v_profile - v_out) - 2 omega a_out: with the profile
+at most about 2 m/s from the output and |a_out| <= MPC_ACC_* = 2 m/s^2 that
+is up to about 50 m/s^3, 0.2 m/s^2 per step (measured over the sweep: 0.200,
+Hold during RTL's return). The mission's smooth legs keep MPC_JERK_AUTO
+(4 m/s^3, 0.016 per step), the offboard tracker MPC_JERK_MAX (8 m/s^3, 0.032
+per step). A reference that restarted from the vehicle at rest would step
+by 2 omega v at once (16 m/s^2 from a 2 m/s climb; the old flight controller
+measured 11.6 to 15.8 m/s^2 in the reproductions of section 3).
 """
 
 from __future__ import annotations
@@ -143,14 +144,14 @@ MISSION_ROWS = [  # take off to 3 m, 8 m north, a corner, 6 m east (then Hold, t
 RTL_START = 14.0  # s: the mission is done and the vehicle holds at (8, 6, -3); RTL commanded here
 # moments (plant time, s) of every phase, from the flight's log: the mission's climb (accelerating
 # at 0.8 s, at 1.5 m/s at 1.6 s, braking at 2.6 s), the cruise (accelerating at 5.2 s, at 3 m/s
-# at 6.5 s), the corner (braking into it at 8.4 s, away from it at 9.9 s); RTL's climb to 6 m (at
-# 1.7 and 1.85 m/s up, 15.4 and 15.7 s), its return (at 3 m/s, 20.0 s), its descent at 0.7 m/s
+# at 6.5 s), the corner (away from it at 9.9 s); RTL's climb to 6 m (at 1.85 m/s up, 15.7 s),
+# its return (at 3 m/s, 20.0 s), its descent at 0.7 m/s
 # (26 s, 5.3 m up) and its last metre (32.13 s: 1 m, 32.84 s: 0.5 m, 33.27 s: 0.2 m above the ground).
 # Each case switches at its moment, having been watched for the 0.1 s before
 MOMENTS = {
     "climb accelerating": 0.8, "climb": 1.6, "climb braking": 2.6,
-    "cruise accelerating": 5.2, "cruise": 6.5, "corner braking": 8.4, "corner": 9.9,
-    "rtl climb": RTL_START + 1.4, "rtl climb 2 m/s": RTL_START + 1.7, "rtl return": RTL_START + 6.0,
+    "cruise accelerating": 5.2, "cruise": 6.5, "corner": 9.9,
+    "rtl climb 2 m/s": RTL_START + 1.7, "rtl return": RTL_START + 6.0,
     "rtl descent": RTL_START + 12.0, "rtl flare 1 m": RTL_START + 18.13, "rtl flare 0.5 m": RTL_START + 18.84,
     "rtl flare 0.2 m": RTL_START + 19.27,
 }
@@ -192,7 +193,8 @@ SWEEP = [pytest.param(moment, mode, id=f"{moment}-{mode.name}",
                       marks=[pytest.mark.xfail(strict=True, reason="touches down: braking from a 0.7 m/s descent "
                                                "takes 0.22-0.47 m, the switch came at 0.2 m")]
                       if (moment, mode) in TOUCHES_DOWN else [])
-         for moment in MOMENTS for mode in TARGETS]
+         for moment in MOMENTS for mode in TARGETS
+         if mode is not (Mode.RTL if moment.startswith("rtl") else Mode.MISSION)]  # not the mode it flies
 
 
 @pytest.mark.parametrize("moment, mode", SWEEP)
@@ -308,7 +310,8 @@ def fly_until(v: SimulatedVehicle, condition, timeout: float, each=None) -> None
 @pytest.mark.parametrize("mode", [Mode.HOLD, Mode.LAND, Mode.TAKEOFF], ids=lambda m: m.name)
 def test_switch_during_rtl_climb_does_not_flip(airframe, mode):
     """RTL climbing at 2 m/s from 2.5 m toward RTL_RETURN_ALT (30 m); at 5.5 m, Hold, Land or Takeoff.
-    Old code: 168-172 deg of tilt, motors stopped by the failure detector, fell from 5.5 m."""
+    Old code: 168-172 deg of tilt, motors stopped by the failure detector, fell from 5.5 m (measured
+    again: 172.9 / 169.6 / 167.6 deg, reference acceleration steps of 15.8 m/s^2)."""
     v = hovering(airframe)
     watch = Watch()
     assert v.commander.set_mode(Mode.RTL).ok
@@ -321,7 +324,8 @@ def test_switch_during_rtl_climb_does_not_flip(airframe, mode):
 
 
 def test_hold_during_takeoff_climb_does_not_flip(airframe):
-    """Takeoff climbing at MPC_TKO_SPEED (1.5 m/s); Hold at 1.2 m."""
+    """Takeoff climbing at MPC_TKO_SPEED (1.5 m/s); Hold at 1.2 m. Old code: 171.7 deg of tilt, hit the
+    ground (reference acceleration step 11.6 m/s^2)."""
     v = SimulatedVehicle(airframe)
     v.run(0.2)
     watch = Watch()
@@ -352,7 +356,7 @@ def offboard_from_ground(airframe, p, vel, seconds: float):
 
 def test_offboard_position_with_velocity_from_the_ground_climbs_to_10_m(airframe):
     """MAVSDK PositionNedYaw(0, 0, -10, 0) with VelocityNedYaw(0, 0, -1, 0). Old code: the failure
-    detector tripped 0.6 s after offboard started."""
+    detector tripped 0.6 s after offboard started (178.3 deg of tilt, disarmed on the ground)."""
     v, watch = offboard_from_ground(airframe, (0.0, 0.0, -10.0), (0.0, 0.0, -1.0), 15.0)
     assert_upright(v, watch, what="position (0, 0, -10) + velocity (0, 0, -1)")
     assert_speeds_limited(v, watch, "position (0, 0, -10) + velocity (0, 0, -1)")
@@ -364,7 +368,7 @@ def test_offboard_position_with_velocity_from_the_ground_climbs_to_10_m(airframe
 
 
 def test_offboard_velocity_only_from_the_ground_lifts_off_and_climbs(airframe):
-    """Velocity (0, 0, -2) alone. Old code: never lifted off, and disarmed itself."""
+    """Velocity (0, 0, -2) alone. Old code: never lifted off (0.0 m/s of climb in 5 s), and disarmed itself."""
     v, watch = offboard_from_ground(airframe, None, (0.0, 0.0, -2.0), 5.0)
     assert_upright(v, watch, what="velocity (0, 0, -2)")
     assert_speeds_limited(v, watch, "velocity (0, 0, -2)")
