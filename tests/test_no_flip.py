@@ -1,0 +1,455 @@
+"""Nothing an operator or a client does can flip the vehicle (the issue's tests).
+
+In-process (SimulatedVehicle, ground truth, no sockets), on the plant's truth:
+
+1. every mode change (Hold, Land, Takeoff, RTL, Position, Mission, Offboard) at
+   moments of every phase of a mission-plus-RTL flight;
+2. offboard setpoints of every kind and frame, from the ground and in the air;
+3. the reproductions the issue reported (flips and a failure detector trip on
+   the old flight controller);
+4. saturation: rotors and servo at their limits keep the vehicle upright and
+   the integrator frozen.
+
+Each flight is watched step by step (:class:`Watch`): peak tilt (body z from
+the vertical, from the plant's quaternion), the largest step of the
+reference acceleration between consecutive control steps, the failure
+detector, ground contact and (offboard) the truth's speeds.
+
+The bound on the acceleration step, ACC_STEP_MAX = 0.25 m/s^2 per 4 ms control
+step (62 m/s^3): the shaped references (Hold, Land, Takeoff, RTL, Position)
+pass their trapezoid through a critically damped model of omega = 4 rad/s,
+whose jerk is omega^2 (v_profile - v_out) - 2 omega a_out: with the profile
+at most about 2 m/s from the output and |a_out| <= MPC_ACC_* = 2 m/s^2 that
+is up to about 50 m/s^3, 0.2 m/s^2 per step (measured over the sweep: 0.200,
+Hold during RTL's return). The mission's smooth legs keep MPC_JERK_AUTO
+(4 m/s^3, 0.016 per step), the offboard tracker MPC_JERK_MAX (8 m/s^3, 0.032
+per step). A reference that restarted from the vehicle at rest would step
+by 2 omega v at once (16 m/s^2 from a 2 m/s climb; the old flight controller
+measured 11.6 to 15.8 m/s^2 in the reproductions of section 3).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+
+from autopilot.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
+from autopilot.modes import LandedState, Mode
+from autopilot.navigator.offboard import SetpointFrame
+from autopilot.setpoint_tracker import K_P
+from trisitl.headless import SimulatedVehicle
+
+DT = 0.004  # s, plant step = control period (TRI_CTRL_RATE 250 Hz)
+TILT_MAX = 45.0  # deg, MPC_TILTMAX_AIR
+TILT_MARGIN = 5.0  # deg
+ACC_STEP_MAX = 0.25  # m/s^2 per control step (see the module docstring)
+SPEED_MARGIN = 0.3  # m/s over MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN on the truth
+WINDOW = 3.0  # s flown after a switch
+LANDING_MODES = (Mode.LAND, Mode.RTL)  # the modes that may put the vehicle on the ground
+
+
+class Watch:
+    """Called before every plant step: records what the assertions need."""
+
+    def __init__(self):
+        self.tilt = 0.0  # deg, peak
+        self.acc_step = 0.0  # m/s^2, peak |a_k - a_(k-1)| of the reference
+        self.acc_step_t = None
+        self.speed_xy = self.speed_up = self.speed_dn = 0.0  # m/s, peaks of the truth
+        self.min_height = math.inf  # m above the ground (plant truth)
+        self.touched = False  # back on the ground after having left it
+        self.left_ground = False
+        self.always_armed = True
+        self._a = None
+
+    def __call__(self, v: SimulatedVehicle) -> None:
+        s = v.plant.state
+        w, x, y, z = s.quaternion
+        r22 = 1.0 - 2.0 * (x * x + y * y) / (w * w + x * x + y * y + z * z)
+        self.tilt = max(self.tilt, math.degrees(math.acos(max(-1.0, min(1.0, r22)))))
+        ref = v.commander.reference
+        a = ref.acceleration if ref is not None and v.commander.armed else None
+        if a is not None and self._a is not None:
+            d = math.dist(a, self._a)
+            if d > self.acc_step:
+                self.acc_step, self.acc_step_t = d, v.plant.time
+        self._a = a
+        vx, vy, vz = s.velocity
+        self.speed_xy = max(self.speed_xy, math.hypot(vx, vy))
+        self.speed_up = max(self.speed_up, -vz)
+        self.speed_dn = max(self.speed_dn, vz)
+        if self.left_ground:
+            self.min_height = min(self.min_height, v.plant.cfg.ground_z - s.position[2])
+        on_ground = v.plant.on_ground
+        self.touched = self.touched or (on_ground and self.left_ground)  # a start on the ground is no touch
+        self.left_ground = self.left_ground or not on_ground
+        self.always_armed = self.always_armed and v.commander.armed
+
+    def summary(self) -> str:
+        return (f"peak tilt {self.tilt:.1f} deg, max reference acceleration step {self.acc_step:.3f} m/s^2"
+                f" (t={self.acc_step_t}), min height {self.min_height:.2f} m, speeds xy {self.speed_xy:.2f}"
+                f" up {self.speed_up:.2f} down {self.speed_dn:.2f} m/s")
+
+
+def assert_upright(v: SimulatedVehicle, watch: Watch, may_land: bool = False, what: str = "",
+                   acc_step: bool = True) -> None:
+    """``acc_step=False`` leaves the acceleration step to the caller."""
+    where = f"{what}: {watch.summary()}"
+    assert not any("Failure detector" in text for text in v.texts()), where
+    assert v.commander.failsafe != "attitude failure", where
+    assert watch.tilt < TILT_MAX + TILT_MARGIN, where
+    if acc_step:
+        assert watch.acc_step <= ACC_STEP_MAX, where
+    if not may_land:
+        assert watch.always_armed and v.commander.armed, where
+        assert not watch.touched, where
+
+
+def assert_speeds_limited(v: SimulatedVehicle, watch: Watch, what: str = "") -> None:
+    p = v.params
+    where = f"{what}: {watch.summary()}"
+    assert watch.speed_xy <= p["MPC_XY_VEL_MAX"] + SPEED_MARGIN, where
+    assert watch.speed_up <= p["MPC_Z_VEL_MAX_UP"] + SPEED_MARGIN, where
+    assert watch.speed_dn <= p["MPC_Z_VEL_MAX_DN"] + SPEED_MARGIN, where
+
+
+def run_to(v: SimulatedVehicle, t: float, each=None) -> None:
+    """Fly until plant time ``t``."""
+    n = int(round((t - v.plant.time) / DT))
+    if n > 0:
+        v.run(n * DT, each)
+
+
+def streamer(frame: SetpointFrame, p=None, vel=None, acc=None, yaw=None, yaw_rate=None, watch=None, every=5):
+    """each_step streaming one setpoint at 250 / every Hz (50 Hz by default), then watching."""
+
+    def each(v):
+        if int(round(v.plant.time / DT)) % every == 0:
+            r = v.commander.offboard_setpoint(frame, p, vel, acc, yaw, yaw_rate)
+            assert r.ok, r.reason
+        if watch is not None:
+            watch(v)
+
+    return each
+
+
+# ================================================== 1. the mode-change sweep
+MISSION_ROWS = [  # take off to 3 m, 8 m north, a corner, 6 m east (then Hold, then RTL at 6 m)
+    (NAV_TAKEOFF, 0.0, 0.0, -3.0),
+    (NAV_WAYPOINT, 8.0, 0.0, -3.0),
+    (NAV_WAYPOINT, 8.0, 6.0, -3.0),
+]
+RTL_START = 14.0  # s: the mission is done and the vehicle holds at (8, 6, -3); RTL commanded here
+# moments (plant time, s) of every phase, from the flight's log: the mission's climb (accelerating
+# at 0.8 s, at 1.5 m/s at 1.6 s, braking at 2.6 s), the cruise (accelerating at 5.2 s, at 3 m/s
+# at 6.5 s), the corner (away from it at 9.9 s); RTL's climb to 6 m (at 1.85 m/s up, 15.7 s),
+# its return (at 3 m/s, 20.0 s), its descent at 0.7 m/s
+# (26 s, 5.3 m up) and its last metre (32.13 s: 1 m, 32.84 s: 0.5 m, 33.27 s: 0.2 m above the ground).
+# Each case switches at its moment, having been watched for the 0.1 s before
+MOMENTS = {
+    "climb accelerating": 0.8, "climb": 1.6, "climb braking": 2.6,
+    "cruise accelerating": 5.2, "cruise": 6.5, "corner": 9.9,
+    "rtl climb 2 m/s": RTL_START + 1.7, "rtl return": RTL_START + 6.0,
+    "rtl descent": RTL_START + 12.0, "rtl flare 1 m": RTL_START + 18.13, "rtl flare 0.5 m": RTL_START + 18.84,
+    "rtl flare 0.2 m": RTL_START + 19.27,
+}
+TARGETS = [Mode.HOLD, Mode.LAND, Mode.TAKEOFF, Mode.RTL, Mode.POSCTL, Mode.MISSION, Mode.OFFBOARD]
+
+
+def mission_store() -> MissionStore:
+    store = MissionStore()
+    store.replace([MissionItem(i, FRAME_LOCAL_NED, cmd, int(i == 0), 1, 0.0, 0.5, 0.0, math.nan, x, y, z)
+                   for i, (cmd, x, y, z) in enumerate(MISSION_ROWS)])
+    return store
+
+
+@pytest.fixture(scope="module")
+def snapshots(airframe):
+    """The vehicle at each moment of the flight (deep copies: each case flies on from one)."""
+    v = SimulatedVehicle(airframe, param_overrides={"RTL_RETURN_ALT": 6.0}, mission_store=mission_store())
+    v.run(0.2)
+    assert v.commander.set_mode(Mode.MISSION).ok and v.commander.arm().ok
+    snaps = {}
+    for name, t in sorted(MOMENTS.items(), key=lambda kv: kv[1]):
+        if t > RTL_START and v.commander.mode is not Mode.RTL:
+            run_to(v, RTL_START)
+            assert v.commander.mode is Mode.HOLD and v.commander.mission_state() == "complete"
+            assert v.commander.set_mode(Mode.RTL).ok
+        run_to(v, t - 0.1)
+        assert v.commander.armed and not v.plant.on_ground, name
+        snaps[name] = copy.deepcopy(v)
+    return snaps
+
+
+# Known failure (reported, not fixed here): 0.2 m above the ground descending at 0.7 m/s, a mode that
+# stops or climbs still touches down. Measured drop after the switch: Hold/Position 0.47 m (from 1 m
+# they bottom out at 0.53 m), Takeoff/Mission 0.38 m, Offboard 0.22 m; the reference continues the
+# descent's velocity and the shaper's profile point starts 2 v / omega = 0.35 m ahead of it, plus
+# v^2 / (2 MPC_ACC_VERT) = 0.12 m of braking. Tilt stays under 3 deg; nothing flips.
+TOUCHES_DOWN = {("rtl flare 0.2 m", m) for m in (Mode.HOLD, Mode.POSCTL, Mode.TAKEOFF, Mode.MISSION, Mode.OFFBOARD)}
+SWEEP = [pytest.param(moment, mode, id=f"{moment}-{mode.name}",
+                      marks=[pytest.mark.xfail(strict=True, reason="touches down: braking from a 0.7 m/s descent "
+                                               "takes 0.22-0.47 m, the switch came at 0.2 m")]
+                      if (moment, mode) in TOUCHES_DOWN else [])
+         for moment in MOMENTS for mode in TARGETS
+         if mode is not (Mode.RTL if moment.startswith("rtl") else Mode.MISSION)]  # not the mode it flies
+
+
+@pytest.mark.parametrize("moment, mode", SWEEP)
+def test_mode_change_at_any_moment_keeps_the_vehicle_upright(snapshots, moment, mode):
+    v = copy.deepcopy(snapshots[moment])
+    c = v.commander
+    mode_before, landing_before = c.mode, c.navigator.active.landing
+    watch = Watch()
+    run_to(v, v.plant.time + 0.1, watch)  # the steps before the switch too
+    if mode is Mode.OFFBOARD:  # a client streaming "stay here", started before the switch as MAVSDK does
+        here = v.plant.state.position
+        assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, here, None, None, c.yaw, None).ok
+        each = streamer(SetpointFrame.LOCAL_NED, p=here, yaw=c.yaw, watch=watch)
+        r = c.set_mode(mode)
+    else:
+        each = watch
+        r = c.set_mode(mode)
+    assert r.ok, r.reason
+    run_to(v, v.plant.time + WINDOW, each)
+    # Land and RTL may land; a switch to the mode already flying (RTL in RTL) keeps its landing
+    may_land = mode in LANDING_MODES or (landing_before and mode is mode_before)
+    assert_upright(v, watch, may_land, f"{mode.name} at {moment}")
+
+
+# ================================================== 2. the offboard sweep
+# (position, velocity, acceleration): a 50 m position step, 10 m/s (twice MPC_XY_VEL_MAX: limited),
+# position with velocity and acceleration feedforward (not consistent with it), acceleration alone
+SETPOINTS = {
+    "position 50 m": ((50.0, 0.0, -5.0), None, None),
+    "velocity 10 m/s": (None, (10.0, 0.0, -3.0), None),
+    "position+vel+acc": ((30.0, 10.0, -8.0), (2.0, 0.0, -1.0), (0.5, 0.0, 0.0)),
+    "acceleration only": (None, None, (1.5, 0.0, -0.5)),
+}
+FRAMES = list(SetpointFrame)
+OFFBOARD_WINDOW = 4.0  # s: long enough to reach every speed limit (5 m/s at 2 m/s^2 and 8 m/s^3)
+AIR_YAW = 0.6  # rad: the heading flown in the air, so that the body frames differ from the local one
+
+
+@pytest.fixture(scope="module")
+def offboard_starts(airframe):
+    """Armed on the ground, and holding at 2.5 m with the nose at AIR_YAW."""
+    v = SimulatedVehicle(airframe)
+    v.run(0.2)
+    assert v.commander.arm().ok
+    ground = copy.deepcopy(v)
+    assert v.commander.takeoff().ok
+    v.run(6.0)
+    assert v.commander.reposition(None, AIR_YAW, None).ok
+    v.run(2.0)
+    assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
+    return {"ground": ground, "air": v}
+
+
+OFFBOARD_CASES = [(start, kind, frame) for start in ("air", "ground") for kind in SETPOINTS
+                  for frame in (FRAMES if start == "air" else (SetpointFrame.LOCAL_NED, SetpointFrame.BODY_OFFSET_NED))]
+
+
+# Known failure (reported, not fixed here): where the SetpointTracker meets a speed limit it sets the
+# acceleration to what the speed did ("at a speed limit: the acceleration is what the speed did"), so
+# the reference acceleration drops from ~1.5 m/s^2 to 0 within one or two steps: 0.30-1.28 m/s^2 per
+# 4 ms step measured here (the tracker alone: 0.81 m/s^2 for acceleration (1.5, 0, -0.5) meeting
+# 5 m/s, 0.30 m/s^2 for the position+vel+acc case meeting 2 m/s up) against MPC_JERK_MAX * 4 ms =
+# 0.032 m/s^2. Tilt stays under 16 deg and speeds within the limits; nothing flips.
+SPEED_LIMIT_JERK = ("position+vel+acc", "acceleration only")
+
+
+@pytest.mark.parametrize("start, kind, frame", OFFBOARD_CASES,
+                         ids=[f"{s}-{k}-{f.name}" for s, k, f in OFFBOARD_CASES])
+def test_offboard_setpoints_fly_within_the_limits(offboard_starts, start, kind, frame):
+    v = copy.deepcopy(offboard_starts[start])
+    c = v.commander
+    p, vel, acc = SETPOINTS[kind]
+    watch = Watch()
+    each = streamer(frame, p, vel, acc, yaw=0.0 if frame in (SetpointFrame.BODY_OFFSET_NED,) else AIR_YAW,
+                    watch=watch)
+    run_to(v, v.plant.time + 0.2, each)  # the stream starts before the mode, as MAVSDK does
+    assert c.set_mode(Mode.OFFBOARD).ok
+    run_to(v, v.plant.time + OFFBOARD_WINDOW, each)
+    what = f"{start} {kind} {frame.name}"
+    assert_upright(v, watch, what=what, acc_step=False)
+    assert_speeds_limited(v, watch, what)
+    assert c.mode is Mode.OFFBOARD and c.landed is LandedState.IN_AIR, what  # it flew, from the ground too
+    assert -v.plant.state.position[2] > 1.0, what
+    if kind in SPEED_LIMIT_JERK:  # everything else held; the known failure last (see SPEED_LIMIT_JERK)
+        assert watch.acc_step > ACC_STEP_MAX, f"fixed? remove {kind!r} from SPEED_LIMIT_JERK: {watch.summary()}"
+        pytest.xfail(f"reference acceleration step {watch.acc_step:.2f} m/s^2 > {ACC_STEP_MAX} where the offboard "
+                     "tracker meets a speed limit")
+    assert watch.acc_step <= ACC_STEP_MAX, f"{what}: {watch.summary()}"
+
+
+# ================================================== 3. the issue's reproductions
+# On the old flight controller (before the commander / navigator cut) each of these flipped the
+# vehicle or tripped the failure detector; the numbers in the docstrings were measured there.
+
+
+def hovering(airframe, **overrides) -> SimulatedVehicle:
+    v = SimulatedVehicle(airframe, param_overrides=overrides or None)
+    v.run(0.2)
+    assert v.commander.arm().ok and v.commander.takeoff().ok
+    v.run(6.0)
+    assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
+    return v
+
+
+def fly_until(v: SimulatedVehicle, condition, timeout: float, each=None) -> None:
+    """Fly until ``condition(v)`` (checked every step), at most ``timeout`` s."""
+    end = v.plant.time + timeout
+    while not condition(v):
+        assert v.plant.time < end, "condition not reached"
+        v.run(DT, each)
+
+
+@pytest.mark.parametrize("mode", [Mode.HOLD, Mode.LAND, Mode.TAKEOFF], ids=lambda m: m.name)
+def test_switch_during_rtl_climb_does_not_flip(airframe, mode):
+    """RTL climbing at 2 m/s from 2.5 m toward RTL_RETURN_ALT (30 m); at 5.5 m, Hold, Land or Takeoff.
+    Old code: 168-172 deg of tilt, motors stopped by the failure detector, fell from 5.5 m (measured
+    again: 172.9 / 169.6 / 167.6 deg, reference acceleration steps of 15.8 m/s^2)."""
+    v = hovering(airframe)
+    watch = Watch()
+    assert v.commander.set_mode(Mode.RTL).ok
+    fly_until(v, lambda s: s.plant.state.position[2] <= -5.5, 5.0, watch)
+    assert v.plant.state.velocity[2] == pytest.approx(-2.0, abs=0.1)  # climbing at MPC_Z_VEL_MAX_UP
+    assert v.commander.set_mode(mode).ok
+    run_to(v, v.plant.time + 4.0, watch)
+    assert_upright(v, watch, may_land=mode is Mode.LAND, what=f"{mode.name} during RTL's climb")
+    assert -v.plant.state.position[2] > 4.0  # caught near where it was (Land descends at 0.7 m/s)
+
+
+def test_hold_during_takeoff_climb_does_not_flip(airframe):
+    """Takeoff climbing at MPC_TKO_SPEED (1.5 m/s); Hold at 1.2 m. Old code: 171.7 deg of tilt, hit the
+    ground (reference acceleration step 11.6 m/s^2)."""
+    v = SimulatedVehicle(airframe)
+    v.run(0.2)
+    watch = Watch()
+    assert v.commander.arm().ok and v.commander.takeoff().ok
+    fly_until(v, lambda s: s.plant.state.position[2] <= -1.2, 4.0, watch)
+    assert v.plant.state.velocity[2] < -1.0
+    assert v.commander.set_mode(Mode.HOLD).ok
+    run_to(v, v.plant.time + 4.0, watch)
+    assert_upright(v, watch, what="Hold during the takeoff climb")
+    # stopped above 1.2 m. It stops 1.3 m higher, at 2.5 m: from 1.5 m/s the shaper's profile point
+    # starts 2 v / omega = 0.75 m ahead, plus v^2 / (2 MPC_ACC_VERT) = 0.56 m of braking
+    assert abs(v.plant.state.velocity[2]) < 0.05 and 1.2 < -v.plant.state.position[2] < 2.6
+
+
+def offboard_from_ground(airframe, p, vel, seconds: float):
+    """Armed on the ground, a LOCAL_NED stream at 20 Hz started before OFFBOARD (as MAVSDK's
+    offboard.start() needs), then OFFBOARD."""
+    v = SimulatedVehicle(airframe)
+    v.run(0.2)
+    watch = Watch()
+    assert v.commander.arm().ok
+    each = streamer(SetpointFrame.LOCAL_NED, p, vel, None, yaw=0.0, watch=watch, every=12)
+    run_to(v, v.plant.time + 0.2, each)
+    assert v.commander.set_mode(Mode.OFFBOARD).ok
+    run_to(v, v.plant.time + seconds, each)
+    return v, watch
+
+
+def test_offboard_position_with_velocity_from_the_ground_climbs_to_10_m(airframe):
+    """MAVSDK PositionNedYaw(0, 0, -10, 0) with VelocityNedYaw(0, 0, -1, 0). Old code: the failure
+    detector tripped 0.6 s after offboard started (178.3 deg of tilt, disarmed on the ground)."""
+    v, watch = offboard_from_ground(airframe, (0.0, 0.0, -10.0), (0.0, 0.0, -1.0), 15.0)
+    assert_upright(v, watch, what="position (0, 0, -10) + velocity (0, 0, -1)")
+    assert_speeds_limited(v, watch, "position (0, 0, -10) + velocity (0, 0, -1)")
+    # the velocity is a feedforward on top of the position's pull (k_p = 1/s, PX4's cascade too): a
+    # constant 1 m/s up held against a fixed point settles |v_ff| / k_p = 1 m above it, at 11 m
+    offset = 1.0 / K_P
+    assert -v.plant.state.position[2] == pytest.approx(10.0 + offset, abs=0.1)
+    assert v.commander.mode is Mode.OFFBOARD and v.commander.landed is LandedState.IN_AIR
+
+
+def test_offboard_velocity_only_from_the_ground_lifts_off_and_climbs(airframe):
+    """Velocity (0, 0, -2) alone. Old code: never lifted off (0.0 m/s of climb in 5 s), and disarmed itself."""
+    v, watch = offboard_from_ground(airframe, None, (0.0, 0.0, -2.0), 5.0)
+    assert_upright(v, watch, what="velocity (0, 0, -2)")
+    assert_speeds_limited(v, watch, "velocity (0, 0, -2)")
+    assert v.plant.state.velocity[2] == pytest.approx(-2.0, abs=0.1) and -v.plant.state.position[2] > 5.0
+
+
+# ================================================== 4. saturation
+AGGRESSIVE = {"MPC_ACC_HOR": 10.0, "MPC_ACC_VERT": 10.0, "MPC_JERK_MAX": 50.0, "MPC_Z_VEL_MAX_UP": 8.0,
+              "MPC_XY_VEL_MAX": 15.0}  # the largest limits an operator may set (params.py ranges)
+TILT_ERROR_MAX = 45.0  # deg: body z from the desired b3 = A / |A|
+
+
+class SaturationWatch(Watch):
+    """Also: steps with each actuator saturated, steps limited by the envelope, the largest angle
+    between the body z axis and the desired one, and every control step where chi moved although
+    the step before had frozen it."""
+
+    def __init__(self):
+        super().__init__()
+        self.saturated = [0, 0, 0, 0]  # rotors 1-3, servo
+        self.limited = 0
+        self.frozen = 0
+        self.tilt_error = 0.0
+        self.chi_moved_while_frozen = []
+        self._out = None
+
+    def __call__(self, v: SimulatedVehicle) -> None:
+        super().__call__(v)
+        out = v.stack.control  # the output of the last control step (one per plant step at 250 Hz)
+        if out is None or out is self._out:
+            return
+        prev, self._out = self._out, out
+        for i, s in enumerate(out.allocation.saturated):
+            self.saturated[i] += s
+        self.limited += out.limited
+        self.frozen += out.integrator_frozen
+        assert out.integrator_frozen == (out.allocation.any_saturated or out.limited)
+        w, x, y, z = v.plant.state.quaternion  # body z in NED: the third column of R
+        bz = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+        Rd = out.R_d
+        c = bz[0] * Rd[0][2] + bz[1] * Rd[1][2] + bz[2] * Rd[2][2]
+        self.tilt_error = max(self.tilt_error, math.degrees(math.acos(max(-1.0, min(1.0, c)))))
+        if prev is not None and prev.integrator_frozen and out.chi != prev.chi:
+            self.chi_moved_while_frozen.append((v.plant.time, prev.chi, out.chi))
+
+    def summary(self) -> str:
+        return (super().summary() + f", saturated steps {self.saturated} (rotors, servo), limited {self.limited},"
+                f" tilt error {self.tilt_error:.1f} deg")
+
+
+SATURATING = {
+    # a yaw rate of 360 deg/s (far beyond the tail servo's authority) with a 20 m position step
+    "yaw rate 360 deg/s + 20 m step": ({}, (20.0, 0.0, -5.0), None, None, 2.0 * math.pi),
+    # the operator's largest acceleration limits and an acceleration feedforward of 12.8 m/s^2
+    "acceleration 12.8 m/s^2": (AGGRESSIVE, None, None, (8.0, 0.0, -10.0), None),
+    # both
+    "acceleration 14 m/s^2 + yaw rate 360 deg/s": (AGGRESSIVE, None, None, (10.0, 0.0, -10.0), 2.0 * math.pi),
+}
+# Known failure (reported, not fixed here): the offboard yaw rate goes into the reference unlimited
+# (up to MAX_YAW_RATE = 360 deg/s, not MPC_YAWRAUTO_MAX); with the aggressive acceleration limits the
+# vehicle then tilts to 72.6 deg (the failure detector does not fire: not 0.5 s past 60 deg).
+# With the default limits the yaw rate alone, holding still, tilts it to 39 deg.
+TILTS_PAST_THE_LIMIT = {"acceleration 14 m/s^2 + yaw rate 360 deg/s"}
+
+
+@pytest.mark.parametrize("case", [
+    pytest.param(k, marks=[pytest.mark.xfail(strict=True, reason="72.6 deg peak tilt: offboard yaw rate 360 deg/s "
+                                             "unlimited, with MPC_ACC_* = 10 m/s^2")]
+                 if k in TILTS_PAST_THE_LIMIT else []) for k in SATURATING])
+def test_saturating_commands_keep_the_vehicle_upright_and_chi_frozen(airframe, case):
+    params, p, vel, acc, yaw_rate = SATURATING[case]
+    v = hovering(airframe, **params)
+    c = v.commander
+    watch = SaturationWatch()
+    assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, p, vel, acc, None, yaw_rate).ok
+    assert c.set_mode(Mode.OFFBOARD).ok
+    run_to(v, v.plant.time + 5.0, streamer(SetpointFrame.LOCAL_NED, p, vel, acc, None, yaw_rate, watch=watch))
+    what = f"{case}: {watch.summary()}"
+    assert sum(watch.saturated) > 0 and watch.frozen > 0, what  # the case does saturate
+    assert not watch.chi_moved_while_frozen, f"{what}: {watch.chi_moved_while_frozen[:3]}"
+    assert watch.tilt_error < TILT_ERROR_MAX, what
+    # the reference's acceleration step is the offboard sweep's (SPEED_LIMIT_JERK: an acceleration
+    # feedforward meeting the speed limit); here what saturation does to the attitude
+    assert_upright(v, watch, what=case, acc_step=False)
