@@ -13,7 +13,8 @@ position controller treats its setpoints, as a cascade:
 - ``v_des`` within MPC_XY_VEL_MAX (horizontal norm) and MPC_Z_VEL_MAX_UP /
   _DN;
 - velocity error -> acceleration: ``a_des = a_sp + k_v (v_des - v)``, within
-  MPC_ACC_HOR / MPC_ACC_VERT; acceleration alone: ``a_des = a_sp``;
+  MPC_ACC_HOR / MPC_ACC_VERT, and falling toward zero as a speed limit
+  nears (``k_v`` times the speed left); acceleration alone: ``a_des = a_sp``;
 - the reference's acceleration moves toward ``a_des`` at most MPC_JERK_MAX.
 
 A consistent trajectory (``p = p_sp``, ``v = v_sp``, ``a = a_sp``, inside
@@ -43,6 +44,27 @@ class SetpointTracker:
     def set_limits(self, v_xy: float, v_up: float, v_down: float, a_xy: float, a_z: float, jerk: float) -> None:
         self.v_xy, self.v_up, self.v_down, self.a_xy, self.a_z, self.jerk = v_xy, v_up, v_down, a_xy, a_z, jerk
 
+    def _toward_speed_limits(self, v: Vec3, a: Vec3) -> Vec3:
+        """No acceleration that would carry the speed past a limit: approaching one, the
+        acceleration along it falls as ``K_V`` times the speed still left (so it reaches zero
+        smoothly, within the jerk limit, instead of being cut at the limit)."""
+        ax, ay, az = a
+        az = min(az, K_V * (self.v_down - v[2]))
+        az = max(az, K_V * (-self.v_up - v[2]))
+        h = math.hypot(v[0], v[1])
+        if h > 1e-9:
+            ux, uy = v[0] / h, v[1] / h
+            along = ax * ux + ay * uy
+            cap = K_V * (self.v_xy - h)
+            if along > cap:
+                ax, ay = ax - (along - cap) * ux, ay - (along - cap) * uy
+        return ax, ay, az
+
+    def braked(self) -> bool:
+        """Still (below 5 cm/s)."""
+        v = self.v
+        return v[0] * v[0] + v[1] * v[1] + v[2] * v[2] < 0.0025
+
     def reset(self, position: Vec3, velocity: Vec3 = _ZERO, acceleration: Vec3 = _ZERO) -> None:
         self.p, self.v, self.a = tuple(position), tuple(velocity), tuple(acceleration)
 
@@ -57,8 +79,9 @@ class SetpointTracker:
         return ax, ay, max(-self.a_z, min(self.a_z, a[2]))
 
     def step(self, dt: float, position: Vec3 | None, velocity: Vec3 | None,
-             acceleration: Vec3 | None) -> tuple[Vec3, Vec3, Vec3]:
-        """Advance ``dt`` s toward the setpoint (None: not given); returns (p, v, a)."""
+             acceleration: Vec3 | None, speed: float | None = None) -> tuple[Vec3, Vec3, Vec3]:
+        """Advance ``dt`` s toward the setpoint (None: not given); returns (p, v, a). ``speed``
+        caps the speed toward a position (a goto's or a mission's speed)."""
         p, v, a = self.p, self.v, self.a
         a_ff = acceleration or _ZERO
         if position is not None:
@@ -67,7 +90,10 @@ class SetpointTracker:
             d = math.sqrt(ex * ex + ey * ey + ez * ez)
             if d > 1e-9:
                 a_line = min(self.a_xy, self.a_z)
-                s = min(K_P * d, math.sqrt(a_line * d)) / d
+                s = min(K_P * d, math.sqrt(a_line * d))
+                if speed is not None and speed > 0.0:
+                    s = min(s, speed)
+                s /= d
                 v_des = (v_ff[0] + ex * s, v_ff[1] + ey * s, v_ff[2] + ez * s)
             else:
                 v_des = v_ff
@@ -79,17 +105,14 @@ class SetpointTracker:
                      a_ff[2] + K_V * (v_des[2] - v[2]))
         else:
             a_des = a_ff
-        a_des = self._accel_limited(a_des)
+        a_des = self._accel_limited(self._toward_speed_limits(v, a_des))
         dax, day, daz = a_des[0] - a[0], a_des[1] - a[1], a_des[2] - a[2]
         n = math.sqrt(dax * dax + day * day + daz * daz)
         lim = self.jerk * dt
         if n > lim:
             dax, day, daz = dax * lim / n, day * lim / n, daz * lim / n
         a = (a[0] + dax, a[1] + day, a[2] + daz)
-        v_free = (v[0] + a[0] * dt, v[1] + a[1] * dt, v[2] + a[2] * dt)
-        v_new = self._speed_limited(v_free)
-        if v_new != v_free:  # at a speed limit: the acceleration is what the speed did
-            a = ((v_new[0] - v[0]) / dt, (v_new[1] - v[1]) / dt, (v_new[2] - v[2]) / dt)
+        v_new = self._speed_limited((v[0] + a[0] * dt, v[1] + a[1] * dt, v[2] + a[2] * dt))
         p = (p[0] + 0.5 * (v[0] + v_new[0]) * dt, p[1] + 0.5 * (v[1] + v_new[1]) * dt,
              p[2] + 0.5 * (v[2] + v_new[2]) * dt)
         self.p, self.v, self.a = p, v_new, a

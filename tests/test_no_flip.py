@@ -183,16 +183,11 @@ def snapshots(airframe):
     return snaps
 
 
-# Known failure (reported, not fixed here): 0.2 m above the ground descending at 0.7 m/s, a mode that
-# stops or climbs still touches down. Measured drop after the switch: Hold/Position 0.47 m (from 1 m
-# they bottom out at 0.53 m), Takeoff/Mission 0.38 m, Offboard 0.22 m; the reference continues the
-# descent's velocity and the shaper's profile point starts 2 v / omega = 0.35 m ahead of it, plus
-# v^2 / (2 MPC_ACC_VERT) = 0.12 m of braking. Tilt stays under 3 deg; nothing flips.
-TOUCHES_DOWN = {("rtl flare 0.2 m", m) for m in (Mode.HOLD, Mode.POSCTL, Mode.TAKEOFF, Mode.MISSION, Mode.OFFBOARD)}
-SWEEP = [pytest.param(moment, mode, id=f"{moment}-{mode.name}",
-                      marks=[pytest.mark.xfail(strict=True, reason="touches down: braking from a 0.7 m/s descent "
-                                               "takes 0.22-0.47 m, the switch came at 0.2 m")]
-                      if (moment, mode) in TOUCHES_DOWN else [])
+# 0.2 m above the ground descending at 0.7 m/s is inside the stopping distance (v^2 / (2 MPC_ACC_VERT)
+# = 0.12 m, plus the 0.25 s it takes MPC_JERK_MAX to build that deceleration): a switch there may land
+# (softly); from 0.5 m up, every switch stops or climbs clear of the ground.
+INSIDE_STOPPING_DISTANCE = {"rtl flare 0.2 m"}
+SWEEP = [pytest.param(moment, mode, id=f"{moment}-{mode.name}")
          for moment in MOMENTS for mode in TARGETS
          if mode is not (Mode.RTL if moment.startswith("rtl") else Mode.MISSION)]  # not the mode it flies
 
@@ -215,7 +210,7 @@ def test_mode_change_at_any_moment_keeps_the_vehicle_upright(snapshots, moment, 
     assert r.ok, r.reason
     run_to(v, v.plant.time + WINDOW, each)
     # Land and RTL may land; a switch to the mode already flying (RTL in RTL) keeps its landing
-    may_land = mode in LANDING_MODES or (landing_before and mode is mode_before)
+    may_land = mode in LANDING_MODES or (landing_before and mode is mode_before) or moment in INSIDE_STOPPING_DISTANCE
     assert_upright(v, watch, may_land, f"{mode.name} at {moment}")
 
 
@@ -252,15 +247,6 @@ OFFBOARD_CASES = [(start, kind, frame) for start in ("air", "ground") for kind i
                   for frame in (FRAMES if start == "air" else (SetpointFrame.LOCAL_NED, SetpointFrame.BODY_OFFSET_NED))]
 
 
-# Known failure (reported, not fixed here): where the SetpointTracker meets a speed limit it sets the
-# acceleration to what the speed did ("at a speed limit: the acceleration is what the speed did"), so
-# the reference acceleration drops from ~1.5 m/s^2 to 0 within one or two steps: 0.30-1.28 m/s^2 per
-# 4 ms step measured here (the tracker alone: 0.81 m/s^2 for acceleration (1.5, 0, -0.5) meeting
-# 5 m/s, 0.30 m/s^2 for the position+vel+acc case meeting 2 m/s up) against MPC_JERK_MAX * 4 ms =
-# 0.032 m/s^2. Tilt stays under 16 deg and speeds within the limits; nothing flips.
-SPEED_LIMIT_JERK = ("position+vel+acc", "acceleration only")
-
-
 @pytest.mark.parametrize("start, kind, frame", OFFBOARD_CASES,
                          ids=[f"{s}-{k}-{f.name}" for s, k, f in OFFBOARD_CASES])
 def test_offboard_setpoints_fly_within_the_limits(offboard_starts, start, kind, frame):
@@ -278,10 +264,6 @@ def test_offboard_setpoints_fly_within_the_limits(offboard_starts, start, kind, 
     assert_speeds_limited(v, watch, what)
     assert c.mode is Mode.OFFBOARD and c.landed is LandedState.IN_AIR, what  # it flew, from the ground too
     assert -v.plant.state.position[2] > 1.0, what
-    if kind in SPEED_LIMIT_JERK:  # everything else held; the known failure last (see SPEED_LIMIT_JERK)
-        assert watch.acc_step > ACC_STEP_MAX, f"fixed? remove {kind!r} from SPEED_LIMIT_JERK: {watch.summary()}"
-        pytest.xfail(f"reference acceleration step {watch.acc_step:.2f} m/s^2 > {ACC_STEP_MAX} where the offboard "
-                     "tracker meets a speed limit")
     assert watch.acc_step <= ACC_STEP_MAX, f"{what}: {watch.summary()}"
 
 
@@ -421,23 +403,15 @@ class SaturationWatch(Watch):
 
 SATURATING = {
     # a yaw rate of 360 deg/s (far beyond the tail servo's authority) with a 20 m position step
-    "yaw rate 360 deg/s + 20 m step": ({}, (20.0, 0.0, -5.0), None, None, 2.0 * math.pi),
+    # (MPC_YAWRAUTO_MAX raised to 360 deg/s: with its 45 deg/s default nothing saturates)
+    "yaw rate 360 deg/s + 20 m step": ({"MPC_YAWRAUTO_MAX": 360.0}, (20.0, 0.0, -5.0), None, None, 2.0 * math.pi),
     # the operator's largest acceleration limits and an acceleration feedforward of 12.8 m/s^2
     "acceleration 12.8 m/s^2": (AGGRESSIVE, None, None, (8.0, 0.0, -10.0), None),
     # both
-    "acceleration 14 m/s^2 + yaw rate 360 deg/s": (AGGRESSIVE, None, None, (10.0, 0.0, -10.0), 2.0 * math.pi),
+    "acceleration 14 m/s^2 + yaw rate 360 deg/s": ({**AGGRESSIVE, "MPC_YAWRAUTO_MAX": 360.0}, None, None,
+                                                   (10.0, 0.0, -10.0), 2.0 * math.pi),
 }
-# Known failure (reported, not fixed here): the offboard yaw rate goes into the reference unlimited
-# (up to MAX_YAW_RATE = 360 deg/s, not MPC_YAWRAUTO_MAX); with the aggressive acceleration limits the
-# vehicle then tilts to 72.6 deg (the failure detector does not fire: not 0.5 s past 60 deg).
-# With the default limits the yaw rate alone, holding still, tilts it to 39 deg.
-TILTS_PAST_THE_LIMIT = {"acceleration 14 m/s^2 + yaw rate 360 deg/s"}
-
-
-@pytest.mark.parametrize("case", [
-    pytest.param(k, marks=[pytest.mark.xfail(strict=True, reason="72.6 deg peak tilt: offboard yaw rate 360 deg/s "
-                                             "unlimited, with MPC_ACC_* = 10 m/s^2")]
-                 if k in TILTS_PAST_THE_LIMIT else []) for k in SATURATING])
+@pytest.mark.parametrize("case", list(SATURATING))
 def test_saturating_commands_keep_the_vehicle_upright_and_chi_frozen(airframe, case):
     params, p, vel, acc, yaw_rate = SATURATING[case]
     v = hovering(airframe, **params)
@@ -450,6 +424,4 @@ def test_saturating_commands_keep_the_vehicle_upright_and_chi_frozen(airframe, c
     assert sum(watch.saturated) > 0 and watch.frozen > 0, what  # the case does saturate
     assert not watch.chi_moved_while_frozen, f"{what}: {watch.chi_moved_while_frozen[:3]}"
     assert watch.tilt_error < TILT_ERROR_MAX, what
-    # the reference's acceleration step is the offboard sweep's (SPEED_LIMIT_JERK: an acceleration
-    # feedforward meeting the speed limit); here what saturation does to the attitude
-    assert_upright(v, watch, what=case, acc_step=False)
+    assert_upright(v, watch, what=case)

@@ -112,9 +112,8 @@ class Commander:
             if self.mode is Mode.TAKEOFF:  # armed in Takeoff mode: take off (PX4)
                 self._enter(Mode.TAKEOFF)
             else:  # the mode stays; its reference starts still, where the vehicle stands
-                nav = self.navigator
-                nav.start_from_vehicle(self.estimate)
-                nav.shaper.target = nav.stop_target()
+                self.navigator.start_from_vehicle(self.estimate)
+                self.navigator.active.rest(self.estimate)
         self.say(INFO, "Armed" + (" (forced)" if force else ""))
         return ACCEPTED
 

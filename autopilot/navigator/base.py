@@ -33,6 +33,12 @@ class NavigatorMode:
         self.next_mode: Mode | None = None
 
     @property
+    def target(self):
+        """Where the mode's reference is going (local NED): a target above a vehicle on the
+        ground asks it to take off."""
+        return self.nav.shaper.target
+
+    @property
     def landing(self) -> bool:
         """Descending to land now (the land detector's LANDING, the landing reference limit)."""
         return False
@@ -49,6 +55,10 @@ class NavigatorMode:
 
     def on_ground(self) -> None:
         """Called on each control step spent on the ground after this flight took off."""
+
+    def rest(self, e: Estimate) -> None:
+        """At arming: the reference still, where the vehicle stands."""
+        self.nav.shaper.target = self.nav.stop_target()
 
     def hold_on_ground(self, e: Estimate) -> None:
         """Each control step on the ground: keep the reference at the vehicle, with its target,

@@ -1,5 +1,11 @@
-"""Hold (PX4 AUTO_LOITER) and Position (POSCTL): stop where the vehicle would stop, or fly
-to a goto target (DO_REPOSITION), and hold there."""
+"""Hold (PX4 AUTO_LOITER) and Position (POSCTL): brake, then hold where the vehicle stopped,
+or fly to a goto target (DO_REPOSITION) and hold there.
+
+As PX4's Hold: on activation the reference brakes from the speed and acceleration it had
+(a velocity setpoint of zero through the :class:`SetpointTracker`, jerk-limited, no lag)
+and the hold point is where it came to rest; a goto is a position setpoint at the goto's
+speed.
+"""
 
 from __future__ import annotations
 
@@ -12,25 +18,53 @@ from autopilot.estimator import Estimate
 from autopilot.modes import Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
+from autopilot.setpoint_tracker import SetpointTracker
+
+_STILL = (0.0, 0.0, 0.0)
 
 
 class HoldMode(NavigatorMode):
     mode = Mode.HOLD
 
+    def __init__(self, nav):
+        super().__init__(nav)
+        self.tracker = SetpointTracker()
+        self.hold_point: Vec3 | None = None  # None while braking
+
+    @property
+    def target(self) -> Vec3:
+        return self.hold_point if self.hold_point is not None else self.tracker.p
+
     def activate(self, e: Estimate) -> None:
-        self.nav.shaper.target = self.nav.stop_target()
+        self.nav.configure(self.tracker)
+        self.tracker.reset(*self.nav.start)
+        self.hold_point = self.tracker.p if self.tracker.braked() else None
 
     def goto(self, target: Vec3 | None, yaw: float | None, speed: float | None) -> None:
         """DO_REPOSITION: fly to ``target`` (local NED; None keeps the hold point)."""
         nav = self.nav
         if target is not None:
-            nav.shaper.target = tuple(target)
+            self.hold_point = tuple(target)
         if yaw is not None and math.isfinite(yaw):
             nav.yaw_target = wrap(yaw)
         nav.speed = speed if speed is not None and math.isfinite(speed) and speed > 0 else nav.params["MPC_XY_CRUISE"]
 
+    def hold_on_ground(self, e: Estimate) -> None:
+        """On the ground Hold holds the ground: nothing to climb to (a goto is refused there)."""
+        self.tracker.reset(e.position)
+        self.hold_point = e.position
+
+    rest = hold_on_ground
+
     def step(self, e: Estimate, dt: float) -> ReferenceSample:
-        return self.nav.shaped(e, dt)
+        t = self.tracker
+        if self.hold_point is None:  # braking
+            p, v, a = t.step(dt, None, _STILL, None)
+            if t.braked():
+                self.hold_point = t.p
+        else:
+            p, v, a = t.step(dt, self.hold_point, None, None, self.nav.speed)
+        return ReferenceSample(p, v, a, self.nav.step_yaw(dt))
 
 
 class PositionMode(HoldMode):

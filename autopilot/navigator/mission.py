@@ -51,7 +51,7 @@ class MissionMode(NavigatorMode):
         self.leg = None  # None, TAKEOFF_LEG, RETURN_LEG, LAND_LEG or a LinearLeg / SmoothLeg
         self.leg_t = 0.0
         self.hold_until: float | None = None
-        self.target = (0.0, 0.0, 0.0)
+        self.item_target = (0.0, 0.0, 0.0)
         self._v_prev = (0.0, 0.0, 0.0)
 
     @property
@@ -186,7 +186,7 @@ class MissionMode(NavigatorMode):
         m, s, params = nav.mission, nav.shaper, nav.params
         home = nav.vehicle.home if nav.vehicle.home is not None else e.position
         target = m.target_ned(item, nav.vehicle.origin, home, here)
-        self.target = target
+        self.item_target = target
         self.hold_until = None
         if item.command == NAV_TAKEOFF:
             self.leg = TAKEOFF_LEG
@@ -218,7 +218,7 @@ class MissionMode(NavigatorMode):
         radius = item.param2 if item.command == NAV_WAYPOINT and item.param2 > 0 else self.nav.params["NAV_ACC_RAD"]
         t = self.nav.vehicle.time
         if self.hold_until is None:
-            if math.dist(e.position, self.target) > radius:
+            if math.dist(e.position, self.item_target) > radius:
                 return False
             self.hold_until = t + max(0.0, item.param1)
         if t + 1e-9 >= self.hold_until:

@@ -20,7 +20,6 @@ from autopilot.navigator.base import NavigatorMode
 from autopilot.params import ParamStore
 from autopilot.setpoint_shaper import SetpointShaper
 
-YAW_RATE_MAX = math.radians(45.0)  # rad/s, shaped yaw (PX4 MPC_YAWRAUTO_MAX)
 LAND_REF_BELOW = 0.5  # m: how far a landing reference may run below the vehicle
 CLIMB_MARGIN = 0.05  # m: a reference or target this far above the vehicle on the ground lifts it off
 CLIMB_SPEED = 0.1  # m/s: so does a reference climbing this fast
@@ -57,6 +56,7 @@ class Navigator:
 
     def apply_params(self) -> None:
         p = self.params
+        self.yaw_rate_max = math.radians(p["MPC_YAWRAUTO_MAX"])
         self.shaper.set_limits(p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"],
                                p["MPC_ACC_HOR"], p["MPC_ACC_VERT"])
 
@@ -103,6 +103,12 @@ class Navigator:
         ax, ay = (a[0], a[1]) if h <= lim_h else (a[0] * lim_h / h, a[1] * lim_h / h)
         return ax, ay, max(-lim_z, min(lim_z, a[2]))
 
+    def configure(self, tracker) -> None:
+        """A mode's SetpointTracker within the MPC_* limits."""
+        p = self.params
+        tracker.set_limits(p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"],
+                           p["MPC_ACC_HOR"], p["MPC_ACC_VERT"], p["MPC_JERK_MAX"])
+
     def stop_target(self) -> Vec3:
         """Where the shaped reference would stop from its current speed."""
         p, v = self.shaper.p, self.shaper.v
@@ -138,9 +144,15 @@ class Navigator:
         self.shaper.target = target
         return p, v, a
 
+    def step_yaw_rate(self, rate: float, dt: float) -> float:
+        """The yaw reference turned at ``rate`` (rad/s) within MPC_YAWRAUTO_MAX."""
+        lim = self.yaw_rate_max
+        self.yaw_ref = self.yaw_target = wrap(self.yaw_ref + max(-lim, min(lim, rate)) * dt)
+        return self.yaw_ref
+
     def step_yaw(self, dt: float) -> float:
         d = wrap(self.yaw_target - self.yaw_ref)
-        lim = YAW_RATE_MAX * dt
+        lim = self.yaw_rate_max * dt
         self.yaw_ref = wrap(self.yaw_ref + max(-lim, min(lim, d)))
         return self.yaw_ref
 
@@ -148,7 +160,7 @@ class Navigator:
     def climb_requested(self, e: Estimate, ref: ReferenceSample) -> bool:
         """The reference or its target is above the vehicle: a takeoff, goto or setpoint."""
         z = e.position[2] - CLIMB_MARGIN
-        return self.shaper.target[2] < z or ref.position[2] < z or ref.velocity[2] < -CLIMB_SPEED
+        return self.active.target[2] < z or ref.position[2] < z or ref.velocity[2] < -CLIMB_SPEED
 
     def descent_requested(self, e: Estimate, ref: ReferenceSample) -> bool:
         """The reference asks to go down (an offboard descent, a landing the mode does not call one)."""

@@ -119,10 +119,13 @@ class OffboardMode(NavigatorMode):
         return None
 
     def activate(self, e: Estimate) -> None:
-        p = self.nav.params
-        self.tracker.set_limits(p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"],
-                                p["MPC_ACC_HOR"], p["MPC_ACC_VERT"], p["MPC_JERK_MAX"])
+        self.nav.configure(self.tracker)
         self.tracker.reset(*self.nav.start)
+
+    @property
+    def target(self):
+        sp = self.nav.offboard.setpoint
+        return sp.position if sp is not None and sp.position is not None else self.tracker.p
 
     def hold_on_ground(self, e: Estimate) -> None:
         """On the ground the reference stays at the vehicle; a climb the setpoint asks for builds
@@ -139,7 +142,7 @@ class OffboardMode(NavigatorMode):
             nav.yaw_target = sp.yaw
             yaw = nav.step_yaw(dt)
         elif sp.yaw_rate is not None:
-            yaw = nav.yaw_ref = nav.yaw_target = wrap(nav.yaw_ref + sp.yaw_rate * dt)
+            yaw = nav.step_yaw_rate(sp.yaw_rate, dt)
         else:
             yaw = nav.step_yaw(dt)
         p, v, a = self.tracker.step(dt, sp.position, sp.velocity, sp.acceleration)
