@@ -1,7 +1,7 @@
 """Command Signal Resolver: body torque + thrust -> rotor thrusts and tail angle.
 
 Unknowns ``x = (f1, f2, f3, alpha)``. The equations (paper eq 30, corrected
-by the flight-model notes) are
+as docs/flight-model.md explains) are
 
     tau_x = -l3 (f2 - f3)
     tau_y = l1 f1 cos a - l2 (f2 + f3) [+ k f1 sin a]       (exact model)
@@ -11,7 +11,7 @@ by the flight-model notes) are
 
 with ``k = c_Q / c_T`` (the paper's ``c_T/c_Q`` in (31)/(33) is a typo). The
 paper's (31) also flips the sign of the ``k (f2 - f3)`` yaw term against its
-own eq (9); we follow (9) and the notes, which is what the plant integrates.
+own eq (9); we follow (9) (docs/flight-model.md), which is what the plant integrates.
 
 Two solvers:
 

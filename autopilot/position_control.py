@@ -5,7 +5,7 @@
   while any actuator is saturated (the paper's anti-windup); with an
   :class:`~autopilot.envelope.Envelope`, ``A`` is limited (tilt, thrust)
   between eq (15) and eq (16).
-- :func:`desired_attitude`: eqs (27)-(29) as corrected by the notes:
+- :func:`desired_attitude`: eqs (27)-(29) as corrected in docs/flight-model.md:
   ``R_d = [b1d, b3d x b1d, b3d]`` with ``b3d = TV`` and ``b1d = DDV``.
 - :class:`DesiredRates`: ``Omega_d`` and ``Omega_d_dot`` from the sequence of
   ``R_d`` (see its docstring for why it is filtered rather than analytic).

@@ -21,7 +21,7 @@ from conftest import NOTES_TAIL_TRIM
 UNLIMITED = ActuatorLimits(0.0, 1e9, 1.5)
 
 
-def test_hover_trim_matches_notes(airframe):
+def test_hover_trim_matches_the_flight_model_doc(airframe):
     model = AllocationModel.from_airframe(airframe)
     f1, f2, f3, alpha = hover_trim(model, airframe.weight)
     assert abs(alpha - NOTES_TAIL_TRIM) < 1e-6

@@ -28,7 +28,7 @@ def tilt_of(A):
 
 
 def test_defaults_are_px4s_and_the_maximum_thrust_is_the_trim_shape(airframe, env):
-    # zero torque scales the hover trim (notes: f1 = 5.4914 N of the weight); rotor 1
+    # zero torque scales the hover trim (docs/flight-model.md: f1 = 5.4914 N of the weight); rotor 1
     # reaches c_T w_max^2 = 12.04 N first
     t_max = airframe.weight * 1.4865e-7 * 9000.0 ** 2 / 5.4914
     assert max_collective_thrust(airframe) == pytest.approx(t_max, rel=1e-4)

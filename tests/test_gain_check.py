@@ -10,7 +10,7 @@ MASS = 1.12
 def test_table_2_passes_with_a_certificate():
     r = check_gains(**TABLE_2, mass=MASS)
     assert r.ok, r.reason
-    assert r.w1_min_eig == pytest.approx(6.16, abs=0.01)  # notes: eigenvalues 6.16 and 12.84
+    assert r.w1_min_eig == pytest.approx(6.16, abs=0.01)  # docs/flight-model.md: eigenvalues 6.16 and 12.84
     assert r.c1 > 0 and r.c2 > 0 and r.margin > 0
     # the certificate really is one: recompute W2 and M1 at (c1, c2)
     import numpy as np
