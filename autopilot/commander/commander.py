@@ -38,6 +38,7 @@ ESTIMATE_LOST = Condition("estimate lost", Action.LAND, "Failsafe: state estimat
 OFFBOARD_LOST = "offboard setpoints lost"
 OFFBOARD_LOST_ACTIONS = {0: Action.LAND, 1: Action.HOLD, 2: Action.RTL}  # COM_OBL_ACT
 ACTION_MODES = {Action.HOLD: Mode.HOLD, Action.RTL: Mode.RTL, Action.LAND: Mode.LAND}
+NO_CONDITIONS: tuple = ()
 
 
 class Commander:
@@ -264,10 +265,13 @@ class Commander:
         return ref
 
     def _conditions(self, e: Estimate) -> list[Condition]:
-        conditions = []
-        if not e.horizontal_valid and self.landed is not LandedState.ON_GROUND:
-            conditions.append(POSITION_LOST)
-        if self.mode is Mode.OFFBOARD and not self.offboard.fresh(self.time, self.params["COM_OF_LOSS_T"]):
+        """The failsafe conditions that hold now (an empty tuple, not a new list, when none do)."""
+        position_lost = not e.horizontal_valid and self.landed is not LandedState.ON_GROUND
+        offboard_lost = self.mode is Mode.OFFBOARD and not self.offboard.fresh(self.time, self.params["COM_OF_LOSS_T"])
+        if not (position_lost or offboard_lost):
+            return NO_CONDITIONS
+        conditions = [POSITION_LOST] if position_lost else []
+        if offboard_lost:
             action = OFFBOARD_LOST_ACTIONS.get(self.params.get_int("COM_OBL_ACT"), Action.HOLD)
             if action is Action.RTL and self.home is None:
                 action = Action.LAND

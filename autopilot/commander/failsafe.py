@@ -45,10 +45,12 @@ class FailsafeArbiter:
     def update(self, conditions: list[Condition], in_effect) -> Condition | None:
         """The condition to act on now, or None. ``in_effect(action)`` says whether the
         vehicle already does what ``action`` calls for."""
+        if not conditions:  # the usual case, every control step: nothing to build
+            if self.active:
+                self.active = {}
+            return None
         appeared = [c for c in conditions if c.name not in self.active]
         self.active = {c.name: c for c in conditions}
-        if not conditions:
-            return None
         worst = max(conditions, key=lambda c: c.action)
         if worst.action is Action.NONE:
             return None
