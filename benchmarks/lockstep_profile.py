@@ -128,7 +128,7 @@ def _plant(args, q):
 
 
 def _autopilot(args, q):
-    from autopilot.mavlink_node import AutopilotNode
+    from autopilot.mavlink.node import AutopilotNode
     from autopilot.modes import Mode
     from trisitl.foundation.airframe import load_airframe
 
@@ -138,22 +138,22 @@ def _autopilot(args, q):
     st = Stages()
     st.watch_gc()
     st.wrap(node.plant, "poll", "poll", nonempty=True)
-    st.wrap(node, "_on_hil_state_quaternion", "ground_truth")
+    st.wrap(node.hil, "on_hil_state_quaternion", "ground_truth")
     st.wrap(node.estimator, "update_imu", "estimator_imu")  # before the answer
     for m in ("update_mag", "update_baro", "update_gps", "flush"):  # after it
         st.wrap(node.estimator, m, "estimator_aiding")
     st.wrap(node.fc, "step", "fc_step")
     st.wrap(node.plant, "send", "answer_send")
-    st.wrap(node, "_after_step", "after_step")
-    st.wrap(node, "_service_gcs", "gcs")
+    st.wrap(node.hil, "after_step", "after_step")
+    st.wrap(node.links, "service", "gcs")
     fc = node.fc
     state = {"phase": 0}
-    after = node._after_step
+    after = node.hil.after_step
 
     def after_step(t):
         after(t)
         ph = state["phase"]
-        if os.environ.get("LP_DEBUG") and node._steps % 1000 == 0:
+        if os.environ.get("LP_DEBUG") and node.hil.steps % 1000 == 0:
             print("dbg", t, ph, fc.mode, fc.armed, fc.preflight_problems(), file=sys.stderr)
         if ph == 0 and t > 3.0 and not fc.preflight_problems():
             assert fc.arm().ok and fc.takeoff().ok
@@ -162,15 +162,15 @@ def _autopilot(args, q):
             state.update(phase=2, t_on=max(t + 1.0, args.start + 1.0))  # t is 1 s ahead of the plant's sim_seconds
         elif ph == 2 and t >= state["t_on"]:
             st.on = True
-            state.update(phase=3, t_off=t + args.seconds - 0.08, w0=time.perf_counter(), n0=node._steps)
+            state.update(phase=3, t_off=t + args.seconds - 0.08, w0=time.perf_counter(), n0=node.hil.steps)
         elif ph == 3 and t >= state["t_off"]:
             st.on = False
-            q.put(st.report("autopilot", node._steps - state["n0"], time.perf_counter() - state["w0"])
+            q.put(st.report("autopilot", node.hil.steps - state["n0"], time.perf_counter() - state["w0"])
                   + f"\n  (hovering at {-fc.estimate.position[2]:.2f} m, mode {fc.mode.name})")
             q.put(("t_on", state["t_on"]))
             node.stop()
 
-    node._after_step = after_step
+    node.hil.after_step = after_step
     node.run()
 
 

@@ -328,13 +328,13 @@ def bench_rotorpy(sizes: dict, dt: float = PLANT_DT_S) -> dict:
 class AutopilotHarness:
     """A real AutopilotNode fed by a PlantCore through packed/parsed datagrams, no wire.
 
-    Mirrors ``AutopilotNode._service_plant`` + the ``_service_gcs`` that
-    follows it in ``AutopilotNode.run``; ``node.plant.send`` is replaced so
+    Mirrors ``HilLink.service`` + the ``GcsLinks.service`` that follows it
+    in ``AutopilotNode.run``; ``node.plant.send`` is replaced so
     the answer is captured (packed exactly as the real link packs it) instead
     of sent."""
 
     def __init__(self, airframe, instances=HARNESS_INSTANCES):
-        from autopilot.mavlink_node import AutopilotNode
+        from autopilot.mavlink.node import AutopilotNode
         from sitl_plant.bridge import PlantCore
         from trisitl.foundation.hil import PLANT_COMPONENT_ID, ports_for
         from trisitl.foundation.mavlink_io import mavlink
@@ -370,9 +370,9 @@ class AutopilotHarness:
         self.packer = mavlink.MAVLink(None, ports_for(self.instance).system_id, PLANT_COMPONENT_ID)
         self.answer_parser = mavlink.MAVLink(None, 0, 0)
         self.answer_parser.robust_parsing = True
-        n = node
-        self.handlers = {"HIL_SENSOR": n._on_hil_sensor, "HIL_STATE_QUATERNION": n._on_hil_state_quaternion,
-                         "HIL_GPS": n._on_hil_gps}
+        hil = node.hil
+        self.handlers = {"HIL_SENSOR": hil.on_hil_sensor, "HIL_STATE_QUATERNION": hil.on_hil_state_quaternion,
+                         "HIL_GPS": hil.on_hil_gps}
 
     def close(self) -> None:
         self.node.close()
@@ -396,7 +396,7 @@ class AutopilotHarness:
             h = handlers.get(msg.get_type())
             if h is not None:
                 h(msg)
-        node._service_gcs()
+        node.links.service()
         t2 = self.pc()
         if profiler is not None:
             profiler.disable()

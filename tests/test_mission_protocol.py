@@ -18,7 +18,7 @@ from autopilot.mission import (
     MissionStore,
     SmoothLeg,
 )
-from autopilot.mission_protocol import MAX_RETRIES, RETRY_S, MissionProtocol
+from autopilot.mavlink.mission_protocol import MAX_RETRIES, RETRY_S, MissionProtocol
 from autopilot.events import MissionItemReached
 from autopilot.modes import LandedState, Mode
 from trisitl.headless import SimulatedVehicle

@@ -42,7 +42,7 @@ def _cmd_check_gains(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from autopilot import mavlink_node
+    from autopilot.mavlink import node as autopilot_node
     from sitl_plant import bridge
     from trisitl import launcher
 
@@ -58,8 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=bridge.run)
 
     p = sub.add_parser("autopilot", help="the flight-controller process alone")
-    mavlink_node.add_arguments(p)
-    p.set_defaults(func=mavlink_node.run)
+    autopilot_node.add_arguments(p)
+    p.set_defaults(func=autopilot_node.run)
 
     from gcs_scripts import fly_paper, mission, plot, setpoint
 

@@ -8,7 +8,6 @@ clock (simulated seconds), like everything in the autopilot.
 from __future__ import annotations
 
 import math
-import struct
 
 from trisitl.foundation import VERSION as __version__
 from trisitl.foundation.geodesy import ned_to_geodetic
@@ -315,11 +314,3 @@ class Streams:
         self._next_any = min((self.next_due[n] for n in self.interval), default=math.inf)
         return out
 
-
-def int32_to_float_bytes(value: int) -> float:
-    """PX4's bytewise parameter encoding: an int32 sent in a float's bytes."""
-    return struct.unpack("<f", struct.pack("<i", int(value)))[0]
-
-
-def float_bytes_to_int32(value: float) -> int:
-    return struct.unpack("<i", struct.pack("<f", value))[0]

@@ -38,6 +38,19 @@ class MissionProtocol:
         self.say = say
         self._upload = None  # dict: ctx, sysid, compid, count, items, next, t_request, retries, legacy
 
+    def handlers(self) -> dict:
+        """The messages this protocol answers: type -> ``handler(msg, ctx)``."""
+        return {
+            "MISSION_COUNT": self.on_count,
+            "MISSION_ITEM_INT": lambda m, c: self.on_item(m, c, legacy=False),
+            "MISSION_ITEM": lambda m, c: self.on_item(m, c, legacy=True),
+            "MISSION_REQUEST_LIST": self.on_request_list,
+            "MISSION_REQUEST_INT": lambda m, c: self.on_request(m, c, legacy=False),
+            "MISSION_REQUEST": lambda m, c: self.on_request(m, c, legacy=True),
+            "MISSION_CLEAR_ALL": self.on_clear_all,
+            "MISSION_SET_CURRENT": self.on_set_current,
+        }
+
     # ------------------------------------------------------------ helpers
     def _ack(self, ctx, msg_or_ids, result: int, mission_type: int = MISSION_TYPE) -> None:
         sysid, compid = msg_or_ids if isinstance(msg_or_ids, tuple) else (msg_or_ids.get_srcSystem(),

@@ -1,0 +1,274 @@
+"""The autopilot process: the MAVLink node around the pure flight stack.
+
+Composed of the plant link (:mod:`.hil_link`), the GCS and API links
+(:mod:`.gcs_links`) and the handlers behind them: commands
+(:mod:`.commands`), parameters (:mod:`.params_protocol`), missions
+(:mod:`.mission_protocol`), offboard setpoints (:mod:`.offboard_input`).
+After every answered HIL_SENSOR the node drains the flight stack's event
+queue onto every link, sends a HEARTBEAT at once when mode, arming or
+failsafe changed, and the telemetry streams that are due (on the plant's
+clock, :mod:`.telemetry`). A flight log (.tlog) records what crosses the
+wire plus the controller's internals.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import sys
+import time
+from pathlib import Path
+
+from trisitl.foundation.airframe import Airframe
+from trisitl.foundation.hil import AUTOPILOT_COMPONENT_ID, LOOPBACK, ports_for
+from trisitl.foundation.mavlink_io import UdpLink, mavlink
+
+from autopilot.ekf import Ekf
+from autopilot.estimator import GroundTruthEstimator
+from autopilot.events import HOME_CHANGED, NOTICE, WARNING, MissionItemReached, StatusText
+from autopilot.flight_stack import FlightStack
+from autopilot.mavlink.commands import CommandHandlers, NodeServices
+from autopilot.mavlink.gcs_links import GcsLinks, Peer
+from autopilot.mavlink.hil_link import HilLink
+from autopilot.mavlink.mission_protocol import MissionProtocol
+from autopilot.mavlink.offboard_input import OffboardInput
+from autopilot.mavlink.params_protocol import ParamsProtocol
+from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
+from autopilot.mission import MissionStore
+from autopilot.params import ParamError, ParamStore
+from autopilot.tlog import TlogWriter
+
+INTERNALS_PERIOD = 0.02  # s: controller internals into the log at 50 Hz
+
+
+def default_state_dir(instance: int) -> Path:
+    base = os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state")
+    return Path(base) / "trisitl" / f"instance-{instance}"
+
+
+class AutopilotNode:
+    def __init__(self, airframe: Airframe, instance: int = 0, state_dir: Path | None = None,
+                 param_overrides: dict | None = None, log_path: Path | None = None, busy_poll: bool = False,
+                 bind: str = LOOPBACK, quiet: bool = False):
+        self.af = airframe
+        self.ports = ports_for(instance)
+        self.sysid = self.ports.system_id
+        self.quiet = quiet
+        self.busy_poll = busy_poll
+        self.state_dir = Path(state_dir) if state_dir is not None else default_state_dir(instance)
+        self.params = ParamStore(airframe.mass, self.state_dir / "params.json", param_overrides,
+                                 on_change=self._param_changed)
+        self.estimator = Ekf() if self.params.get_int("TRI_ESTIMATOR") == 1 else GroundTruthEstimator()
+        store = MissionStore(self.state_dir / "mission.json")
+        self.stack = FlightStack(airframe, self.params, self.estimator, store)
+        self.fc = self.stack.commander
+        self.events = self.stack.events
+        if store.load_warning:
+            self.params.load_warnings.append(store.load_warning)
+        for w in self.params.load_warnings:
+            self.fc.say(WARNING, w[-50:])
+            self._log(w)
+        self.telemetry = Telemetry(self.stack, self.sysid)
+        self.tlog = TlogWriter(log_path) if log_path is not None else None
+
+        # the links
+        traffic = self._traffic if self.tlog is not None else None
+        self.plant = UdpLink((bind, 0), (LOOPBACK if bind == "0.0.0.0" else bind, self.ports.plant), self.sysid,
+                             AUTOPILOT_COMPONENT_ID, on_traffic=traffic, remember_peers=False)
+        self.gcs = UdpLink((bind, self.ports.gcs_local), (LOOPBACK, self.ports.gcs_remote), self.sysid,
+                           AUTOPILOT_COMPONENT_ID, on_traffic=traffic)
+        self.api = UdpLink((bind, self.ports.api_local), (LOOPBACK, self.ports.api_remote), self.sysid,
+                           AUTOPILOT_COMPONENT_ID, on_traffic=self._traffic_in_only if traffic else None)
+        if isinstance(self.estimator, Ekf):  # the truth is not read, only logged: leave it undecoded
+            self.plant.undecoded = frozenset({mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION})
+        self.links = GcsLinks(self.gcs, self.api, self.sysid, self.telemetry.statustexts, self.fc.say,
+                              self.drain_events, self._log)
+        self.hil = HilLink(self.plant, self.stack, airframe, self.tlog, self._after_step, self.links.broadcast,
+                           self.telemetry.heartbeat, self.drain_events, self._log)
+
+        # what arrives on the ground-station links
+        self.streams = {name: Streams(DEFAULT_RATES[name]) for name in self.links.links}
+        self._streamed = tuple((link, self.streams[name]) for name, link in self.links.links.items())
+        self.commands = CommandHandlers(NodeServices(self.stack, self.params, self.telemetry, self.streams,
+                                                     self.drain_events), self.links)
+        self.param_protocol = ParamsProtocol(self.params, self.links, self._log)
+        self.offboard = OffboardInput(self.stack, self.links)
+        self.missions = MissionProtocol(self.fc, self.links.reply, self.links.say_to)
+        self.links.route("HEARTBEAT", self._on_heartbeat, addressed=False)
+        self.links.route("TIMESYNC", self._on_timesync, addressed=False)
+        self.commands.register()
+        self.param_protocol.register()
+        self.offboard.register()
+        for msg_type, handler in self.missions.handlers().items():
+            self.links.route(msg_type, handler)
+
+        self._mission_current_sent = None
+        self._status_sent = None
+        self._next_internals = 0.0
+        self.running = True
+
+    # ================================================================ traffic
+    def _traffic(self, raw: bytes, incoming: bool) -> None:
+        self.tlog.write(raw)
+
+    def _traffic_in_only(self, raw: bytes, incoming: bool) -> None:
+        if incoming:
+            self.tlog.write(raw)
+
+    def _log(self, text: str) -> None:
+        if not self.quiet:
+            print(f"autopilot[{self.ports.instance}]: {text}", file=sys.stderr, flush=True)
+
+    def _param_changed(self, name: str, value: float) -> None:
+        if self.params.definition(name).reboot:
+            self.fc.say(NOTICE, f"{name} takes effect at the next start")
+        elif name.startswith("TRI_") or name.startswith("MPC_"):
+            self.stack.apply_params()
+
+    # =================================================================== loop
+    def run(self, duration: float | None = None) -> int:
+        """Serve until stopped (SIGINT/SIGTERM) or ``duration`` s of simulated time."""
+        self._log(f"plant 127.0.0.1:{self.ports.plant}, GCS -> {self.ports.gcs_remote}, API -> {self.ports.api_remote}")
+        service_plant, service_gcs, fc = self.hil.service, self.links.service, self.fc
+        try:
+            while self.running:
+                got = service_plant()
+                service_gcs()
+                if duration is not None and fc.time >= duration:
+                    break
+                if not got:
+                    self.hil.silent()
+                    if not self.busy_poll:
+                        self._wait(0.01)
+        finally:
+            self.close()
+        return 0
+
+    def _wait(self, timeout: float) -> None:
+        select.select([self.plant.sock, *self.links.sockets()], [], [], timeout)
+
+    def stop(self, *_args) -> None:
+        self.running = False
+
+    def close(self) -> None:
+        self.plant.close()
+        self.links.close()
+        if self.tlog is not None:
+            self.tlog.close()
+
+    # ======================================================= after each step
+    def _after_step(self, t: float) -> None:
+        """After every answered HIL_SENSOR: missions, events, status, due telemetry, the log."""
+        self.missions.tick()
+        self.drain_events()
+        fc = self.fc
+        m = fc.mission
+        state = (m.store.current, len(m.store.items), fc.mission_state())
+        if state != self._mission_current_sent:
+            self._mission_current_sent = state
+            self.links.broadcast(self.telemetry.mission_current())
+        status = (fc.mode, fc.armed, fc.failsafe)
+        if status != self._status_sent:  # mode or arming changed: say so now, not at the next 1 Hz beat
+            if self.tlog is not None and self._status_sent is not None and self._status_sent[1] and not status[1]:
+                self.tlog.flush()  # disarmed: a flight is over, let readers of the log see all of it
+            self._status_sent = status
+            self.links.broadcast(self.telemetry.heartbeat())
+        built = None  # a message due on both links at this step is built once and packed for each
+        for link, streams in self._streamed:
+            due = streams.due(t)
+            if not due:
+                continue
+            if built is None:
+                built = {}
+            for msg_name in due:
+                if msg_name in built:
+                    msg = built[msg_name]
+                else:
+                    msg = built[msg_name] = self.telemetry.builders[msg_name]()
+                if msg is not None:
+                    link.send(msg)
+        if self.tlog is not None and t >= self._next_internals:
+            self._next_internals = t + INTERNALS_PERIOD
+            for msg in self.telemetry.controller_internals():
+                self.tlog.write(self.gcs.pack(msg))
+            ref = self.telemetry.position_target_local_ned()
+            if ref is not None:
+                self.tlog.write(self.gcs.pack(ref))
+
+    def drain_events(self) -> None:
+        """What the flight stack queued, onto every link: STATUSTEXT, MISSION_ITEM_REACHED, HOME_POSITION."""
+        events = self.events
+        if not events:
+            return
+        broadcast = self.links.broadcast
+        for ev in events.drain():
+            if isinstance(ev, StatusText):
+                for msg in self.telemetry.statustexts(ev.severity, ev.text):
+                    broadcast(msg)
+                if ev.severity <= WARNING:
+                    self._log(ev.text)
+            elif isinstance(ev, MissionItemReached):
+                broadcast(mavlink.MAVLink_mission_item_reached_message(ev.seq))
+            elif ev is HOME_CHANGED:
+                broadcast(self.telemetry.home_position())
+
+    # ============================================== small ground-station messages
+    def _on_heartbeat(self, msg, peer: Peer) -> None:
+        pass  # the link already remembers the peer
+
+    def _on_timesync(self, msg, peer: Peer) -> None:
+        if msg.tc1 == 0:
+            self.links.reply(peer, mavlink.MAVLink_timesync_message(int(self.fc.time * 1e9), msg.ts1))
+
+
+# ====================================================================== CLI
+def add_arguments(p) -> None:
+    p.add_argument("--instance", type=int, default=0, help="vehicle instance: ports + N, system id 1 + N")
+    p.add_argument("--airframe", metavar="FILE", default=None, help="airframe description (TOML)")
+    p.add_argument("--preset", default="default", help="default or paper (docs/sitl.md)")
+    p.add_argument("--state-dir", metavar="DIR", default=None,
+                   help="where parameters persist (default $XDG_STATE_HOME/trisitl/instance-N)")
+    p.add_argument("--log", metavar="DIR", default="logs", help="write a .tlog flight log here (default ./logs)")
+    p.add_argument("--no-log", action="store_true", help="write no flight log")
+    p.add_argument("--bind", default=LOOPBACK, help="address to bind (default 127.0.0.1)")
+    p.add_argument("--busy-poll", action="store_true", help="poll the plant socket without sleeping (for --speed max)")
+    p.add_argument("--estimator", choices=("groundtruth", "ekf"), default=None,
+                   help="state estimator (sets TRI_ESTIMATOR for this run; default: the parameter, the EKF)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a parameter for this run (not persisted); repeatable")
+    p.add_argument("--quiet", action="store_true")
+
+
+def log_file_name(instance: int) -> str:
+    return time.strftime("%Y-%m-%d_%H-%M-%S") + f"_instance{instance}.tlog"
+
+
+def run(args) -> int:
+    from trisitl.foundation.airframe import load_airframe
+    from trisitl.foundation.presets import preset
+
+    airframe = load_airframe(args.airframe)
+    overrides = dict(preset(args.preset)["params"])
+    for item in args.param:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"trisitl autopilot: --param wants NAME=VALUE, got {item!r}")
+        overrides[name.strip()] = value.strip()
+    if args.estimator is not None:
+        overrides["TRI_ESTIMATOR"] = 1 if args.estimator == "ekf" else 0
+    log_path = None if args.no_log else Path(args.log) / log_file_name(args.instance)
+    try:
+        node = AutopilotNode(airframe, args.instance, Path(args.state_dir) if args.state_dir else None, overrides,
+                             log_path, busy_poll=args.busy_poll, bind=args.bind, quiet=args.quiet)
+    except ParamError as exc:
+        print(f"trisitl autopilot: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"trisitl autopilot: error: {exc}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, node.stop)
+    signal.signal(signal.SIGINT, node.stop)
+    if log_path is not None and not args.quiet:
+        print(f"autopilot[{args.instance}]: logging to {log_path}", file=sys.stderr)
+    return node.run()

@@ -1,0 +1,104 @@
+"""The MAVLink parameter protocol: PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET -> PARAM_VALUE.
+
+INT32 parameters travel in PX4's bytewise encoding (the int's four bytes in
+the float field, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE); a PARAM_SET
+from a client that C-casts instead is recognised when the bytewise reading is
+out of range and the float is a whole number.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+from trisitl.foundation.mavlink_io import mavlink
+
+from autopilot.events import WARNING
+from autopilot.mavlink.gcs_links import GcsLinks, Peer
+from autopilot.params import INT32, ParamError, ParamStore
+
+INT_TYPES = (mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_UINT32, mavlink.MAV_PARAM_TYPE_INT16,
+             mavlink.MAV_PARAM_TYPE_UINT16, mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT8)
+
+
+def int32_to_float_bytes(value: int) -> float:
+    """PX4's bytewise parameter encoding: an int32 sent in a float's bytes."""
+    return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+
+
+def float_bytes_to_int32(value: float) -> int:
+    return struct.unpack("<i", struct.pack("<f", value))[0]
+
+
+def param_name(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0]
+
+
+def decode_param(d, value: float, ptype: int) -> float:
+    """A PARAM_SET's value for definition ``d``; ParamError when the type does not match."""
+    if d.kind == INT32:
+        if ptype not in INT_TYPES:
+            raise ParamError(f"{d.name} is INT32, got type {ptype}")
+        as_bytes = float_bytes_to_int32(value)  # PX4 bytewise encoding
+        if d.minimum <= as_bytes <= d.maximum:
+            return float(as_bytes)
+        if math.isfinite(value) and value == int(value):  # a client that C-casts
+            return float(value)
+        return float(as_bytes)
+    if ptype != mavlink.MAV_PARAM_TYPE_REAL32:
+        raise ParamError(f"{d.name} is REAL32, got type {ptype}")
+    return value
+
+
+class ParamsProtocol:
+    def __init__(self, params: ParamStore, links: GcsLinks, log):
+        self.params = params
+        self.links = links
+        self.log = log
+
+    def register(self) -> None:
+        self.links.route("PARAM_REQUEST_LIST", self.on_request_list)
+        self.links.route("PARAM_REQUEST_READ", self.on_request_read)
+        self.links.route("PARAM_SET", self.on_set)
+
+    def param_value(self, name: str):
+        params = self.params
+        d = params.definition(name)
+        v = params[name]
+        if d.kind == INT32:
+            return mavlink.MAVLink_param_value_message(name.encode(), int32_to_float_bytes(int(v)),
+                                                       mavlink.MAV_PARAM_TYPE_INT32, len(params), params.index[name])
+        return mavlink.MAVLink_param_value_message(name.encode(), v, mavlink.MAV_PARAM_TYPE_REAL32,
+                                                   len(params), params.index[name])
+
+    def on_request_list(self, msg, peer: Peer) -> None:
+        for name in self.params.names():
+            self.links.reply(peer, self.param_value(name))
+
+    def on_request_read(self, msg, peer: Peer) -> None:
+        if msg.param_index >= 0:
+            names = self.params.names()
+            if msg.param_index >= len(names):
+                self.links.say_to(peer, WARNING, f"Param index {msg.param_index} out of range")
+                return
+            name = names[msg.param_index]
+        else:
+            name = param_name(msg.param_id)
+            if name not in self.params.index:
+                self.links.say_to(peer, WARNING, f"Unknown parameter {name}")
+                return
+        self.links.reply(peer, self.param_value(name))
+
+    def on_set(self, msg, peer: Peer) -> None:
+        name = param_name(msg.param_id)
+        if name not in self.params.index:
+            self.links.say_to(peer, WARNING, f"Param set: unknown parameter {name}")
+            return
+        try:
+            self.params.set(name, decode_param(self.params.definition(name), msg.param_value, msg.param_type))
+        except ParamError as exc:
+            self.links.say_to(peer, WARNING, f"Param refused: {exc}")
+            self.log(f"refused PARAM_SET: {exc}")
+        self.links.reply(peer, self.param_value(name))  # new value, or the old one when refused
