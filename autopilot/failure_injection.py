@@ -4,7 +4,7 @@ PX4 SITL takes ``MAV_CMD_INJECT_FAILURE`` (param1 FAILURE_UNIT, param2
 FAILURE_TYPE, param3 instance, 0 = all) when ``SYS_FAILURE_EN`` is 1 and
 applies it where the simulator's data enter the autopilot: the sensor drops
 out (``off``) or repeats its last value (``stuck``) before any estimator
-sees it. So does trisitl: the HIL shell (autopilot/mavlink_node.py) passes
+sees it. So does trisitl: the HIL shell (autopilot/mavlink/) passes
 every HIL_SENSOR and HIL_GPS through :meth:`FailureInjector.sensor_fields`
 and :meth:`FailureInjector.gps`, and the EKF's health, the failsafes and the
 telemetry react as they would to a real failure.

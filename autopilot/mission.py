@@ -2,7 +2,7 @@
 
 No sockets and no MAVLink library: command and frame numbers are the
 MAVLink enum values (MAV_CMD, MAV_FRAME), kept as data. The shell
-(``autopilot/mission_protocol.py``) moves items over the wire.
+(``autopilot/mavlink/mission_protocol.py``) moves items over the wire.
 
 Progress (:class:`MissionProgress`) walks the items from the current one; the
 navigator's mission mode (``autopilot/navigator/mission.py``) flies a leg to

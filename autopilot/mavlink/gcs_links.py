@@ -10,6 +10,7 @@ Both answer whoever talks to them. A handler gets the message and the
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Callable, NamedTuple
 
@@ -43,7 +44,7 @@ class GcsLinks:
         self.drain_events = drain_events
         self.log = log
         self.handlers: dict[str, Callable] = {}
-        self._last_poll = -float("inf")
+        self._last_poll = -math.inf
 
     # ---------------------------------------------------------------- routing
     def route(self, msg_type: str, handler: Callable, addressed: bool = True) -> None:
