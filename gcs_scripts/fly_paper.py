@@ -330,7 +330,7 @@ def score(rec: Recorder, home_msg, t_end: float) -> dict:
     if target:
         legs = [p for p in target if -0.5 <= p[0] <= t_end]  # from the end of the takeoff to the end of the hold
         out["target_jump_max_m"], out["target_jump_at_s"] = _largest_jump(legs, rec.items)
-        trk, nt = _rms_against(flown, target, METRIC_FROM_S, t_end)
+        trk, _ = _rms_against(flown, target, METRIC_FROM_S, t_end)
         out["rms_tracking_error_after_7s_m"] = trk
         out["rms_target_vs_reference_after_7s_m"] = rms_error(target, ref, METRIC_FROM_S, t_end)[0]
     if rec.truth and home_msg is not None:

@@ -26,7 +26,6 @@ class NavigatorMode:
     mode: Mode
     needs_position = True  # refused without a horizontal position estimate
     needs_home = False
-    continues_reference = True  # start from the previous reference when taking over in flight
 
     def __init__(self, nav: "Navigator"):
         self.nav = nav
