@@ -31,7 +31,10 @@ from trisitl.foundation.rotations import Vec3
 
 K_P = 1.0  # 1/s, position error -> velocity
 K_V = 4.0  # 1/s, velocity error -> acceleration
-_ZERO = (0.0, 0.0, 0.0)
+REST_POSITION_SQ = 1e-8  # (1e-4 m)^2: within this of a position setpoint, still, the reference rests on it
+REST_SPEED_SQ = 1e-8
+REST_ACCEL_SQ = 1e-6
+ZERO = _ZERO = (0.0, 0.0, 0.0)  # one tuple: ``v is ZERO`` tells a resting reference cheaply
 
 
 class SetpointTracker:
@@ -83,6 +86,15 @@ class SetpointTracker:
         """Advance ``dt`` s toward the setpoint (None: not given); returns (p, v, a). ``speed``
         caps the speed toward a position (a goto's or a mission's speed)."""
         p, v, a = self.p, self.v, self.a
+        if position is not None and velocity is None and acceleration is None:
+            if p == position and v == _ZERO and a == _ZERO:  # at rest on the setpoint: nothing to do
+                return p, v, a
+            ex, ey, ez = position[0] - p[0], position[1] - p[1], position[2] - p[2]
+            if (ex * ex + ey * ey + ez * ez < REST_POSITION_SQ and v[0] * v[0] + v[1] * v[1] + v[2] * v[2] < REST_SPEED_SQ
+                    and a[0] * a[0] + a[1] * a[1] + a[2] * a[2] < REST_ACCEL_SQ):
+                # arrived: snap (a step of at most 1e-4 m, 1e-4 m/s, 1e-3 m/s^2), then rest
+                self.p, self.v, self.a = tuple(position), _ZERO, _ZERO
+                return self.p, _ZERO, _ZERO
         a_ff = acceleration or _ZERO
         if position is not None:
             v_ff = velocity or _ZERO

@@ -247,7 +247,9 @@ class Commander:
             self.disarm(force=True, reason="attitude failure")
             self.failsafe = "attitude failure"
             return None
-        self._apply_failsafe(self._conditions(e))
+        conditions = self._conditions(e)
+        if conditions or self.failsafes.active:
+            self._apply_failsafe(conditions)
         self.mission.flush(t)
         nav = self.navigator
         ref = nav.step(e, dt)

@@ -18,9 +18,7 @@ from autopilot.estimator import Estimate
 from autopilot.modes import Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
-from autopilot.setpoint_tracker import SetpointTracker
-
-_STILL = (0.0, 0.0, 0.0)
+from autopilot.setpoint_tracker import ZERO, SetpointTracker
 
 
 class HoldMode(NavigatorMode):
@@ -30,6 +28,7 @@ class HoldMode(NavigatorMode):
         super().__init__(nav)
         self.tracker = SetpointTracker()
         self.hold_point: Vec3 | None = None  # None while braking
+        self._last: ReferenceSample | None = None
 
     @property
     def target(self) -> Vec3:
@@ -59,12 +58,17 @@ class HoldMode(NavigatorMode):
     def step(self, e: Estimate, dt: float) -> ReferenceSample:
         t = self.tracker
         if self.hold_point is None:  # braking
-            p, v, a = t.step(dt, None, _STILL, None)
+            p, v, a = t.step(dt, None, ZERO, None)
             if t.braked():
                 self.hold_point = t.p
         else:
             p, v, a = t.step(dt, self.hold_point, None, None, self.nav.speed)
-        return ReferenceSample(p, v, a, self.nav.step_yaw(dt))
+        yaw = self.nav.step_yaw(dt)
+        last = self._last
+        if last is not None and last.position is p and last.yaw == yaw and v is ZERO and a is ZERO:
+            return last  # holding still: the same sample, not a new one every step
+        self._last = ReferenceSample(p, v, a, yaw)
+        return self._last
 
 
 class PositionMode(HoldMode):
