@@ -72,6 +72,8 @@ def _defs() -> list[ParamDef]:
         ParamDef("NAV_ACC_RAD", 1.0, 0.05, 50.0, f, "default waypoint acceptance radius (m)"),
         ParamDef("MPC_JERK_AUTO", 4.0, 0.5, 50.0, f, "jerk limit of the smooth mission reference (m/s^3)"),
         ParamDef("MPC_JERK_MAX", 8.0, 0.5, 50.0, f, "jerk limit of offboard setpoint tracking (m/s^3)"),
+        ParamDef("MIS_TKO_LAND_REQ", 0, 0, 4, i,
+                 "mission items required: 0 none, 1 a takeoff, 2 a landing, 3 both, 4 both or neither (PX4's 0-4)"),
         ParamDef("MPC_YAWRAUTO_MAX", 45.0, 5.0, 360.0, f,
                  "yaw rate limit of every reference, offboard yaw rates too (deg/s; the tail servo's yaw costs tilt)"),
         ParamDef("TRI_MIS_REF", 0, 0, 1, i, "mission reference: 0 smooth jerk-limited, 1 the paper's linear interpolation"),

@@ -11,7 +11,7 @@ from autopilot.command_result import Result
 from autopilot.commander import Commander
 from autopilot.estimator import Estimate
 from autopilot.events import HomeChanged, StatusText
-from autopilot.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
+from autopilot.mission import FRAME_LOCAL_NED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
 from autopilot.modes import LandedState, Mode
 from autopilot.navigator.offboard import SetpointFrame
 from autopilot.params import ParamStore
@@ -66,16 +66,27 @@ def test_mode_rules_give_the_reasons_users_see(commander):
     assert c.set_mode(Mode.HOLD).ok
 
 
-def test_a_mission_on_the_ground_must_start_with_a_takeoff(commander):
+@pytest.mark.parametrize("req, has, refused", [
+    (0, (), None),
+    (1, (), "no takeoff item"), (1, (NAV_TAKEOFF,), None),
+    (2, (NAV_TAKEOFF,), "no landing item"), (2, (NAV_LAND,), None),
+    (3, (NAV_TAKEOFF,), "no landing item"), (3, (NAV_LAND,), "no takeoff item"), (3, (NAV_TAKEOFF, NAV_LAND), None),
+    (4, (), None), (4, (NAV_TAKEOFF, NAV_LAND), None), (4, (NAV_LAND,), "or neither"),
+])
+def test_mis_tko_land_req_has_px4s_meaning(req, has, refused):
+    rows = [MissionItem(0, FRAME_LOCAL_NED, NAV_WAYPOINT, 1, 1, 0, 0, 0, math.nan, 3.0, 0.0, -3.0)]
+    rows += [MissionItem(k + 1, FRAME_LOCAL_NED, cmd, 0, 1, 0, 0, 0, math.nan, 0.0, 0.0, -3.0)
+             for k, cmd in enumerate(has)]
     store = MissionStore()
-    store.replace([MissionItem(0, FRAME_LOCAL_NED, NAV_WAYPOINT, 1, 1, 0, 0, 0, math.nan, 3.0, 0.0, -3.0),
-                   MissionItem(1, FRAME_LOCAL_NED, NAV_TAKEOFF, 0, 1, 0, 0, 0, math.nan, 0.0, 0.0, -3.0)])
-    c = Commander(1.12 * 9.81, ParamStore(1.12), store)
+    store.replace(rows)
+    c = Commander(1.12 * 9.81, ParamStore(1.12, overrides={"MIS_TKO_LAND_REQ": req}), store)
     c.observe(0.0, estimate(0.0), ORIGIN)
     assert c.arm().ok and c.landed is LandedState.ON_GROUND
-    r = c.set_mode(Mode.MISSION)
-    assert r.result is Result.DENIED and "current item is not a takeoff" in r.reason
-    assert c.set_mission_current(1).ok and c.set_mode(Mode.MISSION).ok
+    r = c.set_mode(Mode.MISSION)  # on the ground, the first item a waypoint: PX4 flies it when nothing is required
+    if refused is None:
+        assert r.ok, r.reason
+    else:
+        assert r.result is Result.DENIED and refused in r.reason and "MIS_TKO_LAND_REQ" in r.reason
 
 
 def test_offboard_needs_a_fresh_stream_of_valid_setpoints(commander):

@@ -95,7 +95,9 @@ def _same_item(a: MissionItem, b: MissionItem) -> list[str]:
 
 
 # ------------------------------------------------------------------- flight
-async def fly(instance: int, log: list[str]) -> dict:
+async def fly(instance: int, log: list[str], ground_start: bool = False) -> dict:
+    """``ground_start``: start the mission on the ground with no takeoff (MAVSDK's mission example); PX4
+    climbs to the first item and flies on."""
     result: dict = {"progress": [], "statustext": []}
     async with autopilot(instance) as drone:
         telemetry, action, mission = TelemetryAsync(drone), ActionAsync(drone), MissionAsync(drone)
@@ -136,19 +138,20 @@ async def fly(instance: int, log: list[str]) -> dict:
             await asyncio.wait_for(action.arm(), 10)
             home = await asyncio.wait_for(telemetry.home(), 5)  # home moves to where the vehicle armed
             result["home"] = home
-            await asyncio.wait_for(action.takeoff(), 10)
-            log.append("takeoff")
+            if not ground_start:
+                await asyncio.wait_for(action.takeoff(), 10)
+                log.append("takeoff")
 
-            async def in_air():
-                return await telemetry.in_air()
+                async def in_air():
+                    return await telemetry.in_air()
 
-            await until("in_air", in_air)
+                await until("in_air", in_air)
 
-            async def took_off():  # PX4 switches to Hold when the takeoff is done
-                return await telemetry.flight_mode() == FlightMode.HOLD and await telemetry.in_air()
+                async def took_off():  # PX4 switches to Hold when the takeoff is done
+                    return await telemetry.flight_mode() == FlightMode.HOLD and await telemetry.in_air()
 
-            await until("the takeoff to end in Hold", took_off)
-            log.append("in air, Hold")
+                await until("the takeoff to end in Hold", took_off)
+                log.append("in air, Hold")
 
             await asyncio.wait_for(mission.start_mission(), 15)
             log.append("mission started")
@@ -197,7 +200,8 @@ async def fly(instance: int, log: list[str]) -> dict:
     return result
 
 
-def test_mavsdk_mission_flight(tmp_path):
+@pytest.mark.parametrize("ground_start", [False, True], ids=["after-takeoff", "started-on-the-ground"])
+def test_mavsdk_mission_flight(tmp_path, ground_start):
     n = _pick_instance()
     vehicle = Sitl(tmp_path, n, speed=SPEED, params={"RTL_RETURN_ALT": f"{RTL_RETURN_ALT:g}"}).start()
     log: list[str] = []
@@ -209,7 +213,7 @@ def test_mavsdk_mission_flight(tmp_path):
 
         try:
             try:
-                result = asyncio.run(asyncio.wait_for(fly(n, log), timeout=FLIGHT_TIMEOUT))
+                result = asyncio.run(asyncio.wait_for(fly(n, log, ground_start), timeout=FLIGHT_TIMEOUT))
             except Exception as exc:  # noqa: BLE001 - report with the steps, MAVSDK's log and the vehicle output
                 vehicle.stop()  # first, so its output is complete
                 what = (f"the flight took longer than {FLIGHT_TIMEOUT:g} s" if isinstance(exc, TimeoutError)

@@ -20,6 +20,7 @@ from autopilot.mission import (
 )
 from autopilot.mavlink.mission_protocol import MAX_RETRIES, RETRY_S, MissionProtocol
 from autopilot.events import MissionItemReached
+from conftest import NOTES_LATERAL_SS
 from autopilot.modes import LandedState, Mode
 from trisitl.headless import SimulatedVehicle
 from trisitl.foundation.mavlink_io import mavlink
@@ -276,3 +277,40 @@ def test_linear_reference_restarts_the_leg_after_a_hold(airframe):
     steps = [math.dist(a, b) for a, b in zip(refs, refs[1:])]
     assert max(steps) < 0.5 * 0.004 * 1.01  # never faster than the leg speed: no jump
     assert refs[0] == pytest.approx((0.0, 0.0, -3.0), abs=1e-6)
+
+
+def test_a_mission_started_on_the_ground_without_a_takeoff_climbs_first(airframe):
+    """MAVSDK's mission example: waypoints only, arm, start on the ground. PX4 (MIS_TKO_LAND_REQ 0)
+    climbs straight up to the first item's altitude (at least MIS_TAKEOFF_ALT), then flies the items,
+    and holds at the last one when no landing ends the mission."""
+    link = Link(airframe)
+    rows = [(FRAME_LOCAL_NED, NAV_WAYPOINT, 0, 0.5, 0, math.nan, 4.0, 0.0, -4.0),
+            (FRAME_LOCAL_NED, NAV_WAYPOINT, 0, 0.5, 0, math.nan, 4.0, 3.0, -4.0)]
+    link.upload(rows)
+    v = link.v
+    v.run(0.3)
+    assert v.commander.arm().ok and v.commander.set_mode(Mode.MISSION).ok
+    drift = []
+    v.run(4.0, lambda s: drift.append(math.hypot(*s.plant.state.position[:2])) if s.plant.state.position[2] > -3.5
+          else None)
+    # straight up while below the item's altitude: within the hover's own sideways offset (the tilted
+    # tail thrust, g sin(delta) / k_x = 0.049 m, docs/flight-model.md) and 2 cm of climb transient
+    assert max(drift) < NOTES_LATERAL_SS + 0.02
+    assert "Mission: climbing to 4.0 m above home before item 0" in v.texts()
+    v.run(20.0)
+    reached = [ev.seq for _, ev in v.events if isinstance(ev, MissionItemReached)]
+    assert reached == [0, 1]  # the climb is not an item
+    assert v.commander.mode is Mode.HOLD and v.commander.armed and "Mission finished, holding" in v.texts()
+    assert math.dist(v.plant.state.position, (4.0, 3.0, -4.0)) < 0.1
+
+
+def test_a_low_first_waypoint_climbs_to_mis_takeoff_alt(airframe):
+    link = Link(airframe)
+    link.upload([(FRAME_LOCAL_NED, NAV_WAYPOINT, 0, 0.5, 0, math.nan, 2.0, 0.0, -1.0)])
+    v = link.v
+    v.run(0.3)
+    assert v.commander.arm().ok and v.commander.set_mode(Mode.MISSION).ok
+    top = []
+    v.run(6.0, lambda s: top.append(-s.plant.state.position[2]))
+    assert max(top) == pytest.approx(2.5, abs=0.1)  # MIS_TAKEOFF_ALT, then down to the item's 1 m
+    assert "Mission: climbing to 2.5 m above home before item 0" in v.texts()

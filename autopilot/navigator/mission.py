@@ -52,6 +52,7 @@ class MissionMode(NavigatorMode):
         self.leg_t = 0.0
         self.hold_until: float | None = None
         self.item_target = (0.0, 0.0, 0.0)
+        self._climb_first = False  # the takeoff leg is the climb before a waypoint started on the ground
         self._v_prev = (0.0, 0.0, 0.0)
 
     @property
@@ -63,11 +64,23 @@ class MissionMode(NavigatorMode):
         m = nav.mission
         if not m.store.items:
             return denied("Mission denied: no mission loaded")
-        if nav.vehicle.armed and nav.vehicle.landed is LandedState.ON_GROUND:
-            item = m.item
-            if item is None or item.command != NAV_TAKEOFF:
-                return denied("Mission denied: on the ground, current item is not a takeoff")
-        return self._bounds_refusal()
+        return self._required_items_refusal() or self._bounds_refusal()
+
+    def _required_items_refusal(self) -> CommandResult | None:
+        """MIS_TKO_LAND_REQ, with PX4's meaning: which takeoff and landing items a mission needs."""
+        req = self.nav.params.get_int("MIS_TKO_LAND_REQ")
+        if req == 0:
+            return None
+        items = self.nav.mission.store.items
+        takeoff = any(i.command == NAV_TAKEOFF for i in items)
+        landing = any(i.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH) for i in items)
+        if req in (1, 3) and not takeoff:
+            return denied(f"Mission denied: no takeoff item (MIS_TKO_LAND_REQ {req})")
+        if req in (2, 3) and not landing:
+            return denied(f"Mission denied: no landing item (MIS_TKO_LAND_REQ {req})")
+        if req == 4 and takeoff != landing:
+            return denied("Mission denied: a takeoff and a landing item, or neither (MIS_TKO_LAND_REQ 4)")
+        return None
 
     def _bounds_refusal(self) -> CommandResult | None:
         """Every item with a position within the command limits of home (docs/safety.md)."""
@@ -144,7 +157,8 @@ class MissionMode(NavigatorMode):
         if self.leg == TAKEOFF_LEG:
             p, v, a = s.step(dt, nav.speed)
             if s.arrived and abs(e.position[2] - s.target[2]) < nav.params["NAV_ACC_RAD"]:
-                m.advance()
+                if not self._climb_first:  # a takeoff item is done; a climb before a waypoint is not an item
+                    m.advance()
                 self._reset_leg_keep_velocity()
             return ReferenceSample(p, v, a, yaw)
         return self._fly_leg(item, e, dt, yaw)
@@ -188,7 +202,14 @@ class MissionMode(NavigatorMode):
         target = m.target_ned(item, nav.vehicle.origin, home, here)
         self.item_target = target
         self.hold_until = None
-        if item.command == NAV_TAKEOFF:
+        if item.command in POSITIONED and item.command != NAV_TAKEOFF and nav.vehicle.landed is LandedState.ON_GROUND:
+            # started on the ground at a waypoint (PX4, MIS_TKO_LAND_REQ 0): climb straight up to its
+            # altitude, at least MIS_TAKEOFF_ALT above home, then fly the item from there
+            self.leg, self._climb_first = TAKEOFF_LEG, True
+            s.target = (here[0], here[1], min(target[2], home[2] - params["MIS_TAKEOFF_ALT"], here[2]))
+            nav.speed = params["MPC_TKO_SPEED"]
+            nav.say(INFO, f"Mission: climbing to {home[2] - s.target[2]:.1f} m above home before item {item.seq}")
+        elif item.command == NAV_TAKEOFF:
             self.leg = TAKEOFF_LEG
             s.target = (here[0], here[1], min(target[2], here[2]))
             nav.speed = params["MPC_TKO_SPEED"]
