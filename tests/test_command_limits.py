@@ -130,3 +130,23 @@ def test_a_loop_the_upload_check_cannot_see_stops_instead_of_spinning(airframe, 
     assert v.commander.mode is Mode.HOLD and v.commander.armed
     assert len(reached) < 100  # the old vehicle sent 490 a second
     assert len(writes) <= 12  # at most one write per second of flight, plus the final one
+
+
+def test_a_mission_speed_above_the_limits_is_flown_at_the_limits(airframe):
+    """DO_CHANGE_SPEED 20 m/s and a steep climbing leg: the legs fly at MPC_XY_VEL_MAX horizontally
+    and MPC_Z_VEL_MAX_UP vertically, not at 20 m/s."""
+    from autopilot.mission import DO_CHANGE_SPEED
+
+    rows = [(FRAME_LOCAL_NED, NAV_TAKEOFF, 0, 0, 0, math.nan, 0.0, 0.0, -3.0),
+            (FRAME_MISSION, DO_CHANGE_SPEED, 1, 20.0, -1, 0, 0, 0, 0),
+            (FRAME_LOCAL_NED, NAV_WAYPOINT, 0, 0.5, 0, math.nan, 60.0, 0.0, -3.0),
+            (FRAME_LOCAL_NED, NAV_WAYPOINT, 0, 0.5, 0, math.nan, 62.0, 0.0, -23.0)]
+    v = _mission_vehicle(airframe, rows)
+    assert v.commander.set_mode(Mode.MISSION).ok
+    speeds = []
+    v.run(45.0, lambda s: speeds.append(s.plant.state.velocity))
+    assert v.commander.mission_state() == "complete"
+    p = v.params
+    assert max(math.hypot(vx, vy) for vx, vy, _ in speeds) <= p["MPC_XY_VEL_MAX"] + 0.3
+    assert max(-vz for _, _, vz in speeds) <= p["MPC_Z_VEL_MAX_UP"] + 0.3
+    assert max(math.hypot(vx, vy) for vx, vy, _ in speeds) > p["MPC_XY_VEL_MAX"] - 0.3  # and it did go that fast

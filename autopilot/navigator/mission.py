@@ -223,7 +223,7 @@ class MissionMode(NavigatorMode):
             else:
                 self.phases.land_here(landing_text="")
         else:
-            speed = m.speed or params["MPC_XY_CRUISE"]
+            speed = min(m.speed or params["MPC_XY_CRUISE"], _line_speed_limit(here, target, params))
             if params.get_int("TRI_MIS_REF") == 1:
                 self.leg = LinearLeg(tuple(here), target, speed)
             else:
@@ -252,3 +252,20 @@ class MissionMode(NavigatorMode):
         v_prev = self._v_prev
         self._reset_leg()
         self._v_prev = v_prev
+
+
+def _line_speed_limit(start, end, params) -> float:
+    """The fastest a straight leg may be flown: MPC_XY_VEL_MAX along its horizontal part,
+    MPC_Z_VEL_MAX_UP / _DN along its vertical part."""
+    d = (end[0] - start[0], end[1] - start[1], end[2] - start[2])
+    length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    if length < 1e-9:
+        return math.inf
+    limit = math.inf
+    h = math.hypot(d[0], d[1]) / length
+    if h > 1e-9:
+        limit = params["MPC_XY_VEL_MAX"] / h
+    z = d[2] / length
+    if abs(z) > 1e-9:
+        limit = min(limit, (params["MPC_Z_VEL_MAX_DN"] if z > 0 else params["MPC_Z_VEL_MAX_UP"]) / abs(z))
+    return limit
