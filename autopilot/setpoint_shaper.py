@@ -41,6 +41,7 @@ class SetpointShaper:
         self.pf: Vec3 = (0.0, 0.0, 0.0)  # the smoothed output
         self.vf: Vec3 = (0.0, 0.0, 0.0)
         self.target: Vec3 = (0.0, 0.0, 0.0)
+        self._dt = 0.004  # s, the last step's (a reset starts the profile one such step behind)
 
     def set_limits(self, v_xy: float, v_up: float, v_down: float, a_xy: float, a_z: float) -> None:
         self.v_xy, self.v_up, self.v_down, self.a_xy, self.a_z = v_xy, v_up, v_down, a_xy, a_z
@@ -61,9 +62,12 @@ class SetpointShaper:
         w = self.omega
         if w > 0.0:
             w2 = w * w
-            self.p = (pf[0] + (a[0] + 2.0 * w * vf[0]) / w2, pf[1] + (a[1] + 2.0 * w * vf[1]) / w2,
-                      pf[2] + (a[2] + 2.0 * w * vf[2]) / w2)
-            self.v = (vf[0] + 2.0 * a[0] / w, vf[1] + 2.0 * a[1] / w, vf[2] + 2.0 * a[2] / w)
+            self.v = v = (vf[0] + 2.0 * a[0] / w, vf[1] + 2.0 * a[1] / w, vf[2] + 2.0 * a[2] / w)
+            # the model's next acceleration is taken against the profile point after its next step
+            # (``step`` advances p by about v dt first): start that much behind
+            dt = self._dt
+            self.p = (pf[0] + (a[0] + 2.0 * w * vf[0]) / w2 - v[0] * dt, pf[1] + (a[1] + 2.0 * w * vf[1]) / w2 - v[1] * dt,
+                      pf[2] + (a[2] + 2.0 * w * vf[2]) / w2 - v[2] * dt)
         else:
             self.p, self.v = pf, vf
         self.a = (0.0, 0.0, 0.0)
@@ -80,6 +84,7 @@ class SetpointShaper:
 
     def step(self, dt: float, speed: float | None = None) -> tuple[Vec3, Vec3, Vec3]:
         """Advance ``dt`` s; ``speed`` caps the along-line speed (e.g. a mission speed)."""
+        self._dt = dt
         px, py, pz = self.p
         ex, ey, ez = self.target[0] - px, self.target[1] - py, self.target[2] - pz
         d = math.sqrt(ex * ex + ey * ey + ez * ez)

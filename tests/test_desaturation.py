@@ -3,7 +3,6 @@ thrust given up first, yaw only when no thrust works, the clip last."""
 
 import math
 
-import numpy as np
 import pytest
 
 from autopilot.allocation import (ActuatorLimits, AllocationModel, ClosedFormResolver, NewtonResolver,

@@ -15,17 +15,19 @@ the vertical, from the plant's quaternion), the largest step of the
 reference acceleration between consecutive control steps, the failure
 detector, ground contact and (offboard) the truth's speeds.
 
-The bound on the acceleration step, ACC_STEP_MAX = 0.25 m/s^2 per 4 ms control
-step (62 m/s^3): the shaped references (Hold, Land, Takeoff, RTL, Position)
-pass their trapezoid through a critically damped model of omega = 4 rad/s,
-whose jerk is omega^2 (v_profile - v_out) - 2 omega a_out: with the profile
-at most about 2 m/s from the output and |a_out| <= MPC_ACC_* = 2 m/s^2 that
-is up to about 50 m/s^3, 0.2 m/s^2 per step (measured over the sweep: 0.200,
-Hold during RTL's return). The mission's smooth legs keep MPC_JERK_AUTO
-(4 m/s^3, 0.016 per step), the offboard tracker MPC_JERK_MAX (8 m/s^3, 0.032
-per step). A reference that restarted from the vehicle at rest would step
-by 2 omega v at once (16 m/s^2 from a 2 m/s climb; the old flight controller
-measured 11.6 to 15.8 m/s^2 in the reproductions of section 3).
+The bound on the acceleration step is PX4's jerk limit: ACC_STEP_MAX =
+MPC_JERK_MAX (8 m/s^3) x the 4 ms control step = 0.032 m/s^2, plus a quarter
+for rounding. The offboard tracker and Hold/Position keep MPC_JERK_MAX by
+construction; the mission's smooth legs keep MPC_JERK_AUTO (4 m/s^3); the
+shaped references of Takeoff, Land and RTL pass their trapezoid through a
+critically damped model (omega = 4 rad/s) whose jerk after a step of the
+trapezoid's acceleration is at most about omega |da| / e (6 m/s^3 for a
+reversal at 2 m/s^2), and whose restart at a mode change is set so that its
+first acceleration is the last one and its first jerk zero (measured over
+the sweep: 0.032 m/s^2 per step at most). A reference that restarted from
+the vehicle at rest would step by 2 omega v at once (16 m/s^2 from a 2 m/s
+climb; the old flight controller measured 11.6 to 15.8 m/s^2 in the
+reproductions of section 3).
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ from trisitl.headless import SimulatedVehicle
 DT = 0.004  # s, plant step = control period (TRI_CTRL_RATE 250 Hz)
 TILT_MAX = 45.0  # deg, MPC_TILTMAX_AIR
 TILT_MARGIN = 5.0  # deg
-ACC_STEP_MAX = 0.25  # m/s^2 per control step (see the module docstring)
+ACC_STEP_MAX = 1.25 * 8.0 * DT  # m/s^2 per control step: MPC_JERK_MAX x DT (see the module docstring)
 SPEED_MARGIN = 0.3  # m/s over MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / _DN on the truth
 WINDOW = 3.0  # s flown after a switch
 LANDING_MODES = (Mode.LAND, Mode.RTL)  # the modes that may put the vehicle on the ground
@@ -100,8 +102,8 @@ def assert_upright(v: SimulatedVehicle, watch: Watch, may_land: bool = False, wh
     assert not any("Failure detector" in text for text in v.texts()), where
     assert v.commander.failsafe != "attitude failure", where
     assert watch.tilt < TILT_MAX + TILT_MARGIN, where
-    if acc_step:
-        assert watch.acc_step <= ACC_STEP_MAX, where
+    if acc_step:  # MPC_JERK_MAX x DT, of this vehicle's parameters
+        assert watch.acc_step <= ACC_STEP_MAX * v.params["MPC_JERK_MAX"] / 8.0, where
     if not may_land:
         assert watch.always_armed and v.commander.armed, where
         assert not watch.touched, where
