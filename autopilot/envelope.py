@@ -57,6 +57,8 @@ class Envelope:
             raise ValueError(f"Envelope.rate_max must be positive, got {self.rate_max!r}")
         if not (0.0 <= self.thrust_min < self.thrust_max < math.inf):
             raise ValueError(f"Envelope needs 0 <= thrust_min < thrust_max, got {self.thrust_min!r}, {self.thrust_max!r}")
+        # worked out once, not at every control step (limit runs at 250 Hz)
+        object.__setattr__(self, "_tan", (math.tan(self.tilt_max), math.tan(self.tilt_max_land)))
 
     def limit(self, A: Vec3, landing: bool = False, fallback: Vec3 | None = None) -> tuple[Vec3, bool]:
         """``(A limited, whether any limit acted)``.
@@ -64,18 +66,21 @@ class Envelope:
         ``fallback`` replaces a non-finite ``A`` (the caller passes its previous
         limited ``A``; None gives ``(0, 0, thrust_min)`` clamped as any other)."""
         ax, ay, az = A
-        if not (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az)):
+        if not math.isfinite(ax + ay + az):  # a NaN or inf anywhere makes the sum non-finite
             fb = fallback if fallback is not None else (0.0, 0.0, self.thrust_min)
             return self.limit(fb, landing)[0], True
         tmin, tmax = self.thrust_min, self.thrust_max
+        tan = self._tan[1] if landing else self._tan[0]
+        h2 = ax * ax + ay * ay
+        if tmin <= az <= tmax and h2 <= (az * tan) ** 2 and h2 <= tmax * tmax - az * az:
+            return A, False  # inside the envelope: the usual case, nothing to change
         limited = False
         if az < tmin:
             az, limited = tmin, True
         elif az > tmax:
             az, limited = tmax, True
-        h_max = min(az * math.tan(self.tilt_max_land if landing else self.tilt_max),
-                    math.sqrt(max(0.0, tmax * tmax - az * az)))
-        h = math.hypot(ax, ay)
+        h_max = min(az * tan, math.sqrt(max(0.0, tmax * tmax - az * az)))
+        h = math.sqrt(h2)
         if h > h_max:
             s = h_max / h
             ax, ay, limited = ax * s, ay * s, True

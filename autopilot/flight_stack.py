@@ -192,7 +192,8 @@ class FlightStack:
             return self.output  # no estimate: nothing to fly on, hold the last command
         # the estimate has the four fields of a VehicleState (position, velocity, R, angular_velocity):
         # handed over as it is, not copied into one every step
-        near_ground = c.landed is LandedState.TAKEOFF or c.landed is LandedState.LANDING  # MPC_TILTMAX_LND
+        landed = c.land_detector.state
+        near_ground = landed is LandedState.TAKEOFF or landed is LandedState.LANDING  # MPC_TILTMAX_LND
         out = self.controller.update(e, ref, dt, near_ground)
         self.control = out
         a = out.allocation
