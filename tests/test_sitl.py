@@ -109,7 +109,12 @@ def test_health_and_telemetry_messages(pair):
     ess = v.wait("EXTENDED_SYS_STATE")
     assert ess.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
     gp = v.wait("GLOBAL_POSITION_INT")
-    assert gp.relative_alt == pytest.approx(0, abs=20)  # mm: on the ground where it started
+    # mm: on the ground where it started. Home is the EKF's height estimate of a few seconds ago and the
+    # RTK fix wanders (Gauss-Markov): the two estimates of one height differ by up to 3 sigma of their
+    # difference, sqrt(2) x the EKF's own vertical 1-sigma (ESTIMATOR_STATUS), plus 1 mm of rounding
+    sigma = v.wait("ESTIMATOR_STATUS").pos_vert_accuracy
+    assert 0.0 < sigma < 0.1
+    assert abs(gp.relative_alt) <= 3.0 * math.sqrt(2.0) * sigma * 1000.0 + 1.0, (gp.relative_alt, sigma)
     assert gp.alt == pytest.approx(488000, abs=100)  # mm: the EKF on an RTK fix (1.5 cm vertical, wandering)
     gps = v.wait("GPS_RAW_INT")
     assert gps.fix_type >= 3

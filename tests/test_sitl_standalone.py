@@ -112,3 +112,64 @@ def test_vehicle_refuses_to_arm_without_estimate_but_force_arms(tmp_path):
         proc.terminate()
         proc.wait(10)
         v.close()
+
+
+def test_a_pair_started_with_exit_with_stops_when_that_process_is_killed(tmp_path):
+    """A test run killed by a timeout (SIGKILL: no fixture teardown) must leave no vehicle behind:
+    the harness starts `trisitl run --exit-with <its pid>`, which stops its plant and autopilot once
+    that process is gone."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from trisitl.testing import free_instance
+
+    n = free_instance()
+    starter = subprocess.Popen([sys.executable, "-c", (
+        "import subprocess, sys, time\n"
+        f"p = subprocess.Popen([sys.executable, '-m', 'trisitl.cli', 'run', '--instance', '{n}', '--no-log', "
+        f"'--quiet', '--state-dir', {str(tmp_path)!r}, '--exit-with', str(__import__('os').getpid())], "
+        "start_new_session=True)\n"
+        "print(p.pid, flush=True)\n"
+        "time.sleep(600)\n")], stdout=subprocess.PIPE, text=True)
+    run_pid = int(starter.stdout.readline())
+    try:
+        time.sleep(1.0)
+        assert _alive(run_pid)
+        starter.send_signal(signal.SIGKILL)
+        starter.wait(10)
+        deadline = time.monotonic() + 15.0
+        while _alive(run_pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(run_pid), "trisitl run outlived the process that started it"
+        while _instance_processes(n) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _instance_processes(n), "its plant or autopilot outlived it"
+    finally:
+        if _alive(run_pid):
+            os.killpg(run_pid, signal.SIGKILL)
+
+
+def _alive(pid: int) -> bool:
+    from trisitl.launcher import process_alive
+
+    return process_alive(pid)
+
+
+def _instance_processes(n: int) -> list[int]:
+    """Live processes of SITL instance ``n`` (plant, autopilot or run), from /proc."""
+    import os
+
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as fh:
+                cmd = fh.read()
+        except OSError:
+            continue
+        if b"trisitl.cli" in cmd and b"--instance\x00%d\x00" % n in cmd and _alive(int(pid)):
+            found.append(int(pid))
+    return found
+

@@ -6,6 +6,7 @@ with a message when either dies.
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -35,6 +36,9 @@ def add_arguments(p) -> None:
                    "has ideal sensors; docs/sensors.md")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the sensor noise (default 0)")
     p.add_argument("--quiet", action="store_true", help="only errors")
+    p.add_argument("--exit-with", type=int, default=None, metavar="PID",
+                   help="stop the pair when process PID is gone (test harnesses pass their own: a killed "
+                   "test run leaves no vehicle behind)")
 
 
 def commands(args) -> tuple[list[str], list[str]]:
@@ -117,6 +121,9 @@ def run(args) -> int:
         if not args.quiet:
             print(connect_help(args.instance), flush=True)
         while not stopping:
+            if args.exit_with is not None and not process_alive(args.exit_with):
+                print(f"trisitl run: process {args.exit_with} is gone (--exit-with); stopping", file=sys.stderr)
+                return 1
             for name, proc in procs.items():
                 rc = proc.poll()
                 if rc is not None:
@@ -134,6 +141,21 @@ def run(args) -> int:
             _stop(proc)
         for s, h in old.items():
             signal.signal(s, h)
+
+
+def process_alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie, exited but not yet reaped, counts as gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:  # no such process, or no /proc: ask the kernel
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> None:

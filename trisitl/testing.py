@@ -232,7 +232,7 @@ class SitlPair:
             cmd.append(f"--home={self.home}")  # "=": a southern latitude starts with "-"
         for k, v in self.params.items():
             cmd += ["--param", f"{k}={v}"]
-        return cmd + self.extra_args
+        return cmd + ["--exit-with", str(os.getpid())] + self.extra_args  # a killed test run leaves no vehicle
 
     def launch(self) -> subprocess.Popen:
         """Start ``trisitl run`` (its own process group) without connecting to it."""
