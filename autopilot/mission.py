@@ -277,18 +277,18 @@ class MissionProgress:
         self.jumps: dict[int, int] = {}
         self.jumps_done = 0  # DO_JUMPs carried out, all told (the mission mode watches for loops)
         self.speed: float | None = None
-        self._unsaved = False
+        self.unsaved = False  # the current item moved since the last write
         self._saved_t = -math.inf
 
     def flush(self, t: float, force: bool = False) -> None:
         """Write the current item if it moved, at most once per PROGRESS_WRITE_PERIOD of plant
         time (``force``: now, e.g. at disarm)."""
-        if self._unsaved and (force or t - self._saved_t >= PROGRESS_WRITE_PERIOD):
+        if self.unsaved and (force or t - self._saved_t >= PROGRESS_WRITE_PERIOD):
             self._save(t)
 
     def _save(self, t: float | None = None) -> None:
         self.store.save()
-        self._unsaved = False
+        self.unsaved = False
         if t is not None:
             self._saved_t = t
 
@@ -333,7 +333,7 @@ class MissionProgress:
     def stop(self) -> None:
         """End the mission where it is (a loop that flies nothing): finished, the current item kept."""
         self.finished = True
-        self._unsaved = True
+        self.unsaved = True
 
     def advance(self) -> None:
         """The current item is done: report it and move on."""
@@ -363,4 +363,4 @@ class MissionProgress:
             self.finished = True
             seq = len(items) - 1
         self.store.current = seq
-        self._unsaved = True  # written by flush, at most once per PROGRESS_WRITE_PERIOD
+        self.unsaved = True  # written by flush, at most once per PROGRESS_WRITE_PERIOD

@@ -247,17 +247,17 @@ class Commander:
             self.disarm(force=True, reason="attitude failure")
             self.failsafe = "attitude failure"
             return None
-        conditions = self._conditions(e)
-        if conditions or self.failsafes.active:
-            self._apply_failsafe(conditions)
-        self.mission.flush(t)
+        # the failsafe conditions, looked at only when one could hold (the per-sample path)
+        if not e.horizontal_valid or self.mode is Mode.OFFBOARD or self.failsafes.active:
+            self._apply_failsafe(self._conditions(e))
+        if self.mission.unsaved:
+            self.mission.flush(t)
         nav = self.navigator
         ref = nav.step(e, dt)
         if nav.active.next_mode is not None:
             self._enter(nav.active.next_mode)
         ld = self.land_detector
-        touched_down = ld.update(t, e.position, e.velocity, nav.climb_requested(e, ref), thrust,
-                                 nav.active.landing or nav.descent_requested(e, ref))
+        touched_down = ld.update(t, e, ref, nav, thrust)
         if touched_down:
             self.say(INFO, "Landing detected")
         if ld.state is LandedState.ON_GROUND:

@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-from trisitl.foundation.rotations import Vec3
-
 from autopilot.modes import LandedState
 
 CONTACT_TIME = 1.0  # s of low thrust and no motion before the vehicle counts as landed
 LOW_THRUST = 0.6  # of the weight
 STILL_SPEED_SQ = 0.0625  # (m/s)^2: below 0.25 m/s
 LIFTOFF_HEIGHT = 0.3  # m above the lift-off point: in the air
-CLIMB_MARGIN = 0.05  # m: a target this far above the vehicle asks it to take off
 
 
 class LandDetector:
@@ -31,17 +28,18 @@ class LandDetector:
         self.took_off = False
         self.landed_since = t
 
-    def update(self, t: float, position: Vec3, velocity: Vec3, climb_requested: bool, thrust: float | None,
-               landing: bool) -> bool:
+    def update(self, t: float, e, ref, nav, thrust: float | None) -> bool:
         """Advance on one control step; True when the vehicle has just touched down after a flight.
 
-        ``climb_requested``: the reference asks to go up (a takeoff, goto or setpoint above);
-        ``thrust``: the last commanded thrust (None: no control yet, taken as the weight);
-        ``landing``: the navigator is descending to land, or the reference asks to go down:
-        only then can low thrust and no motion mean ground contact (a vehicle in the air whose
-        thrust dips is not dropped)."""
+        ``e``: the estimate (position, velocity); ``ref``: the reference flown; ``nav`` answers
+        ``climb_requested(e, ref)`` (a takeoff, goto or setpoint above), ``active.landing`` and
+        ``descent_requested(e, ref)``: only while landing, or asked to descend, can low thrust and
+        no motion mean ground contact (a vehicle in the air whose thrust dips is not dropped).
+        Each is asked only when the state needs it (this runs on every control step).
+        ``thrust``: the last commanded thrust (None: no control yet, taken as the weight)."""
+        position = e.position
         if self.state is LandedState.ON_GROUND:
-            if climb_requested:
+            if nav.climb_requested(e, ref):
                 self.state = LandedState.TAKEOFF
                 self._liftoff_z = position[2]
                 self._contact_since = None
@@ -51,8 +49,11 @@ class LandDetector:
             self.took_off = True
         if thrust is None:
             thrust = self.weight
-        vx, vy, vz = velocity
-        if landing and thrust < LOW_THRUST * self.weight and vx * vx + vy * vy + vz * vz < STILL_SPEED_SQ:
+        vx, vy, vz = e.velocity
+        landing = None
+        if thrust < LOW_THRUST * self.weight and vx * vx + vy * vy + vz * vz < STILL_SPEED_SQ:
+            landing = nav.active.landing or nav.descent_requested(e, ref)
+        if landing:
             if self._contact_since is None:
                 self._contact_since = t
             elif t - self._contact_since >= CONTACT_TIME:
@@ -62,6 +63,8 @@ class LandDetector:
                 return self.took_off
         else:
             self._contact_since = None
-        if self.state in (LandedState.IN_AIR, LandedState.LANDING):
+        if self.state is LandedState.IN_AIR or self.state is LandedState.LANDING:
+            if landing is None:
+                landing = nav.active.landing
             self.state = LandedState.LANDING if landing else LandedState.IN_AIR
         return False

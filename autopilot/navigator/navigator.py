@@ -151,6 +151,8 @@ class Navigator:
         return self.yaw_ref
 
     def step_yaw(self, dt: float) -> float:
+        if self.yaw_target == self.yaw_ref:  # on heading: the usual case
+            return self.yaw_ref
         d = wrap(self.yaw_target - self.yaw_ref)
         lim = self.yaw_rate_max * dt
         self.yaw_ref = wrap(self.yaw_ref + max(-lim, min(lim, d)))
