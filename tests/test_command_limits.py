@@ -44,14 +44,27 @@ def flying(airframe):
     return v
 
 
-@pytest.mark.parametrize("alt", [1e9, -1e9, 0.0])
-def test_takeoff_altitudes_out_of_bounds_are_refused(airframe, alt):
+def test_a_takeoff_altitude_far_above_home_is_refused(airframe):
     v = SimulatedVehicle(airframe)
     v.run(0.2)
     assert v.commander.arm().ok
-    r = v.commander.takeoff(alt)
-    assert r.result is Result.DENIED and "Takeoff denied" in r.reason, r
+    r = v.commander.takeoff(1e9)
+    assert r.result is Result.DENIED and "Takeoff denied" in r.reason and "above home, beyond 500 m" in r.reason
     assert v.commander.mode is Mode.HOLD  # nothing changed
+
+
+@pytest.mark.parametrize("alt", [-1e9, 0.0, 3.0])
+def test_a_takeoff_altitude_not_above_home_takes_off_to_mis_takeoff_alt(airframe, alt):
+    """0 m or 3 m AMSL (MAVProxy's `takeoff 3` sends 3 in param7, which PX4 reads as AMSL): PX4 takes
+    off to its minimum takeoff altitude; so does this vehicle, and says why."""
+    v = SimulatedVehicle(airframe)
+    v.run(0.2)
+    assert v.commander.arm().ok
+    assert v.commander.takeoff(alt).ok
+    v.run(6.0)
+    assert any("below home; taking off to MIS_TAKEOFF_ALT" in text for text in v.texts())
+    assert v.commander.mode is Mode.HOLD
+    assert v.plant.state.position[2] == pytest.approx(-v.params["MIS_TAKEOFF_ALT"], abs=0.05)
 
 
 def test_takeoff_to_an_altitude_within_bounds_flies_there(airframe):

@@ -24,7 +24,7 @@ from autopilot.commander.land_detector import LandDetector
 from autopilot.commander.mode_rules import entry_refusal
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
-from autopilot.events import CRITICAL, HOME_CHANGED, INFO, WARNING, EventQueue
+from autopilot.events import CRITICAL, HOME_CHANGED, INFO, NOTICE, WARNING, EventQueue
 from autopilot.mission import MissionProgress, MissionStore
 from autopilot.modes import LandedState, Mode
 from autopilot.navigator.navigator import Navigator
@@ -148,9 +148,17 @@ class Commander:
             altitude_amsl = None  # NaN: the default height, MIS_TAKEOFF_ALT
         if altitude_amsl is not None and self.origin is not None and self.home is not None:
             target = (self.home[0], self.home[1], -(altitude_amsl - self.origin[2]))
-            bad = target_refusal("Takeoff denied", target, self.home, MIN_TAKEOFF_HEIGHT)
-            if bad is not None:
-                return denied(bad)
+            height = self.home[2] - target[2]
+            if height < MIN_TAKEOFF_HEIGHT:
+                # not above home (a client that sent a relative altitude, 0, ...): PX4 takes off to its
+                # minimum takeoff altitude instead; so does this vehicle, and says so
+                self.say(NOTICE, f"Takeoff: {altitude_amsl:.1f} m AMSL is {-height:.1f} m below home; "
+                                 f"taking off to MIS_TAKEOFF_ALT")
+                altitude_amsl = None
+            else:
+                bad = target_refusal("Takeoff denied", target, self.home, MIN_TAKEOFF_HEIGHT)
+                if bad is not None:
+                    return denied(bad)
         self.navigator.takeoff_altitude_amsl = altitude_amsl
         self._enter(Mode.TAKEOFF)
         return ACCEPTED
