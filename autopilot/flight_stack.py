@@ -110,10 +110,6 @@ class FlightStack:
         self.control_period = 1.0 / p["TRI_CTRL_RATE"]
         self.commander.navigator.apply_params()
 
-    @property
-    def time(self) -> float:
-        return self.commander.time
-
     # ============================================================ per sample
     def sensor_sample(self, m) -> ActuatorOutputs:
         """The critical path of one sample: what the answer to the plant needs."""

@@ -35,6 +35,8 @@ POSITION_LOST = Condition("position lost", Action.LAND, "Failsafe: position lost
                           CRITICAL, user_can_override=False)
 ESTIMATE_LOST = Condition("estimate lost", Action.LAND, "Failsafe: state estimate lost, landing", CRITICAL,
                           user_can_override=False)
+ATTITUDE_LOST = Condition("attitude failure", Action.TERMINATE, failure_detector.MESSAGE, CRITICAL,
+                          user_can_override=False)
 OFFBOARD_LOST = "offboard setpoints lost"
 OFFBOARD_LOST_ACTIONS = {0: Action.LAND, 1: Action.HOLD, 2: Action.RTL}  # COM_OBL_ACT
 ACTION_MODES = {Action.HOLD: Mode.HOLD, Action.RTL: Mode.RTL, Action.LAND: Mode.LAND}
@@ -251,9 +253,7 @@ class Commander:
             self._apply_failsafe([ESTIMATE_LOST])
             return None
         if self.failure_detector.update(t, e.R, e.angular_velocity):
-            self.say(CRITICAL, failure_detector.MESSAGE)
-            self.disarm(force=True, reason="attitude failure")
-            self.failsafe = "attitude failure"
+            self._apply_failsafe([ATTITUDE_LOST])
             return None
         # the failsafe conditions, looked at only when one could hold (the per-sample path)
         if not e.horizontal_valid or self.mode is Mode.OFFBOARD or self.failsafes.active:
@@ -294,8 +294,12 @@ class Commander:
         if c is None:
             return
         self.say(c.severity, c.message)
-        mode = ACTION_MODES[c.action]
-        self._enter(mode)
+        if c.action is Action.WARN:
+            return
+        if c.action is Action.TERMINATE:  # motors stopped: the flight is over
+            self.disarm(force=True, reason=c.name)
+        else:
+            self._enter(ACTION_MODES[c.action])
         self.failsafe = c.name
 
     def _auto_disarm(self, t: float) -> None:
