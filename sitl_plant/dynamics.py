@@ -30,6 +30,7 @@ from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.rotations import Mat3, Quat, Vec3, quat_to_rot
 
 from sitl_plant.actuators import ActuatorCommand, Actuators
+from sitl_plant.wind import TurbulenceConfig, WindField
 
 SETTLE_TAU = 0.05  # s: how fast a vehicle at rest settles level on its legs
 
@@ -60,7 +61,9 @@ def rotor_wrench(af: Airframe, f1: float, f2: float, f3: float, alpha: float) ->
 @dataclass
 class PlantConfig:
     """Plant options. Disturbances are constant: force in NED (N), torque in
-    body FRD (N m). Wind (NED, m/s) acts through the airframe's quadratic drag."""
+    body FRD (N m). Wind acts through the airframe's quadratic drag: the mean
+    ``wind`` (NED, m/s), plus Dryden ``turbulence`` and discrete ``gusts``
+    (:mod:`sitl_plant.wind`, docs/wind.md)."""
 
     dt: float = 0.004
     ideal_actuators: bool = False
@@ -69,6 +72,8 @@ class PlantConfig:
     disturbance_force: Vec3 = (0.0, 0.0, 0.0)
     disturbance_torque: Vec3 = (0.0, 0.0, 0.0)
     wind: Vec3 = (0.0, 0.0, 0.0)
+    turbulence: TurbulenceConfig | None = None
+    gusts: tuple = ()  # of sitl_plant.wind.Gust
 
 
 @dataclass
@@ -101,10 +106,18 @@ class Plant:
         self.cfg = config or PlantConfig()
         if self.cfg.dt <= 0.0 or not math.isfinite(self.cfg.dt):
             raise ValueError(f"plant step must be positive, got {self.cfg.dt}")
-        if any(self.cfg.wind) and airframe.drag_coefficient == 0.0:
-            raise ValueError(
-                f"wind {self.cfg.wind} has no effect: airframe {airframe.source} has no [aero] drag_coefficient"
-            )
+        cfg = self.cfg
+        turbulent = cfg.turbulence is not None and cfg.turbulence.w20 > 0.0
+        if airframe.drag_coefficient == 0.0:
+            moving = ([f"wind {cfg.wind}"] if any(cfg.wind) else []) + (
+                [f"turbulence (W20 {cfg.turbulence.w20:g} m/s)"] if turbulent else []) + (
+                [f"{len(cfg.gusts)} gust(s)"] if cfg.gusts else [])
+            if moving:
+                raise ValueError(f"{' and '.join(moving)}: no effect, airframe {airframe.source} has no "
+                                 f"[aero] drag_coefficient")
+        # the wind of the current step (NED, m/s), the drag term's; a WindField moves it each step
+        self._wind = tuple(cfg.wind)
+        self._wind_field = WindField(cfg.wind, cfg.turbulence, tuple(cfg.gusts), cfg.dt) if turbulent or cfg.gusts else None
         self.actuators = Actuators(airframe.actuators, self.cfg.dt, self.cfg.ideal_actuators)
         J = airframe.J
         self._J = J
@@ -167,6 +180,11 @@ class Plant:
         self._tau = (tau[0] + dtq[0], tau[1] + dtq[1], tau[2] + dtq[2])
         self._Fb = Fb
         dt = self.cfg.dt
+        field = self._wind_field
+        if field is not None:  # this step's wind, at the altitude and speed through the mean air mass
+            mean = field.mean
+            ux, uy, uz = self.vx - mean[0], self.vy - mean[1], self.vz - mean[2]
+            self._wind = field.wind(self.time, self.cfg.ground_z - self.pz, math.sqrt(ux * ux + uy * uy + uz * uz))
 
         if self.on_ground and self._net_down_force() >= 0.0:
             self._rest()
@@ -261,7 +279,7 @@ class Plant:
         Fz = r20 * Fb[0] + r21 * Fb[1] + r22 * Fb[2] + dF[2]
         cd = af.drag_coefficient
         if cd:
-            wind = self.cfg.wind
+            wind = self._wind
             ux, uy, uz = vx - wind[0], vy - wind[1], vz - wind[2]
             s = -cd * math.sqrt(ux * ux + uy * uy + uz * uz)
             Fx += s * ux
