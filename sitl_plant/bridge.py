@@ -39,6 +39,7 @@ Wire behaviour (PX4 lockstep, ``docs/sitl.md``, "The HIL link"):
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import signal
 import sys
@@ -52,6 +53,7 @@ from trisitl.foundation.mavlink_io import UdpLink, mavlink
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState
 from sitl_plant.sensors import NoiseConfig, NoiseConfigError, SensorModel, clamp_int, noise_config
+from sitl_plant.wind import Gust, TurbulenceConfig, parse_vector
 
 EPOCH_USEC = 1_000_000  # time_usec of the first step: fixed, non-zero (0 reads as "unset" to some consumers)
 SILENCE_S = 1.0  # wall seconds without an answer before the plant says so and re-sends the step
@@ -68,7 +70,8 @@ class PlantCore:
 
     def __init__(self, airframe: Airframe, home=DEFAULT_HOME, rate: float = 250.0, gps_rate: float = 10.0,
                  ideal_actuators: bool = False, state: RigidBodyState | None = None, seed: int | None = None,
-                 noise: NoiseConfig | str | None = None):
+                 noise: NoiseConfig | str | None = None, wind=(0.0, 0.0, 0.0),
+                 turbulence: TurbulenceConfig | None = None, gusts: tuple = ()):
         if not (rate > 0.0 and math.isfinite(rate)) or not (0.0 < gps_rate <= rate):
             raise ValueError(f"need 0 < gps rate <= rate, got rate {rate}, gps rate {gps_rate}")
         self.af = airframe
@@ -77,7 +80,8 @@ class PlantCore:
             raise ValueError(f"rate {rate} Hz is above 1 MHz")
         self.dt = self.dt_us * 1e-6
         self.gps_period_us = round(1e6 / gps_rate)
-        self.plant = Plant(airframe, PlantConfig(dt=self.dt, ideal_actuators=ideal_actuators), state)
+        self.plant = Plant(airframe, PlantConfig(dt=self.dt, ideal_actuators=ideal_actuators, wind=tuple(wind),
+                                                 turbulence=turbulence, gusts=tuple(gusts)), state)
         self.sensors = SensorModel(home, seed=seed, noise=noise, rate=rate, gps_rate=gps_rate)  # noise None: off
         self.step_index = 0
         self.time_usec = EPOCH_USEC
@@ -394,6 +398,81 @@ def _sensor_noise(text: str) -> NoiseConfig:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _argument_type(parse, name: str):
+    """An argparse type from a parser raising ValueError (argparse then names the option)."""
+    def convert(text: str):
+        try:
+            return parse(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    convert.__name__ = name
+    return convert
+
+
+def add_wind_arguments(p: argparse.ArgumentParser, seed_option: str = "--seed") -> None:
+    """``--wind``, ``--turbulence``, ``--gust``, ``--wind-seed`` (trisitl plant, run and paper; docs/wind.md)."""
+    p.add_argument("--wind", type=_argument_type(parse_vector, "wind"), default=(0.0, 0.0, 0.0), metavar="N,E,D",
+                   help="mean wind, NED m/s (the direction it blows toward; default none); acts through the "
+                   "airframe's [aero] drag_coefficient; write --wind=N,... when N < 0")
+    p.add_argument("--turbulence", type=_argument_type(TurbulenceConfig.parse, "turbulence"), default=None,
+                   metavar="light|moderate|severe|W20",
+                   help="Dryden turbulence of MIL-F-8785C's low-altitude model: light, moderate, severe "
+                   "(W20 = 15, 30, 45 kt) or W20, the wind speed at 6 m (20 ft) in m/s (default none)")
+    p.add_argument("--gust", type=_argument_type(Gust.parse, "gust"), action="append", default=[],
+                   metavar="START,DUR,N,E,D",
+                   help="a '1 - cosine' gust from START s lasting DUR s, peaking at N,E,D m/s at mid-duration; "
+                   "repeatable")
+    p.add_argument("--wind-seed", type=int, default=None, metavar="N",
+                   help=f"seed of the turbulence (default: {seed_option})")
+    p.add_argument("--drag-coefficient", type=_non_negative, default=None, metavar="C_D",
+                   help="override the airframe's [aero] drag_coefficient, N s^2/m^2 (wind needs one > 0; "
+                   "docs/airframe.md suggests 0.04 for a 1.5 kg tri-rotor)")
+
+
+def with_drag(airframe: Airframe, args: argparse.Namespace) -> Airframe:
+    """The airframe with ``--drag-coefficient`` applied (unchanged without it)."""
+    c = getattr(args, "drag_coefficient", None)
+    return airframe if c is None else dataclasses.replace(airframe, drag_coefficient=c)
+
+
+def wind_settings(args: argparse.Namespace, seed: int = 0) -> tuple:
+    """(mean wind, TurbulenceConfig or None, gusts) from :func:`add_wind_arguments`' options."""
+    wind_seed = getattr(args, "wind_seed", None)
+    turbulence = getattr(args, "turbulence", None)
+    if turbulence is not None:
+        turbulence = TurbulenceConfig(turbulence.w20, seed if wind_seed is None else wind_seed)
+    return tuple(getattr(args, "wind", (0.0, 0.0, 0.0))), turbulence, tuple(getattr(args, "gust", ()))
+
+
+def wind_argv(args: argparse.Namespace) -> list[str]:
+    """The wind options again, as a ``trisitl plant`` command line (floats written exactly)."""
+    mean, turbulence, gusts = wind_settings(args)
+    argv = []
+    if any(mean):
+        argv.append("--wind=" + ",".join(repr(c) for c in mean))
+    if turbulence is not None:
+        argv.append(f"--turbulence={turbulence.w20!r}")
+    for g in gusts:
+        argv.append("--gust=" + ",".join(repr(c) for c in (g.start_s, g.duration_s, *g.amplitude)))
+    if getattr(args, "wind_seed", None) is not None:
+        argv += ["--wind-seed", str(args.wind_seed)]
+    if getattr(args, "drag_coefficient", None) is not None:
+        argv.append(f"--drag-coefficient={args.drag_coefficient!r}")
+    return argv
+
+
+def wind_summary(mean, turbulence, gusts) -> str | None:
+    """One line saying which wind moves, or None in still air."""
+    parts = []
+    if any(mean):
+        parts.append("mean wind " + ",".join(f"{c:g}" for c in mean) + " m/s NED")
+    if turbulence is not None and turbulence.w20 > 0.0:
+        parts.append(f"Dryden turbulence W20 {turbulence.w20:.3g} m/s, seed {turbulence.seed}")
+    if gusts:
+        parts.append(f"{len(gusts)} gust(s)")
+    return ", ".join(parts) or None
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``trisitl plant`` options (trisitl/cli.py adds them to its subcommand)."""
     p.add_argument("--instance", type=int, default=0, metavar="N",
@@ -414,7 +493,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "default = data-sheet values with an RTK GPS, m9n = the same with a standard GPS "
                    "(docs/sensors.md), or a TOML file (sitl_plant/noise_default.toml shows every key)")
     p.add_argument("--seed", type=int, default=0, metavar="N",
-                   help="seed of the sensor noise (default 0): the same seed gives the same samples")
+                   help="seed of the sensor noise and, unless --wind-seed, of the turbulence (default 0): "
+                   "the same seed gives the same samples")
+    add_wind_arguments(p)
     p.add_argument("--bind", default="127.0.0.1", metavar="ADDR", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--duration", type=_non_negative, default=None, metavar="S",
                    help="stop after S simulated seconds (default: run until SIGINT/SIGTERM)")
@@ -423,17 +504,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the plant process from parsed options; 0 on a clean stop."""
-    airframe = load_airframe(args.airframe)  # AirframeError: the caller reports it
+    airframe = with_drag(load_airframe(args.airframe), args)  # AirframeError: the caller reports it
     try:
         noise = noise_config(getattr(args, "sensor_noise", None))
+        mean, turbulence, gusts = wind_settings(args, getattr(args, "seed", 0))
         core = PlantCore(airframe, args.home, args.rate, args.gps_rate, args.ideal_actuators,
-                         seed=getattr(args, "seed", 0), noise=noise)
+                         seed=getattr(args, "seed", 0), noise=noise, wind=mean, turbulence=turbulence, gusts=gusts)
         bridge = PlantBridge(core, args.instance, args.bind, args.speed, args.duration, args.quiet)
     except (ValueError, OSError) as exc:
         print(f"plant: error: {exc}", file=sys.stderr)
         return 2 if isinstance(exc, ValueError) else 1
     if core.sensors.noisy:
         bridge._say(f"plant: sensor noise {noise.name}, seed {core.sensors.seed}")
+    moving = wind_summary(mean, turbulence, gusts)
+    if moving:
+        bridge._say(f"plant: {moving}")
     previous = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:

@@ -30,7 +30,7 @@ from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.rotations import Mat3, Quat, Vec3, quat_to_rot
 
 from sitl_plant.actuators import ActuatorCommand, Actuators
-from sitl_plant.wind import TurbulenceConfig, WindField
+from sitl_plant.wind import TurbulenceConfig, WindField, check_wind_acts
 
 SETTLE_TAU = 0.05  # s: how fast a vehicle at rest settles level on its legs
 
@@ -107,14 +107,8 @@ class Plant:
         if self.cfg.dt <= 0.0 or not math.isfinite(self.cfg.dt):
             raise ValueError(f"plant step must be positive, got {self.cfg.dt}")
         cfg = self.cfg
+        check_wind_acts(airframe.drag_coefficient, airframe.source, cfg.wind, cfg.turbulence, cfg.gusts)
         turbulent = cfg.turbulence is not None and cfg.turbulence.w20 > 0.0
-        if airframe.drag_coefficient == 0.0:
-            moving = ([f"wind {cfg.wind}"] if any(cfg.wind) else []) + (
-                [f"turbulence (W20 {cfg.turbulence.w20:g} m/s)"] if turbulent else []) + (
-                [f"{len(cfg.gusts)} gust(s)"] if cfg.gusts else [])
-            if moving:
-                raise ValueError(f"{' and '.join(moving)}: no effect, airframe {airframe.source} has no "
-                                 f"[aero] drag_coefficient")
         # the wind of the current step (NED, m/s), the drag term's; a WindField moves it each step
         self._wind = tuple(cfg.wind)
         self._wind_field = WindField(cfg.wind, cfg.turbulence, tuple(cfg.gusts), cfg.dt) if turbulent or cfg.gusts else None

@@ -118,6 +118,24 @@ class Gust:
         return (k * a[0], k * a[1], k * a[2])
 
 
+def check_wind_acts(drag_coefficient: float, airframe_source: str, mean: Vec3 = (0.0, 0.0, 0.0),
+                    turbulence: TurbulenceConfig | None = None, gusts: tuple = ()) -> None:
+    """ValueError when wind is set but the airframe has no drag for it to act through."""
+    if drag_coefficient != 0.0:
+        return
+    moving = []
+    if any(mean):
+        moving.append(f"wind {tuple(mean)}")
+    if turbulence is not None and turbulence.w20 > 0.0:
+        moving.append(f"turbulence (W20 {turbulence.w20:g} m/s)")
+    if gusts:
+        moving.append(f"{len(gusts)} gust(s)")
+    if moving:
+        raise ValueError(f"{' and '.join(moving)} would have no effect: airframe {airframe_source} has no "
+                         f"[aero] drag_coefficient (give an airframe with one, or --drag-coefficient; "
+                         f"docs/airframe.md suggests a value)")
+
+
 def low_altitude(altitude_m: float, w20: float) -> tuple[float, float, float, float, float]:
     """MIL-F-8785C low-altitude model: (sigma_u, sigma_w, L_u, L_w, h) in m/s and m, with ``h``
     (m) the altitude clamped to 10..1000 ft; sigma_v = sigma_u, L_v = L_u."""

@@ -15,12 +15,22 @@ def _add_airframe(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_paper(args) -> int:
+    from sitl_plant.bridge import wind_settings, with_drag
+    from sitl_plant.wind import check_wind_acts
     from trisitl.paper import PaperSettings, run_paper
 
-    airframe = load_airframe(args.airframe)
+    airframe = with_drag(load_airframe(args.airframe), args)
+    mean, turbulence, gusts = wind_settings(args, args.seed)
+    try:
+        check_wind_acts(airframe.drag_coefficient, airframe.source, mean, turbulence, gusts)
+    except ValueError as exc:
+        print(f"trisitl paper: error: {exc}", file=sys.stderr)
+        return 2
     settings = PaperSettings(duration_s=args.duration, resolver=args.resolver,
                              exact_model=args.allocation_model == "exact", estimator=args.estimator,
-                             sensor_noise=args.sensor_noise, seed=args.seed)
+                             sensor_noise=args.sensor_noise, seed=args.seed, wind=mean,
+                             turbulence_w20=turbulence.w20 if turbulence is not None else 0.0, gusts=gusts,
+                             wind_seed=args.wind_seed)
     run_paper(airframe, Path(args.out), settings, plots=not args.no_plots)
     return 0
 
@@ -102,7 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--estimator", choices=("groundtruth", "ekf"), default="groundtruth",
                    help="fly on the truth (the paper) or on the EKF fed by the plant's sensor models")
     p.add_argument("--sensor-noise", default="off", metavar="off|default|m9n|FILE", help="sensor models for --estimator ekf")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the sensor noise and, unless --wind-seed, of the turbulence")
+    bridge.add_wind_arguments(p)
     p.set_defaults(func=_cmd_paper)
 
     from autopilot.controller import Gains

@@ -12,8 +12,12 @@ import subprocess
 import sys
 import time
 
+from trisitl.foundation.airframe import AirframeError, load_airframe
 from trisitl.foundation.hil import parse_home, ports_for
 from trisitl.foundation.presets import preset
+
+from sitl_plant.bridge import add_wind_arguments, wind_argv, wind_settings, with_drag
+from sitl_plant.wind import check_wind_acts
 
 
 def add_arguments(p) -> None:
@@ -34,7 +38,9 @@ def add_arguments(p) -> None:
                    help="plant sensor error models: off = ideal, default = data-sheet values with an RTK GPS "
                    "(the default preset's), m9n = the same with a standard GPS, or a TOML file; the paper preset "
                    "has ideal sensors; docs/sensors.md")
-    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the sensor noise (default 0)")
+    p.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="seed of the sensor noise and, unless --wind-seed, of the turbulence (default 0)")
+    add_wind_arguments(p)
     p.add_argument("--quiet", action="store_true", help="only errors")
     p.add_argument("--exit-with", type=int, default=None, metavar="PID",
                    help="stop the pair when process PID is gone (test harnesses pass their own: a killed "
@@ -62,6 +68,7 @@ def commands(args) -> tuple[list[str], list[str]]:
     if args.duration is not None:
         plant += ["--duration", str(args.duration)]
     plant += [f"--sensor-noise={sensor_noise(args)}", "--seed", str(getattr(args, "seed", 0))]
+    plant += wind_argv(args)
     if str(args.speed) == "max":
         auto.append("--busy-poll")
     auto += ["--no-log"] if args.no_log else ["--log", args.log]
@@ -79,6 +86,14 @@ def sensor_noise(args) -> str:
     """``--sensor-noise`` as given, else the preset's."""
     given = getattr(args, "sensor_noise", None)
     return given if given is not None else preset(args.preset)["plant"]["sensor_noise"]
+
+
+def check_wind(args) -> None:
+    """ValueError when wind is asked of an airframe without drag (the plant would refuse it once started)."""
+    mean, turbulence, gusts = wind_settings(args)
+    if any(mean) or turbulence is not None or gusts:
+        af = with_drag(load_airframe(args.airframe), args)
+        check_wind_acts(af.drag_coefficient, af.source, mean, turbulence, gusts)
 
 
 def connect_help(instance: int) -> str:
@@ -102,9 +117,10 @@ def run(args) -> int:
         from sitl_plant.sensors import noise_config  # a bad noise file is refused here, before any process starts
 
         noise_config(sensor_noise(args))
+        check_wind(args)
         plant_cmd, auto_cmd = commands(args)
         ports_for(args.instance)
-    except ValueError as exc:
+    except (ValueError, AirframeError) as exc:
         print(f"trisitl run: error: {exc}", file=sys.stderr)
         return 2
     stopping = False

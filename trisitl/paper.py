@@ -25,6 +25,7 @@ from autopilot.controller import Gains, GeometricController, ResolverConfig
 from autopilot.reference import HoldReference, PiecewiseLinearReference
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import PlantConfig
+from sitl_plant.wind import TurbulenceConfig
 
 CONTROL_RATE_HZ = 60.0  # Table 2: T_s = 1/60 s
 PLANT_DT_S = 1.0 / 240.0  # four physics steps per control step
@@ -49,6 +50,11 @@ class PaperSettings:
     estimator: str = "groundtruth"  # or "ekf": fly on the EKF and the plant's sensor models
     sensor_noise: str = "off"  # off, default or a noise file (with the EKF)
     seed: int = 0
+    # wind (docs/wind.md): needs an airframe with [aero] drag_coefficient; none in the paper
+    wind: tuple = (0.0, 0.0, 0.0)  # mean, NED m/s
+    turbulence_w20: float = 0.0  # Dryden turbulence, W20 m/s; 0 = none
+    gusts: tuple = ()  # of sitl_plant.wind.Gust
+    wind_seed: int | None = None  # seed of the turbulence; None: ``seed``
 
 
 def case_name(kind: str, ki: float) -> str:
@@ -69,7 +75,12 @@ def run_case(airframe: Airframe, kind: str, k_i: float, settings: PaperSettings 
                               max_iterations=settings.max_iterations)
     controller = GeometricController(airframe, gains, resolver)
     reference = HoldReference() if kind == "hover" else paper_reference(settings.accel_limit)
-    plant = PlantConfig(dt=PLANT_DT_S, ideal_actuators=True, ground=False)
+    turbulence = None
+    if settings.turbulence_w20 > 0.0:
+        turbulence = TurbulenceConfig(settings.turbulence_w20,
+                                      settings.seed if settings.wind_seed is None else settings.wind_seed)
+    plant = PlantConfig(dt=PLANT_DT_S, ideal_actuators=True, ground=False, wind=tuple(settings.wind),
+                        turbulence=turbulence, gusts=tuple(settings.gusts))
     # the vehicle starts at the origin in hover, rotors and tail at the trim
     trim = hover_trim(controller.resolver.model, airframe.weight)
     speeds = tuple(math.sqrt(f / airframe.c_T) for f in trim[:3])
@@ -139,7 +150,7 @@ def run_paper(airframe: Airframe, out: Path, settings: PaperSettings = PaperSett
                      f"tail {m['tail_angle_final_rad']:.5f} rad, Newton <= {m['newton_iterations_max']} it")
     sim_wall = time.perf_counter() - t0
     (out / "metrics.json").write_text(json.dumps(results, indent=2) + "\n")
-    run = {"airframe": airframe.source, "settings": asdict(settings), "control_rate_hz": CONTROL_RATE_HZ,
+    run = {"airframe": airframe.source, "drag_coefficient": airframe.drag_coefficient, "settings": asdict(settings), "control_rate_hz": CONTROL_RATE_HZ,
            "plant_dt_s": PLANT_DT_S, "gains": {**asdict(Gains()), "k_i": list(KI_VALUES)}, "waypoints_t_n_e_d": [list(r) for r in PAPER_WAYPOINTS],
            "simulation_wall_s": round(sim_wall, 3)}
     (out / "run.json").write_text(json.dumps(run, indent=2) + "\n")
