@@ -144,6 +144,11 @@ class Plant:
         )
 
     @property
+    def wind(self) -> Vec3:
+        """The wind of the current step (NED, m/s): the mean, plus turbulence and gusts when configured."""
+        return self._wind
+
+    @property
     def R(self) -> Mat3:
         return quat_to_rot((self.qw, self.qx, self.qy, self.qz))
 
