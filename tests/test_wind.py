@@ -228,3 +228,12 @@ def test_trisitl_paper_refuses_wind_on_the_drag_free_airframe(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--drag-coefficient" in err and "drag_coefficient" in err
     assert not (tmp_path / "p").exists()
+
+
+def test_the_paper_hover_without_integrator_stands_off_downwind_by_the_drag():
+    from trisitl.paper import PaperSettings, run_case
+
+    af, W = _draggy(0.04), 3.0
+    log = run_case(af, "hover", 0.0, PaperSettings(duration_s=12.0, wind=(W, 0.0, 0.0)))
+    # k_x e_x = c_d W^2 / m (Table 2's k_x = 5.6): the drag is a constant force only the integrator cancels
+    assert log.position_error[-1][0] == pytest.approx(0.04 * W * W / (af.mass * 5.6), rel=2e-3)
