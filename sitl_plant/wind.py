@@ -141,9 +141,9 @@ def low_altitude(altitude_m: float, w20: float) -> tuple[float, float, float, fl
     (m) the altitude clamped to 10..1000 ft; sigma_v = sigma_u, L_v = L_u."""
     h = min(max(altitude_m / FOOT, ALTITUDE_MIN_FT), ALTITUDE_MAX_FT)
     c = 0.177 + 0.000823 * h
+    p = c ** 0.4
     sigma_w = 0.1 * w20
-    sigma_u = sigma_w / c ** 0.4
-    return sigma_u, sigma_w, h / c ** 1.2 * FOOT, h * FOOT, h * FOOT
+    return sigma_w / p, sigma_w, h / (p * p * p) * FOOT, h * FOOT, h * FOOT
 
 
 def psd_u(omega: float, sigma: float, L: float, V: float) -> float:
@@ -179,63 +179,68 @@ class WindField:
         # along-wind unit vector (north when there is no horizontal mean wind); cross-wind 90 deg clockwise
         self._cn, self._ce = (mn / horizontal, me / horizontal) if horizontal > 0.0 else (1.0, 0.0)
         self.turbulence_ned: Vec3 = (0.0, 0.0, 0.0)  # the turbulence of the last sample (for logs, tests)
+        self._h = None  # the altitude (ft, clamped) the intensities and scale lengths below are for
         if self.turbulence is not None:
-            self._gauss = random.Random(f"trisitl.wind/{self.turbulence.seed}").gauss
-            g = self._gauss
-            # stationary start: u ~ N(0, 1); (z1, z2) of v and w ~ N(0, [[1/2, 1/4], [1/4, 1/4]])
-            self._u = g(0.0, 1.0)
-            self._v = self._stationary_pair(g)
-            self._w = self._stationary_pair(g)
-
-    @staticmethod
-    def _stationary_pair(g) -> tuple[float, float]:
-        a, b = g(0.0, 1.0), g(0.0, 1.0)
-        l11 = math.sqrt(0.5)
-        l21 = 0.25 / l11
-        l22 = math.sqrt(0.25 - l21 * l21)
-        return (l11 * a, l21 * a + l22 * b)
+            self._uniform = random.Random(f"trisitl.wind/{self.turbulence.seed}").random
+            # stationary start: u ~ N(0, 1); (z1, z2) of v and of w ~ N(0, P), P = [[1/2, 1/4], [1/4, 1/4]],
+            # through P's Cholesky factor [[1/sqrt2, 0], [1/(2 sqrt2), 1/(2 sqrt2)]]
+            a, b, c, d, e, _ = _normals(self._uniform)
+            r = math.sqrt(0.5)
+            self._z = (a, r * b, 0.5 * r * (b + c), r * d, 0.5 * r * (d + e))  # u, (v1, v2), (w1, w2)
 
     def wind(self, t: float, altitude_m: float, airspeed_m_s: float) -> Vec3:
         wn, we, wd = self.mean
         if self.turbulence is not None:
-            sigma_u, sigma_w, L_u, L_w, _ = low_altitude(altitude_m, self.turbulence.w20)
-            u = sigma_u * self._u
-            v = sigma_u * (SQRT3 * self._v[0] + (1.0 - SQRT3) * self._v[1])
-            w = sigma_w * (SQRT3 * self._w[0] + (1.0 - SQRT3) * self._w[1])
+            h = altitude_m / FOOT
+            h = ALTITUDE_MIN_FT if h < ALTITUDE_MIN_FT else ALTITUDE_MAX_FT if h > ALTITUDE_MAX_FT else h
+            if h != self._h:
+                self._h = h
+                self._low_altitude = low_altitude(h * FOOT, self.turbulence.w20)
+            su, sw, L_u, L_w, _ = self._low_altitude
+            zu, zv1, zv2, zw1, zw2 = self._z
+            u = su * zu
+            v = su * (SQRT3 * zv1 + (1.0 - SQRT3) * zv2)
+            w = sw * (SQRT3 * zw1 + (1.0 - SQRT3) * zw2)
             cn, ce = self._cn, self._ce
-            tn, te, td = cn * u - ce * v, ce * u + cn * v, w
-            self.turbulence_ned = (tn, te, td)
-            wn, we, wd = wn + tn, we + te, wd + td
+            tn, te = cn * u - ce * v, ce * u + cn * v
+            self.turbulence_ned = (tn, te, w)
+            wn, we, wd = wn + tn, we + te, wd + w
+            # one exact step of the forming filters over dt, x = dt / T (docs/wind.md): u: Phi = e^-x,
+            # Q = 1 - e^-2x; the pairs z1' = (n - z1)/T, z2' = (z1 - z2)/T: Phi = e^-x [[1, 0], [x, 1]],
+            # Q = P - Phi P Phi^T, drawn through its Cholesky factor
             V = airspeed_m_s if airspeed_m_s > AIRSPEED_MIN else AIRSPEED_MIN
-            self._advance(self.dt * V / L_u, self.dt * V / L_w)
+            a, b, c, d, e, _ = _normals(self._uniform)
+            x = self.dt * V / L_u
+            ex, em, l11, l21, l22 = _pair_noise(x)
+            zu = ex * zu + math.sqrt(em) * a
+            zv1, zv2 = ex * zv1 + l11 * b, ex * (x * zv1 + zv2) + l21 * b + l22 * c
+            x = self.dt * V / L_w
+            ex, _, l11, l21, l22 = _pair_noise(x)
+            zw1, zw2 = ex * zw1 + l11 * d, ex * (x * zw1 + zw2) + l21 * d + l22 * e
+            self._z = (zu, zv1, zv2, zw1, zw2)
         for gust in self.gusts:
             if gust.start_s <= t <= gust.start_s + gust.duration_s:
                 gn, ge, gd = gust.at(t)
                 wn, we, wd = wn + gn, we + ge, wd + gd
         return (wn, we, wd)
 
-    def _advance(self, x_uv: float, x_w: float) -> None:
-        """One exact step of the three forming filters; ``x = dt / T`` per filter."""
-        g = self._gauss
-        e = math.exp(-x_uv)
-        self._u = e * self._u + math.sqrt(-math.expm1(-2.0 * x_uv)) * g(0.0, 1.0)
-        self._v = _pair_step(self._v, x_uv, g)
-        self._w = _pair_step(self._w, x_w, g)
+
+def _normals(rnd) -> tuple[float, float, float, float, float, float]:
+    """Six independent standard normal numbers (Box-Muller on the uniform stream ``rnd``)."""
+    log, sqrt, cos, sin, tau = math.log, math.sqrt, math.cos, math.sin, 2.0 * math.pi
+    r1, a1 = sqrt(-2.0 * log(1.0 - rnd())), tau * rnd()
+    r2, a2 = sqrt(-2.0 * log(1.0 - rnd())), tau * rnd()
+    r3, a3 = sqrt(-2.0 * log(1.0 - rnd())), tau * rnd()
+    return (r1 * cos(a1), r1 * sin(a1), r2 * cos(a2), r2 * sin(a2), r3 * cos(a3), r3 * sin(a3))
 
 
-def _pair_step(z: tuple[float, float], x: float, g) -> tuple[float, float]:
-    """Exact step of z1' = (n - z1)/T, z2' = (z1 - z2)/T over dt = x T, stationary covariance
-    P = [[1/2, 1/4], [1/4, 1/4]]: Phi = e^-x [[1, 0], [x, 1]], Q = P - Phi P Phi^T (docs/wind.md)."""
+def _pair_noise(x: float) -> tuple[float, float, float, float, float]:
+    """(e^-x, 1 - e^-2x, Cholesky factor l11, l21, l22 of the pair's Q) for a step of x = dt / T:
+    Q = [[em/2, em/4 - x e^-2x/2], [., em/4 - x (x + 1) e^-2x/2]] with em = 1 - e^-2x."""
     e = math.exp(-x)
+    em = -math.expm1(-2.0 * x)  # without cancellation for small x
     e2 = e * e
-    em = -math.expm1(-2.0 * x)  # 1 - e^-2x without cancellation
-    q11 = 0.5 * em
-    q12 = 0.25 * em - 0.5 * x * e2
-    q22 = 0.25 * em - 0.5 * x * (x + 1.0) * e2
-    l11 = math.sqrt(q11)
-    l21 = q12 / l11
-    r = q22 - l21 * l21
-    l22 = math.sqrt(r) if r > 0.0 else 0.0
-    a, b = g(0.0, 1.0), g(0.0, 1.0)
-    z1, z2 = z
-    return (e * z1 + l11 * a, e * (x * z1 + z2) + l21 * a + l22 * b)
+    l11 = math.sqrt(0.5 * em)
+    l21 = (0.25 * em - 0.5 * x * e2) / l11
+    r = 0.25 * em - 0.5 * x * (x + 1.0) * e2 - l21 * l21
+    return e, em, l11, l21, (math.sqrt(r) if r > 0.0 else 0.0)
