@@ -237,3 +237,19 @@ def test_the_paper_hover_without_integrator_stands_off_downwind_by_the_drag():
     log = run_case(af, "hover", 0.0, PaperSettings(duration_s=12.0, wind=(W, 0.0, 0.0)))
     # k_x e_x = c_d W^2 / m (Table 2's k_x = 5.6): the drag is a constant force only the integrator cancels
     assert log.position_error[-1][0] == pytest.approx(0.04 * W * W / (af.mass * 5.6), rel=2e-3)
+
+
+def test_the_plant_process_core_takes_the_wind_options():
+    args = _parse(bridge.add_arguments, ["--wind", "0,5,0", "--drag-coefficient", "0.05", "--turbulence", "light",
+                                         "--gust", "0.5,0.5,0,0,-2", "--wind-seed", "3", "--seed", "8"])
+    mean, turbulence, gusts = bridge.wind_settings(args, args.seed)
+    assert turbulence.seed == 3
+    af = bridge.with_drag(load_airframe(args.airframe), args)
+    core = bridge.PlantCore(af, wind=mean, turbulence=turbulence, gusts=gusts,
+                            state=RigidBodyState(position=(0.0, 0.0, -50.0)))
+    for _ in range(250):
+        core.advance()
+    assert core.plant.cfg.turbulence == TurbulenceConfig(15 * KNOT, 3) and core.plant.cfg.gusts == gusts
+    assert core.plant.state.velocity[1] > 0.5  # falling, it drifts east with the wind
+    with pytest.raises(ValueError, match="drag_coefficient"):
+        bridge.PlantCore(load_airframe(), wind=mean)
