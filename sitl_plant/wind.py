@@ -63,7 +63,7 @@ class TurbulenceConfig:
 
     def __post_init__(self):
         if not (math.isfinite(self.w20) and self.w20 >= 0.0):
-            raise ValueError(f"turbulence W20 must be a finite speed >= 0 m/s, got {self.w20!r}")
+            raise ValueError(f"turbulence: W20 must be a finite speed >= 0 m/s, got {self.w20!r}")
 
     @classmethod
     def parse(cls, text: str, seed: int = 0) -> "TurbulenceConfig":
@@ -75,8 +75,6 @@ class TurbulenceConfig:
             w20 = float(key)
         except ValueError:
             raise ValueError(f"turbulence: expected light, moderate, severe or W20 in m/s, got {text!r}") from None
-        if not (math.isfinite(w20) and w20 >= 0.0):
-            raise ValueError(f"turbulence: W20 must be a finite speed >= 0 m/s, got {text!r}")
         return cls(w20, int(seed))
 
 
