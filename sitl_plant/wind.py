@@ -29,7 +29,7 @@ Vec3 = tuple[float, float, float]
 KNOT = 0.514444  # m/s
 FOOT = 0.3048  # m
 TURBULENCE_LEVELS = {"light": 15.0 * KNOT, "moderate": 30.0 * KNOT, "severe": 45.0 * KNOT}  # W20, MIL-F-8785C
-ALTITUDE_MIN_FT = 10.0  # the low-altitude formulas' range (MIL-F-8785C 3.7.2.3: 10 ft <= h <= 1000 ft)
+ALTITUDE_MIN_FT = 10.0  # the low-altitude formulas' range (MIL-F-8785C 3.7: 10 ft <= h <= 1000 ft)
 ALTITUDE_MAX_FT = 1000.0
 AIRSPEED_MIN = 1.0  # m/s: the turbulence's reference speed V never falls below this (a hovering vehicle)
 SQRT3 = math.sqrt(3.0)

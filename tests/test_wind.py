@@ -42,7 +42,7 @@ def test_low_altitude_intensities_and_scale_lengths():
     # at 1000 ft the low-altitude model meets the medium-altitude one: isotropic, L = 1000 ft
     assert (su, sw) == pytest.approx((1.0, 1.0))
     assert (Lu, Lw) == pytest.approx((1000 * FOOT, 1000 * FOOT))
-    su, sw, Lu, Lw, h = low_altitude(50 * FOOT, 10.0)  # MIL-F-8785C figure 10/11 at 50 ft
+    su, sw, Lu, Lw, h = low_altitude(50 * FOOT, 10.0)
     c = 0.177 + 0.000823 * 50
     assert sw == pytest.approx(1.0) and su == pytest.approx(1.0 / c ** 0.4)
     assert Lw == pytest.approx(50 * FOOT) and Lu == pytest.approx(50 * FOOT / c ** 1.2)
