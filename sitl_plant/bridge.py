@@ -130,7 +130,9 @@ class PlantCore:
         vn, ve, vd = st.velocity
         R = out.R
         ax, ay, az = out.acceleration
-        speed = clamp_int(100.0 * math.sqrt(vn * vn + ve * ve + vd * vd), 0, 65535)
+        wn, we, wd = self.plant.wind  # airspeed: the speed through the air (the ground speed in still air)
+        an, ae, ad = vn - wn, ve - we, vd - wd
+        speed = clamp_int(100.0 * math.sqrt(an * an + ae * ae + ad * ad), 0, 65535)
         w = st.angular_velocity  # the truth, not the gyro: ground truth stays noise-free
         sq.time_usec = t
         sq.attitude_quaternion = st.quaternion

@@ -253,3 +253,12 @@ def test_the_plant_process_core_takes_the_wind_options():
     assert core.plant.state.velocity[1] > 0.5  # falling, it drifts east with the wind
     with pytest.raises(ValueError, match="drag_coefficient"):
         bridge.PlantCore(load_airframe(), wind=mean)
+
+
+def test_ground_truth_airspeed_is_the_speed_through_the_air():
+    af = _draggy(0.05)
+    core = bridge.PlantCore(af, wind=(0.0, 6.0, 0.0))  # at rest on the ground in a 6 m/s wind
+    sq = core.messages()[-2]
+    assert sq.get_type() == "HIL_STATE_QUATERNION"
+    assert (sq.vx, sq.vy, sq.vz) == (0, 0, 0) and sq.true_airspeed == sq.ind_airspeed == 600
+    assert bridge.PlantCore(af).messages()[-2].true_airspeed == 0
