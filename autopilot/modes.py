@@ -18,6 +18,7 @@ class Mode(enum.Enum):
     RTL = "AUTO_RTL"
     MISSION = "AUTO_MISSION"
     OFFBOARD = "OFFBOARD"
+    ORBIT = "POSCTL_ORBIT"  # MAV_CMD_DO_ORBIT
 
 
 _DECODING = {px4_modes.MODES[m.value]: m for m in Mode}
@@ -29,13 +30,13 @@ def custom_mode(mode: Mode) -> int:
 
 def mode_from_px4(main: int, sub: int) -> Mode | None:
     """The mode for a (main, sub) pair, or None when this vehicle has no such mode."""
-    if main != px4_modes.MAIN["AUTO"]:
-        sub = 0  # only AUTO uses the sub mode
+    if main not in px4_modes.SUB_MODES:
+        sub = 0  # only AUTO and POSCTL use the sub mode
     return _DECODING.get((main, sub))
 
 
 def px4_mode_name(main: int, sub: int) -> str:
-    return px4_modes.name(px4_modes.encode(main, sub if main == px4_modes.MAIN["AUTO"] else 0))
+    return px4_modes.name(px4_modes.encode(main, sub if main in px4_modes.SUB_MODES else 0))
 
 
 class LandedState(enum.IntEnum):

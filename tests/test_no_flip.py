@@ -2,8 +2,8 @@
 
 In-process (SimulatedVehicle, ground truth, no sockets), on the plant's truth:
 
-1. every mode change (Hold, Land, Takeoff, RTL, Position, Mission, Offboard) at
-   moments of every phase of a mission-plus-RTL flight;
+1. every mode change (Hold, Land, Takeoff, RTL, Position, Mission, Offboard, Orbit by
+   DO_ORBIT) at moments of every phase of a mission-plus-RTL flight, and from an orbit at speed;
 2. offboard setpoints of every kind and frame, from the ground and in the air;
 3. the reproductions the issue reported (flips and a failure detector trip on
    the old flight controller);
@@ -40,6 +40,7 @@ import pytest
 from autopilot.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
 from autopilot.modes import LandedState, Mode
 from autopilot.navigator.offboard import SetpointFrame
+from autopilot.navigator.orbit import OrbitRequest
 from autopilot.setpoint_tracker import K_P
 from trisitl.headless import SimulatedVehicle
 
@@ -157,7 +158,12 @@ MOMENTS = {
     "rtl descent": RTL_START + 12.0, "rtl flare 1 m": RTL_START + 18.13, "rtl flare 0.5 m": RTL_START + 18.84,
     "rtl flare 0.2 m": RTL_START + 19.27,
 }
-TARGETS = [Mode.HOLD, Mode.LAND, Mode.TAKEOFF, Mode.RTL, Mode.POSCTL, Mode.MISSION, Mode.OFFBOARD]
+TARGETS = [Mode.HOLD, Mode.LAND, Mode.TAKEOFF, Mode.RTL, Mode.POSCTL, Mode.MISSION, Mode.OFFBOARD, Mode.ORBIT]
+ORBIT_CENTRE_OFFSET = (6.0, 0.0)  # m: Orbit by DO_ORBIT, a 10 m circle at 2 m/s, 4 m from the vehicle
+
+
+def enter_orbit(c, here):
+    return c.orbit(OrbitRequest(10.0, 2.0, None, (here[0] + ORBIT_CENTRE_OFFSET[0], here[1] + ORBIT_CENTRE_OFFSET[1]), None))
 
 
 def mission_store() -> MissionStore:
@@ -206,6 +212,9 @@ def test_mode_change_at_any_moment_keeps_the_vehicle_upright(snapshots, moment, 
         assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, here, None, None, c.yaw, None).ok
         each = streamer(SetpointFrame.LOCAL_NED, p=here, yaw=c.yaw, watch=watch)
         r = c.set_mode(mode)
+    elif mode is Mode.ORBIT:
+        each = watch
+        r = enter_orbit(c, v.plant.state.position)
     else:
         each = watch
         r = c.set_mode(mode)
@@ -214,6 +223,42 @@ def test_mode_change_at_any_moment_keeps_the_vehicle_upright(snapshots, moment, 
     # Land and RTL may land; a switch to the mode already flying (RTL in RTL) keeps its landing
     may_land = mode in LANDING_MODES or (landing_before and mode is mode_before) or moment in INSIDE_STOPPING_DISTANCE
     assert_upright(v, watch, may_land, f"{mode.name} at {moment}")
+
+
+@pytest.fixture(scope="module")
+def orbiting(airframe):
+    """Orbiting a 10 m circle at 2 m/s (on it and at speed), the sweep's mission loaded."""
+    v = SimulatedVehicle(airframe, mission_store=mission_store())
+    v.run(0.2)
+    assert v.commander.arm().ok and v.commander.takeoff().ok
+    v.run(6.0)
+    assert enter_orbit(v.commander, v.plant.state.position).ok
+    v.run(12.0)
+    assert v.commander.navigator.modes[Mode.ORBIT].s == pytest.approx(2.0, abs=1e-3)
+    return v
+
+
+@pytest.mark.parametrize("mode", [m for m in TARGETS if m is not Mode.ORBIT] + ["new orbit"],
+                         ids=lambda m: m if isinstance(m, str) else m.name)
+def test_mode_change_from_an_orbit_keeps_the_vehicle_upright(orbiting, mode):
+    """From 2 m/s around a 10 m circle to every other mode, and to a new orbit (centre 6 m north)."""
+    v = copy.deepcopy(orbiting)
+    c = v.commander
+    watch = Watch()
+    run_to(v, v.plant.time + 0.1, watch)
+    each = watch
+    if mode == "new orbit":
+        r = enter_orbit(c, v.plant.state.position)
+    elif mode is Mode.OFFBOARD:
+        here = v.plant.state.position
+        assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, here, None, None, c.yaw, None).ok
+        each = streamer(SetpointFrame.LOCAL_NED, p=here, yaw=c.yaw, watch=watch)
+        r = c.set_mode(mode)
+    else:
+        r = c.set_mode(mode)
+    assert r.ok, r.reason
+    run_to(v, v.plant.time + WINDOW, each)
+    assert_upright(v, watch, mode in LANDING_MODES, f"{mode} from an orbit")
 
 
 # ================================================== 2. the offboard sweep

@@ -16,7 +16,7 @@ import math
 from trisitl.foundation.rotations import Vec3, euler_from_rot
 
 from autopilot.command_limits import MIN_TAKEOFF_HEIGHT, target_refusal
-from autopilot.command_result import ACCEPTED, CommandResult, denied, rejected
+from autopilot.command_result import ACCEPTED, CommandResult, Result, denied, rejected
 from autopilot.commander import arming, failure_detector
 from autopilot.commander.failsafe import Action, Condition, FailsafeArbiter
 from autopilot.commander.failure_detector import FailureDetector
@@ -29,6 +29,7 @@ from autopilot.mission import MissionProgress, MissionStore
 from autopilot.modes import LandedState, Mode
 from autopilot.navigator.navigator import Navigator
 from autopilot.navigator.offboard import OffboardInput, SetpointFrame
+from autopilot.navigator.orbit import OrbitRequest
 from autopilot.params import ParamStore
 
 POSITION_LOST = Condition("position lost", Action.LAND, "Failsafe: position lost (no GPS), landing on dead reckoning",
@@ -185,10 +186,29 @@ class Commander:
         self.navigator.modes[Mode.HOLD].goto(target, yaw, speed)
         return ACCEPTED
 
+    def orbit(self, request: OrbitRequest) -> CommandResult:
+        """DO_ORBIT: enter Orbit, or change the orbit flown (``autopilot/navigator/orbit.py``)."""
+        if not self.estimate_valid():
+            return rejected("Orbit denied: no position estimate")
+        if not self.armed or self.landed is LandedState.ON_GROUND:
+            return rejected("Orbit denied: not flying")
+        orbit = self.navigator.modes[Mode.ORBIT]
+        r = orbit.check(request, self.estimate, self.home, self.mode is Mode.ORBIT)
+        if not r.ok:
+            return r
+        if self.mode is Mode.ORBIT:
+            orbit.take(self.estimate)
+        else:
+            self._enter(Mode.ORBIT)
+        return r
+
     def change_speed(self, speed: float) -> CommandResult:
-        """DO_CHANGE_SPEED: the speed of goto / return legs; -1 or 0 restores the default."""
+        """DO_CHANGE_SPEED: the speed of goto / return legs; -1 or 0 restores the default. Orbit keeps
+        its speed, as PX4's (a DO_ORBIT with the new velocity changes it)."""
         if not math.isfinite(speed) or speed > 20.0:
             return denied("Change speed: speed invalid")
+        if self.mode is Mode.ORBIT:
+            return CommandResult(Result.ACCEPTED, "Change speed: Orbit keeps its speed; send DO_ORBIT with the new one")
         nav = self.navigator
         if speed <= 0.0:
             nav.speed = None if self.mode is not Mode.HOLD else self.params["MPC_XY_CRUISE"]

@@ -25,6 +25,7 @@ from autopilot.mavlink.frames import altitude_amsl
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 from autopilot.mavlink.telemetry import Streams, Telemetry
 from autopilot.modes import Mode, mode_from_px4, px4_mode_name
+from autopilot.navigator.orbit import OrbitRequest
 from autopilot.params import ParamStore
 
 MAV_RESULT = {
@@ -154,6 +155,43 @@ def reposition(c: CommandContext) -> CommandOutcome:
     return _done(fc.reposition(target, yaw, speed))
 
 
+def orbit(c: CommandContext) -> CommandOutcome:
+    """DO_ORBIT: param1 radius (signed), param2 velocity, param3 ORBIT_YAW_BEHAVIOUR, 5/6/7 the centre;
+    NaN keeps the orbit's value (or the default, or here when not orbiting)."""
+    p, fc, origin = c.p, c.fc, c.origin
+    lat, lon, alt = p[4], p[5], p[6]
+    if c.frame is not None:  # COMMAND_INT: degE7 integers, altitude in the frame
+        lat, lon = _degE7(lat), _degE7(lon)
+        frame = c.frame
+    else:
+        frame = mavlink.MAV_FRAME_GLOBAL
+    if math.isinf(lat) or math.isinf(lon) or math.isinf(alt):
+        return _done(CommandResult(Result.DENIED, "Orbit denied: centre not finite"))
+    if origin is None:
+        return _done(CommandResult(Result.TEMPORARILY_REJECTED, "Orbit denied: no position estimate"))
+    if math.isfinite(lat) != math.isfinite(lon):
+        return _done(CommandResult(Result.DENIED, "Orbit denied: latitude and longitude must both be given"))
+    if math.isfinite(lat) and not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        return _done(CommandResult(Result.DENIED, "Orbit denied: latitude/longitude out of range"))
+    amsl = origin[2]
+    if math.isfinite(alt):
+        amsl = altitude_amsl(alt, frame, fc.home, origin)
+        if amsl is None:
+            return _done(CommandResult(Result.UNSUPPORTED, f"Orbit: frame {frame} not supported"))
+    e = fc.estimate
+    here = (e.lat, e.lon) if e is not None else origin[:2]
+    n, east, d = geodetic_to_ned(origin, lat if math.isfinite(lat) else here[0],
+                                 lon if math.isfinite(lon) else here[1], amsl)
+    centre = (n, east) if math.isfinite(lat) else None
+    z = d if math.isfinite(alt) else None
+
+    def given(v):
+        return None if math.isnan(v) else v
+
+    yaw = None if not math.isfinite(p[2]) else int(round(p[2]))
+    return _done(fc.orbit(OrbitRequest(given(p[0]), given(p[1]), yaw, centre, z)))
+
+
 def change_speed(c: CommandContext) -> CommandOutcome:
     return _done(c.fc.change_speed(c.p[1]))
 
@@ -234,6 +272,7 @@ COMMANDS: dict[int, Callable[[CommandContext], CommandOutcome]] = {
     mavlink.MAV_CMD_DO_SET_MODE: do_set_mode,
     mavlink.MAV_CMD_DO_REPOSITION: reposition,
     mavlink.MAV_CMD_DO_CHANGE_SPEED: change_speed,
+    mavlink.MAV_CMD_DO_ORBIT: orbit,
     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: set_message_interval,
     mavlink.MAV_CMD_REQUEST_MESSAGE: request_message,
     mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: request_capabilities,

@@ -44,10 +44,12 @@ SENSOR_PREARM = S.MAV_SYS_STATUS_PREARM_CHECK
 DEFAULT_RATES = {
     "gcs": {"HEARTBEAT": 1, "ESTIMATOR_STATUS": 1, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 1, "ATTITUDE": 20, "ATTITUDE_QUATERNION": 10,
             "LOCAL_POSITION_NED": 10, "GLOBAL_POSITION_INT": 10, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
-            "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "VFR_HUD": 4, "MISSION_CURRENT": 1},
+            "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "VFR_HUD": 4, "MISSION_CURRENT": 1,
+            "ORBIT_EXECUTION_STATUS": 2},
     "api": {"HEARTBEAT": 1, "ESTIMATOR_STATUS": 1, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 2, "ATTITUDE": 20, "ATTITUDE_QUATERNION": 30,
             "LOCAL_POSITION_NED": 30, "GLOBAL_POSITION_INT": 30, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
-            "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "VFR_HUD": 4, "MISSION_CURRENT": 1},
+            "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "VFR_HUD": 4, "MISSION_CURRENT": 1,
+            "ORBIT_EXECUTION_STATUS": 2},
 }
 
 
@@ -72,6 +74,7 @@ class Telemetry:
             "SERVO_OUTPUT_RAW": self.servo_output_raw, "POSITION_TARGET_LOCAL_NED": self.position_target_local_ned,
             "VFR_HUD": self.vfr_hud, "MISSION_CURRENT": self.mission_current,
             "AUTOPILOT_VERSION": self.autopilot_version, "ESTIMATOR_STATUS": self.estimator_status,
+            "ORBIT_EXECUTION_STATUS": self.orbit_execution_status,
         }
         self.ids = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in self.builders}
 
@@ -89,7 +92,7 @@ class Telemetry:
             base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         else:
             base |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-            if fc.mode is Mode.OFFBOARD:
+            if fc.mode in (Mode.OFFBOARD, Mode.ORBIT):
                 base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
         if fc.failsafe:
             status = mavlink.MAV_STATE_CRITICAL
@@ -137,6 +140,17 @@ class Telemetry:
             int(fc.time * 1e6), flags, ratio.get("gps_vel", 0.0), ratio.get("gps_pos", 0.0), ratio.get("baro", 0.0),
             ratio.get("mag", 0.0), 0.0, 0.0,
             float(max(std[0], std[1])) if std is not None else 0.0, float(std[2]) if std is not None else 0.0)
+
+    def orbit_execution_status(self):
+        """ORBIT_EXECUTION_STATUS while orbiting (None otherwise): the signed radius, the centre in
+        MAV_FRAME_GLOBAL (lat/lon degE7, altitude AMSL)."""
+        fc = self.fc
+        if fc.mode is not Mode.ORBIT or fc.origin is None:
+            return None
+        orbit = fc.navigator.modes[Mode.ORBIT]
+        lat, lon, alt = ned_to_geodetic(fc.origin, orbit.centre[0], orbit.centre[1], orbit.z)
+        return mavlink.MAVLink_orbit_execution_status_message(int(fc.time * 1e6), orbit.radius, mavlink.MAV_FRAME_GLOBAL,
+                                                              int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
 
     def extended_sys_state(self):
         return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, int(self.fc.landed))

@@ -8,7 +8,8 @@ from autopilot.navigator.hold import HoldMode, PositionMode
 from autopilot.navigator.land import LandMode
 from autopilot.navigator.mission import MissionMode
 from autopilot.navigator.offboard import OffboardMode
+from autopilot.navigator.orbit import OrbitMode
 from autopilot.navigator.rtl import RtlMode
 from autopilot.navigator.takeoff import TakeoffMode
 
-MODE_CLASSES = (HoldMode, PositionMode, TakeoffMode, LandMode, RtlMode, MissionMode, OffboardMode)
+MODE_CLASSES = (HoldMode, PositionMode, TakeoffMode, LandMode, RtlMode, MissionMode, OffboardMode, OrbitMode)

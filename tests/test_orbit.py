@@ -1,0 +1,193 @@
+"""Orbit (MAV_CMD_DO_ORBIT, PX4's POSCTL/ORBIT mode), in-process on SimulatedVehicle: the circle
+flown (radius and speed from the plant's truth), both directions, the yaw behaviours, the refusals,
+and the command itself through the node's command function (ACK result, ORBIT_EXECUTION_STATUS)."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+
+from autopilot.command_result import Result
+from autopilot.mavlink.commands import CommandContext, NodeServices, run_command
+from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
+from autopilot.modes import LandedState, Mode, custom_mode
+from autopilot.navigator.orbit import (YAW_FRONT_TANGENT, YAW_FRONT_TO_CENTRE, YAW_INITIAL_HEADING,
+                                       YAW_RC_CONTROLLED, OrbitRequest)
+from trisitl.foundation import px4_modes
+from trisitl.foundation.mavlink_io import mavlink
+from trisitl.foundation.rotations import euler_from_rot, quat_to_rot
+from trisitl.headless import SimulatedVehicle
+from test_no_flip import Watch, assert_upright
+
+RADIUS = 10.0  # m
+SPEED = 2.0  # m/s
+RADIUS_TOL = 0.5  # m, the issue's
+SPEED_TOL = 0.1  # m/s
+YAW_TOL = math.radians(3.0)
+CENTRE_OFFSET = (5.0, 0.0)  # m from the hovering vehicle: it starts inside the circle, 5 m from it
+APPROACH_S = 12.0  # s: out to the circle and up to speed (measured: on it at 2 m/s 8 s after the command)
+ORBIT_S = 20.0  # s flown on the circle and measured
+
+
+@pytest.fixture(scope="module")
+def hovering(airframe):
+    v = SimulatedVehicle(airframe)
+    v.run(0.2)
+    assert v.commander.arm().ok and v.commander.takeoff().ok
+    v.run(6.0)
+    assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
+    return v
+
+
+class Track:
+    """The truth's distance from the centre, horizontal speed, angle swept and yaw error, after ``after``."""
+
+    def __init__(self, centre, after: float, yaw_expected=None):
+        self.centre, self.after, self.yaw_expected = centre, after, yaw_expected
+        self.radii, self.speeds, self.yaw_errors = [], [], []
+        self.swept = 0.0
+        self._theta = None
+        self.watch = Watch()
+
+    def __call__(self, v: SimulatedVehicle) -> None:
+        self.watch(v)
+        s = v.plant.state
+        dn, de = s.position[0] - self.centre[0], s.position[1] - self.centre[1]
+        theta = math.atan2(de, dn)
+        if v.plant.time < self.after or self._theta is None:
+            self._theta = theta
+            return
+        self.swept += (theta - self._theta + math.pi) % (2 * math.pi) - math.pi
+        self._theta = theta
+        self.radii.append(math.hypot(dn, de))
+        self.speeds.append(math.hypot(s.velocity[0], s.velocity[1]))
+        if self.yaw_expected is not None:
+            yaw = euler_from_rot(quat_to_rot(s.quaternion))[2]
+            want = self.yaw_expected(v, theta)
+            self.yaw_errors.append(abs((yaw - want + math.pi) % (2 * math.pi) - math.pi))
+
+
+def fly_orbit(hovering, radius, yaw_behaviour=None, yaw_expected=None):
+    v = copy.deepcopy(hovering)
+    p0 = v.plant.state.position
+    centre = (p0[0] + CENTRE_OFFSET[0], p0[1] + CENTRE_OFFSET[1])
+    r = v.commander.orbit(OrbitRequest(radius, SPEED, yaw_behaviour, centre, None))
+    assert r.ok and r.reason == "", r.reason
+    assert v.commander.mode is Mode.ORBIT
+    track = Track(centre, v.plant.time + APPROACH_S, yaw_expected)
+    v.run(APPROACH_S + ORBIT_S, track)
+    assert_upright(v, track.watch, what=f"orbit {radius} m")
+    assert -v.plant.state.position[2] == pytest.approx(-p0[2], abs=0.1)  # at the altitude it had (NaN)
+    return v, track
+
+
+@pytest.mark.parametrize("radius", [RADIUS, -RADIUS], ids=["clockwise", "counter-clockwise"])
+def test_orbit_flies_the_circle_at_its_speed(hovering, radius):
+    """10 m at 2 m/s, either way, facing the centre (the default); measured (truth, after 12 s):
+    radius error at most 0.03 m, speed 2.005 m/s."""
+    def facing_centre(v, theta):
+        return theta + math.pi
+
+    v, track = fly_orbit(hovering, radius, None, facing_centre)
+    err = max(abs(r - RADIUS) for r in track.radii)
+    assert err < RADIUS_TOL, err
+    assert max(abs(s - SPEED) for s in track.speeds) < SPEED_TOL
+    # swept angle: clockwise seen from above is north -> east, theta = atan2(east, north) increasing
+    expected = math.copysign(SPEED * ORBIT_S / RADIUS, radius)
+    assert track.swept == pytest.approx(expected, rel=0.03)
+    assert max(track.yaw_errors) < YAW_TOL
+
+
+def test_orbit_yaw_front_tangent_then_initial_heading(hovering):
+    def tangent(v, theta):  # clockwise: the velocity is 90 deg past the direction from the centre
+        return theta + math.pi / 2
+
+    v, track = fly_orbit(hovering, RADIUS, YAW_FRONT_TANGENT, tangent)
+    assert max(track.yaw_errors) < YAW_TOL
+    c = v.commander
+    heading = c.yaw
+    # a second DO_ORBIT while orbiting, all NaN but the yaw behaviour: the same circle, the heading held
+    assert c.orbit(OrbitRequest(None, None, YAW_INITIAL_HEADING, None, None)).ok
+    track = Track(c.navigator.modes[Mode.ORBIT].centre, v.plant.time, lambda s, theta: heading)
+    v.run(10.0, track)
+    assert max(track.yaw_errors) < YAW_TOL
+    assert max(abs(r - RADIUS) for r in track.radii) < RADIUS_TOL
+    assert min(track.speeds) > SPEED - SPEED_TOL
+
+
+def test_orbit_refusals_change_nothing(hovering, airframe):
+    v = copy.deepcopy(hovering)
+    c = v.commander
+    here = v.plant.state.position[:2]
+    bad = {
+        "radius 0": OrbitRequest(0.0, SPEED, None, here, None),
+        "radius beyond 1000 m": OrbitRequest(1500.0, SPEED, None, here, None),
+        "velocity not finite": OrbitRequest(RADIUS, math.inf, None, here, None),
+        "velocity negative": OrbitRequest(RADIUS, -1.0, None, here, None),
+        "centre not finite": OrbitRequest(RADIUS, SPEED, None, (math.inf, 0.0), None),
+        "centre 20 km away": OrbitRequest(RADIUS, SPEED, None, (20_000.0, 0.0), None),
+        "RC yaw": OrbitRequest(RADIUS, SPEED, YAW_RC_CONTROLLED, here, None),
+        "unknown yaw": OrbitRequest(RADIUS, SPEED, 9, here, None),
+    }
+    for what, req in bad.items():
+        r = c.orbit(req)
+        assert r.result is Result.DENIED and r.reason.startswith("Orbit denied"), what
+        assert c.mode is Mode.HOLD, what
+    r = c.set_mode(Mode.ORBIT)  # a mode change alone: no circle to fly
+    assert r.result is Result.DENIED and "DO_ORBIT" in r.reason
+    # too fast for the radius: flown at the limit (2 m/s^2 of centripetal acceleration at most,
+    # 0.8 MPC_ACC_HOR here: sqrt(1.6 x 10) = 4 m/s), and said
+    r = c.orbit(OrbitRequest(RADIUS, 8.0, None, here, None))
+    assert r.ok and "limited to 4.0 m/s" in r.reason
+    assert c.navigator.modes[Mode.ORBIT].speed == pytest.approx(4.0)
+    # on the ground: refused
+    g = SimulatedVehicle(airframe)
+    g.run(0.2)
+    assert g.commander.arm().ok
+    assert g.commander.orbit(OrbitRequest(RADIUS, SPEED, None, None, None)).result is Result.TEMPORARILY_REJECTED
+
+
+def _services(v: SimulatedVehicle) -> NodeServices:
+    streams = {name: Streams(rates) for name, rates in DEFAULT_RATES.items()}
+    return NodeServices(v.stack, v.params, Telemetry(v.stack, 1), streams, lambda: None)
+
+
+def _command(services, command, p, frame=None):
+    return run_command(command, CommandContext(None, tuple(p), frame, "gcs", services))
+
+
+def test_do_orbit_command_mode_status_and_change_speed(hovering):
+    """DO_ORBIT as MAVSDK's action.do_orbit sends it: NaN centre (here), NaN altitude (current);
+    the HEARTBEAT shows PX4's POSCTL/ORBIT, ORBIT_EXECUTION_STATUS the circle; DO_CHANGE_SPEED keeps
+    the orbit's speed (PX4's multicopter Orbit ignores it)."""
+    v = copy.deepcopy(hovering)
+    s = _services(v)
+    e = v.commander.estimate
+    nan = math.nan
+    for p in ([0.0, 2.0, 0, nan, nan, nan, nan], [RADIUS, nan, 0, nan, math.inf, 0.0, nan],
+              [RADIUS, 2.0, 0, nan, 91.0, e.lon, nan]):
+        out = _command(s, mavlink.MAV_CMD_DO_ORBIT, p)
+        assert out.result.result is Result.DENIED and out.result.reason, p
+    assert s.telemetry.orbit_execution_status() is None  # not orbiting
+    out = _command(s, mavlink.MAV_CMD_DO_ORBIT, [-RADIUS, SPEED, YAW_FRONT_TO_CENTRE, nan, nan, nan, nan])
+    assert out.result.ok, out.result.reason
+    hb = s.telemetry.heartbeat()
+    assert hb.custom_mode == custom_mode(Mode.ORBIT) == px4_modes.encode(3, 1)
+    assert px4_modes.name(hb.custom_mode) == "POSCTL_ORBIT"
+    status = s.telemetry.orbit_execution_status()
+    assert status.radius == -RADIUS and status.frame == mavlink.MAV_FRAME_GLOBAL
+    assert status.x == round(e.lat * 1e7) and status.y == round(e.lon * 1e7)
+    assert status.z == pytest.approx(e.alt, abs=1e-3)
+    v.run(15.0)
+    out = _command(s, mavlink.MAV_CMD_DO_CHANGE_SPEED, [1, 4.0, -1, 0])
+    assert out.result.ok and "keeps its speed" in out.result.reason
+    v.run(3.0)
+    sp = math.hypot(*v.plant.state.velocity[:2])
+    assert sp == pytest.approx(SPEED, abs=SPEED_TOL)
+    # a second DO_ORBIT with the new velocity, the rest NaN: faster on the same circle
+    assert _command(s, mavlink.MAV_CMD_DO_ORBIT, [nan, 3.0, nan, nan, nan, nan, nan]).result.ok
+    v.run(6.0)
+    assert math.hypot(*v.plant.state.velocity[:2]) == pytest.approx(3.0, abs=SPEED_TOL)
+    assert s.telemetry.orbit_execution_status().radius == -RADIUS
