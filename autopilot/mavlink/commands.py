@@ -125,8 +125,11 @@ def do_set_mode(c: CommandContext) -> CommandOutcome:
     return _done(set_px4_mode(c.fc, main, sub))
 
 
+NOT_GIVEN_DEGE7 = (0, 0x7FFFFFFF, -0x80000000)  # 0, INT32_MAX, and INT32_MIN (MAVSDK's cast of a NaN)
+
+
 def _degE7(v: float) -> float:
-    return v * 1e-7 if v not in (0, 0x7FFFFFFF) else math.nan
+    return v * 1e-7 if v not in NOT_GIVEN_DEGE7 else math.nan
 
 
 def reposition(c: CommandContext) -> CommandOutcome:
