@@ -76,12 +76,14 @@ class GpsSample:
 
 class FlightStack:
     def __init__(self, airframe: Airframe, params: ParamStore, estimator: Estimator,
-                 mission_store: MissionStore | None = None, failures: FailureInjector | None = None):
+                 mission_store: MissionStore | None = None, failures: FailureInjector | None = None,
+                 fence_store: MissionStore | None = None, rally_store: MissionStore | None = None):
         self.af = airframe
         self.params = params
         self.estimator = estimator
         self.failures = failures if failures is not None else FailureInjector()
-        self.commander = Commander(airframe.weight, params, mission_store)
+        self.commander = Commander(airframe.weight, params, mission_store, fence_store=fence_store,
+                                   rally_store=rally_store)
         self.events = self.commander.events
         self.output = STOPPED
         self.control: ControlOutput | None = None

@@ -144,10 +144,13 @@ def validate_mission(items: list[MissionItem]) -> tuple[int, str] | None:
 
 
 class MissionStore:
-    """The accepted mission and its current item, persisted atomically as JSON."""
+    """The accepted mission (or fence, or rally points) and its current item, persisted atomically as JSON."""
 
-    def __init__(self, path: Path | None = None):
+    def __init__(self, path: Path | None = None, validate=validate_mission):
+        """``validate``: the check of a whole item list (the mission's; the fence's and rally
+        points' for those stores, ``autopilot/fence_rally.py``), applied to what is loaded."""
         self.path = Path(path) if path is not None else None
+        self.validate = validate
         self.items: list[MissionItem] = []
         self.current = 0
         self.load_warning = ""
@@ -155,11 +158,11 @@ class MissionStore:
             try:
                 data = json.loads(self.path.read_text())
                 items = [MissionItem(**d) for d in data["items"]]
-                if validate_mission(items) is None and [i.seq for i in items] == list(range(len(items))):
+                if self.validate(items) is None and [i.seq for i in items] == list(range(len(items))):
                     self.items = items
                     self.current = min(int(data.get("current", 0)), max(0, len(items) - 1))
                 else:
-                    self.load_warning = f"{self.path}: stored mission invalid; ignored"
+                    self.load_warning = f"{self.path}: stored items invalid; ignored"
             except (OSError, ValueError, KeyError, TypeError) as exc:
                 self.load_warning = f"{self.path}: unreadable mission ({exc}); ignored"
 

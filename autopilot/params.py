@@ -69,6 +69,8 @@ def _defs() -> list[ParamDef]:
         ParamDef("MPC_ACC_HOR", 2.0, 0.2, 10.0, f, "horizontal acceleration of shaped setpoints (m/s^2)"),
         ParamDef("MPC_ACC_VERT", 2.0, 0.2, 10.0, f, "vertical acceleration of shaped setpoints (m/s^2)"),
         ParamDef("RTL_RETURN_ALT", 30.0, 0.0, 500.0, f, "RTL return altitude above home (m)"),
+        ParamDef("RTL_TYPE", 0, 0, 0, i, "return type: 0 to home or the closest rally point, whichever is closer "
+                                         "(PX4's multicopter default; PX4's 1-3, mission landings, are not implemented)"),
         ParamDef("NAV_ACC_RAD", 1.0, 0.05, 50.0, f, "default waypoint acceptance radius (m)"),
         ParamDef("MPC_JERK_AUTO", 4.0, 0.5, 50.0, f, "jerk limit of the smooth mission reference (m/s^3)"),
         ParamDef("MPC_JERK_MAX", 8.0, 0.5, 50.0, f, "jerk limit of offboard setpoint tracking (m/s^3)"),

@@ -18,7 +18,7 @@ from autopilot.mission import (
     MissionStore,
     SmoothLeg,
 )
-from autopilot.mavlink.mission_protocol import MAX_RETRIES, RETRY_S, MissionProtocol
+from autopilot.mavlink.mission_protocol import RETRY_S, TIMEOUT_S, MissionProtocol
 from autopilot.events import MissionItemReached
 from conftest import NOTES_LATERAL_SS
 from autopilot.modes import LandedState, Mode
@@ -28,9 +28,9 @@ from trisitl.foundation.mavlink_io import mavlink
 GCS = (255, 190)
 
 
-def _msg(cls, *args):
+def _msg(cls, *args, sender=GCS):
     m = cls(*args)
-    m._header = mavlink.MAVLink_header(m.id, srcSystem=GCS[0], srcComponent=GCS[1])
+    m._header = mavlink.MAVLink_header(m.id, srcSystem=sender[0], srcComponent=sender[1])
     return m
 
 
@@ -71,7 +71,7 @@ class Link:
             req = self.take("MISSION_REQUEST_INT")
             if not req:
                 break
-            assert req[-1].seq == seq
+            assert req[-1].seq == seq and req[-1].mission_type == mission_type
             if stop_after is not None and seq >= stop_after:
                 return
             frame, cmd, p1, p2, p3, p4, x, y, z = row
@@ -80,12 +80,14 @@ class Link:
             self.p.on_item(_msg(mavlink.MAVLink_mission_item_int_message, 1, 1, seq, frame, cmd, int(seq == 0), 1,
                                 p1, p2, p3, p4, x, y, z, mission_type), None, legacy=False)
 
-    def download(self):
-        self.p.on_request_list(_msg(mavlink.MAVLink_mission_request_list_message, 1, 1, 0), None)
+    def download(self, mission_type=0, sender=GCS):
+        self.p.on_request_list(_msg(mavlink.MAVLink_mission_request_list_message, 1, 1, mission_type, sender=sender),
+                               None)
         count = self.take("MISSION_COUNT")[-1].count
         items = []
         for seq in range(count):
-            self.p.on_request(_msg(mavlink.MAVLink_mission_request_int_message, 1, 1, seq, 0), None, legacy=False)
+            self.p.on_request(_msg(mavlink.MAVLink_mission_request_int_message, 1, 1, seq, mission_type), None,
+                              legacy=False)
             items.append(self.take("MISSION_ITEM_INT")[-1])
         return items
 
@@ -110,13 +112,20 @@ def test_interrupted_and_refused_uploads_keep_the_old_mission(link):
     link.upload(local_items())
     link.take("MISSION_ACK")
     old = link.download()
-    # interrupted after 2 items: the vehicle re-requests, then gives up, keeping the old mission
+    # interrupted after 2 items: the vehicle re-requests every RETRY_S, then gives up after PX4's 5 s
+    # of silence (plant clock), keeping the old mission, and says so
     link.upload(local_items(), stop_after=2)
-    for _ in range(MAX_RETRIES + 1):
-        link.v.commander.time += RETRY_S + 0.01
+    link.texts.clear()
+    dt = 0.125  # exact in binary: 40 steps are 5 s
+    for _ in range(int(round(TIMEOUT_S / dt)) - 1):
+        link.v.commander.time += dt
         link.p.tick()
+    assert link.take("MISSION_ACK") == []  # 4.875 s: still waiting
+    link.v.commander.time += dt
+    link.p.tick()
     assert [a.type for a in link.take("MISSION_ACK")] == [mavlink.MAV_MISSION_OPERATION_CANCELLED]
-    assert len(link.take("MISSION_REQUEST_INT")) == MAX_RETRIES  # re-requests of item 2
+    assert [r.seq for r in link.take("MISSION_REQUEST_INT")] == [2] * int(TIMEOUT_S // RETRY_S)  # re-requests
+    assert any("abandoned" in t and "previous mission kept" in t for t in link.texts), link.texts
     assert [m.command for m in link.download()] == [m.command for m in old]
     # an unsupported item (DO_DIGICAM_CONTROL) is refused and named
     rows = local_items()
@@ -141,10 +150,10 @@ def test_interrupted_and_refused_uploads_keep_the_old_mission(link):
     assert [m.command for m in link.download()] == [m.command for m in old]
 
 
-def test_fence_and_rally_are_refused_honestly(link):
-    link.upload(local_items(), mission_type=mavlink.MAV_MISSION_TYPE_FENCE)
+def test_an_unknown_mission_type_is_refused_honestly(link):
+    link.upload(local_items(), mission_type=7)
     assert [a.type for a in link.take("MISSION_ACK")] == [mavlink.MAV_MISSION_UNSUPPORTED]
-    link.p.on_request_list(_msg(mavlink.MAVLink_mission_request_list_message, 1, 1, 2), None)
+    link.p.on_request_list(_msg(mavlink.MAVLink_mission_request_list_message, 1, 1, 7), None)
     assert link.take("MISSION_ACK")[0].type == mavlink.MAV_MISSION_UNSUPPORTED
 
 

@@ -24,6 +24,7 @@ from autopilot.commander.land_detector import LandDetector
 from autopilot.commander.mode_rules import entry_refusal
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
+from autopilot.fence_rally import validate_fence, validate_rally
 from autopilot.events import CRITICAL, HOME_CHANGED, INFO, NOTICE, WARNING, EventQueue
 from autopilot.mission import MissionProgress, MissionStore
 from autopilot.modes import LandedState, Mode
@@ -46,10 +47,13 @@ NO_CONDITIONS: tuple = ()
 
 class Commander:
     def __init__(self, weight: float, params: ParamStore, mission_store: MissionStore | None = None,
-                 events: EventQueue | None = None):
+                 events: EventQueue | None = None, fence_store: MissionStore | None = None,
+                 rally_store: MissionStore | None = None):
         self.params = params
         self.events = events if events is not None else EventQueue()
         self.mission = MissionProgress(mission_store or MissionStore(), self.events)
+        self.fence = fence_store or MissionStore(validate=validate_fence)  # stored and served only
+        self.rally = rally_store or MissionStore(validate=validate_rally)  # RTL's safe points
         self.offboard = OffboardInput()
         self.navigator = Navigator(params, self.events, self, self.mission, self.offboard)
         self.land_detector = LandDetector(weight)

@@ -1,16 +1,25 @@
-"""The MAVLink mission microservice, vehicle side (mission type MISSION).
+"""The MAVLink mission microservice, vehicle side, for the three mission types: MISSION,
+FENCE and RALLY, each with its own store (persisted atomically), count, items and acks.
 
 Upload: MISSION_COUNT -> MISSION_REQUEST_INT ... MISSION_ITEM_INT -> MISSION_ACK.
 Download: MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST_INT -> MISSION_ITEM_INT.
+Clear: MISSION_CLEAR_ALL of one type, or of MAV_MISSION_TYPE_ALL (all three).
 The legacy float forms (MISSION_ITEM, MISSION_REQUEST) are accepted and
-answered in kind, as the spec allows. Every item is validated on arrival;
+answered in kind, as the spec allows. Every item is validated on arrival
+(missions: ``autopilot/mission.py``; fence and rally: ``autopilot/fence_rally.py``);
 a refused item, an out-of-sequence item, or an upload that times out ends
 the transfer with a MISSION_ACK naming the reason (and a STATUSTEXT), and
-the mission already on the vehicle stays untouched and active. Only a
-complete, valid upload replaces it (persisted atomically).
+the items already on the vehicle stay untouched and active. Only a
+complete, valid upload replaces them.
+
+One upload at a time (as PX4). A download request (MISSION_REQUEST_LIST)
+during an upload: from the uploader, the upload is abandoned (its sender has
+given it up) and the download served; from anyone else, refused with a
+MISSION_ACK DENIED and a STATUSTEXT. Never a MISSION_COUNT followed by silence.
 
 Timeouts run on the plant's clock, like everything in the autopilot:
-re-request after RETRY_S, give up after MAX_RETRIES.
+re-request a missing item after RETRY_S; an upload whose sender stays silent
+for TIMEOUT_S (PX4's 5 s) is abandoned, the old items kept, with a STATUSTEXT.
 """
 
 from __future__ import annotations
@@ -20,12 +29,20 @@ import math
 from trisitl.foundation.mavlink_io import mavlink
 
 from autopilot.commander import Commander
-from autopilot.events import WARNING
+from autopilot.events import INFO, WARNING
+from autopilot.fence_rally import validate_fence, validate_fence_item, validate_rally, validate_rally_item
 from autopilot.mission import MAX_ITEMS, GLOBAL_FRAMES, MissionItem, validate_item, validate_mission
 
-RETRY_S = 1.5  # MAVLink's suggested item timeout
-MAX_RETRIES = 5
+RETRY_S = 1.5  # MAVLink's suggested item timeout: the missing item is requested again
+TIMEOUT_S = 5.0  # PX4's mission protocol timeout: an upload silent this long is abandoned
 MISSION_TYPE = mavlink.MAV_MISSION_TYPE_MISSION
+FENCE_TYPE = mavlink.MAV_MISSION_TYPE_FENCE
+RALLY_TYPE = mavlink.MAV_MISSION_TYPE_RALLY
+ALL_TYPES = mavlink.MAV_MISSION_TYPE_ALL
+TYPE_NAMES = {MISSION_TYPE: "Mission", FENCE_TYPE: "Fence", RALLY_TYPE: "Rally"}
+# per type: (validate one item, validate the whole list)
+VALIDATION = {MISSION_TYPE: (validate_item, validate_mission), FENCE_TYPE: (validate_fence_item, validate_fence),
+              RALLY_TYPE: (validate_rally_item, validate_rally)}
 
 
 class MissionProtocol:
@@ -34,9 +51,10 @@ class MissionProtocol:
     def __init__(self, fc: Commander, reply, say):
         self.fc = fc
         self.store = fc.mission.store
+        self.stores = {MISSION_TYPE: fc.mission.store, FENCE_TYPE: fc.fence, RALLY_TYPE: fc.rally}
         self.reply = reply
         self.say = say
-        self._upload = None  # dict: ctx, sysid, compid, count, items, next, t_request, retries, legacy
+        self._upload = None  # dict: ctx, sysid, compid, type, count, items, next, t_request, t_heard, legacy
 
     def handlers(self) -> dict:
         """The messages this protocol answers: type -> ``handler(msg, ctx)``."""
@@ -57,54 +75,68 @@ class MissionProtocol:
                                                                            msg_or_ids.get_srcComponent())
         self.reply(ctx, mavlink.MAVLink_mission_ack_message(sysid, compid, result, mission_type))
 
-    def _refuse_type(self, ctx, msg) -> bool:
+    def _type(self, ctx, msg) -> int | None:
+        """The message's mission type, or None (refused with MISSION_ACK UNSUPPORTED) when not one of the three."""
         mt = getattr(msg, "mission_type", MISSION_TYPE)
-        if mt == MISSION_TYPE:
-            return False
-        self.say(ctx, WARNING, f"Mission type {mt} (fence/rally) not supported")
+        if mt in self.stores:
+            return mt
+        self.say(ctx, WARNING, f"Mission type {mt} not supported")
         self._ack(ctx, msg, mavlink.MAV_MISSION_UNSUPPORTED, mt)
-        return True
+        return None
+
+    def _replaced(self, mission_type: int, items: list[MissionItem]) -> None:
+        self.stores[mission_type].replace(items)
+        if mission_type == MISSION_TYPE:
+            self.fc.mission_replaced()
+
+    @staticmethod
+    def _from(up, msg) -> bool:
+        return (up["sysid"], up["compid"]) == (msg.get_srcSystem(), msg.get_srcComponent())
 
     def _request(self, up) -> None:
         cls = mavlink.MAVLink_mission_request_message if up["legacy"] else mavlink.MAVLink_mission_request_int_message
-        self.reply(up["ctx"], cls(up["sysid"], up["compid"], up["next"], MISSION_TYPE))
+        self.reply(up["ctx"], cls(up["sysid"], up["compid"], up["next"], up["type"]))
         up["t_request"] = self.fc.time
 
     def _abort(self, result: int, reason: str) -> None:
         up, self._upload = self._upload, None
-        self.say(up["ctx"], WARNING, f"Mission upload refused: {reason}; previous mission kept")
-        self._ack(up["ctx"], (up["sysid"], up["compid"]), result)
+        name = TYPE_NAMES[up["type"]]
+        self.say(up["ctx"], WARNING, f"{name} upload refused: {reason}; previous {name.lower()} kept")
+        self._ack(up["ctx"], (up["sysid"], up["compid"]), result, up["type"])
 
     # ------------------------------------------------------------- upload
     def on_count(self, msg, ctx) -> None:
-        if self._refuse_type(ctx, msg):
+        mt = self._type(ctx, msg)
+        if mt is None:
             return
+        name = TYPE_NAMES[mt]
         up = self._upload
-        if up is not None and (up["sysid"], up["compid"]) != (msg.get_srcSystem(), msg.get_srcComponent()):
-            self.say(ctx, WARNING, "Mission upload refused: another upload is in progress")
-            self._ack(ctx, msg, mavlink.MAV_MISSION_DENIED)
+        if up is not None and not self._from(up, msg):
+            self.say(ctx, WARNING, f"{name} upload refused: another upload is in progress")
+            self._ack(ctx, msg, mavlink.MAV_MISSION_DENIED, mt)
             return
         if msg.count > MAX_ITEMS:
-            self.say(ctx, WARNING, f"Mission upload refused: {msg.count} items, at most {MAX_ITEMS}")
-            self._ack(ctx, msg, mavlink.MAV_MISSION_NO_SPACE)
+            self.say(ctx, WARNING, f"{name} upload refused: {msg.count} items, at most {MAX_ITEMS}")
+            self._ack(ctx, msg, mavlink.MAV_MISSION_NO_SPACE, mt)
             return
         if msg.count == 0:
             self._upload = None
-            self.store.replace([])
-            self.fc.mission_replaced()
-            self._ack(ctx, msg, mavlink.MAV_MISSION_ACCEPTED)
+            self._replaced(mt, [])
+            self._ack(ctx, msg, mavlink.MAV_MISSION_ACCEPTED, mt)
             return
-        self._upload = {"ctx": ctx, "sysid": msg.get_srcSystem(), "compid": msg.get_srcComponent(),
-                        "count": msg.count, "items": [], "next": 0, "t_request": self.fc.time, "retries": 0,
-                        "legacy": False}
+        self._upload = {"ctx": ctx, "sysid": msg.get_srcSystem(), "compid": msg.get_srcComponent(), "type": mt,
+                        "count": msg.count, "items": [], "next": 0, "t_request": self.fc.time,
+                        "t_heard": self.fc.time, "legacy": False}
         self._request(self._upload)
 
     def on_item(self, msg, ctx, legacy: bool) -> None:
-        if self._refuse_type(ctx, msg):
+        mt = self._type(ctx, msg)
+        if mt is None:
             return
         up = self._upload
-        if up is None or (up["sysid"], up["compid"]) != (msg.get_srcSystem(), msg.get_srcComponent()):
+        if up is None or not self._from(up, msg) or up["type"] != mt:
             return  # a stray or duplicated item after the transfer ended: nothing to do
+        up["t_heard"] = self.fc.time
         if msg.seq < up["next"]:
             return  # a duplicate (UDP): the request for the next one is already out
         if msg.seq > up["next"]:
@@ -118,77 +150,95 @@ class MissionProtocol:
             x, y = x * 1e-4, y * 1e-4
         item = MissionItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,
                            msg.param3, msg.param4, x, y, msg.z)
-        bad = validate_item(item)
+        check_item, check_all = VALIDATION[mt]
+        bad = check_item(item)
         if bad is not None:
             self._abort(bad[0], bad[1])
             return
         up["items"].append(item)
         up["next"] += 1
-        up["retries"] = 0
         up["legacy"] = legacy
         if up["next"] < up["count"]:
             self._request(up)
             return
-        bad = validate_mission(up["items"])
+        bad = check_all(up["items"])
         if bad is not None:
             self._abort(bad[0], bad[1])
             return
         self._upload = None
-        self.store.replace(up["items"])
-        self.fc.mission_replaced()
-        self._ack(ctx, (up["sysid"], up["compid"]), mavlink.MAV_MISSION_ACCEPTED)
-        self.fc.say(6, f"Mission accepted: {len(up['items'])} items")
+        self._replaced(mt, up["items"])
+        self._ack(ctx, (up["sysid"], up["compid"]), mavlink.MAV_MISSION_ACCEPTED, mt)
+        self.fc.say(INFO, f"{TYPE_NAMES[mt]} accepted: {len(up['items'])} items")
 
     def tick(self) -> None:
-        """Re-request a missing item; give up after MAX_RETRIES (on the plant clock)."""
+        """Re-request a missing item after RETRY_S; abandon an upload silent for TIMEOUT_S (plant clock)."""
         up = self._upload
-        if up is None or self.fc.time - up["t_request"] < RETRY_S:
+        if up is None:
             return
-        if up["retries"] >= MAX_RETRIES:
-            self._abort(mavlink.MAV_MISSION_OPERATION_CANCELLED, f"timed out waiting for item {up['next']}")
-            return
-        up["retries"] += 1
-        self._request(up)
+        t = self.fc.time
+        if t - up["t_heard"] >= TIMEOUT_S:
+            self._abort(mavlink.MAV_MISSION_OPERATION_CANCELLED,
+                        f"no item {up['next']} for {TIMEOUT_S:g} s, upload abandoned")
+        elif t - up["t_request"] >= RETRY_S:
+            self._request(up)
 
     # ----------------------------------------------------------- download
     def on_request_list(self, msg, ctx) -> None:
-        if self._refuse_type(ctx, msg):
+        mt = self._type(ctx, msg)
+        if mt is None:
             return
+        up = self._upload
+        if up is not None:
+            if not self._from(up, msg):
+                self.say(ctx, WARNING, f"{TYPE_NAMES[mt]} download refused: an upload is in progress")
+                self._ack(ctx, msg, mavlink.MAV_MISSION_DENIED, mt)
+                return
+            # the uploader asks for a download: it has given its upload up
+            self._abort(mavlink.MAV_MISSION_OPERATION_CANCELLED, "a download was requested, upload abandoned")
         self.reply(ctx, mavlink.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                              len(self.store.items), MISSION_TYPE))
+                                                              len(self.stores[mt].items), mt))
 
     def on_request(self, msg, ctx, legacy: bool) -> None:
-        if self._refuse_type(ctx, msg):
+        mt = self._type(ctx, msg)
+        if mt is None:
             return
-        items = self.store.items
+        store = self.stores[mt]
+        items = store.items
         if not 0 <= msg.seq < len(items):
-            self.say(ctx, WARNING, f"Mission download: no item {msg.seq}")
-            self._ack(ctx, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+            self.say(ctx, WARNING, f"{TYPE_NAMES[mt]} download: no item {msg.seq}")
+            self._ack(ctx, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)
             return
         it = items[msg.seq]
-        current = 1 if msg.seq == self.store.current else 0
+        current = 1 if mt == MISSION_TYPE and msg.seq == store.current else 0
         if legacy:
             x, y = (it.x * 1e-7, it.y * 1e-7) if it.frame in GLOBAL_FRAMES else (it.x, it.y)
             out = mavlink.MAVLink_mission_item_message(msg.get_srcSystem(), msg.get_srcComponent(), it.seq, it.frame,
                                                        it.command, current, it.autocontinue, it.param1, it.param2,
-                                                       it.param3, it.param4, x, y, it.z, MISSION_TYPE)
+                                                       it.param3, it.param4, x, y, it.z, mt)
         else:
             x, y = (int(it.x), int(it.y)) if it.frame in GLOBAL_FRAMES else (int(round(it.x * 1e4)),
                                                                                int(round(it.y * 1e4)))
             out = mavlink.MAVLink_mission_item_int_message(msg.get_srcSystem(), msg.get_srcComponent(), it.seq,
                                                            it.frame, it.command, current, it.autocontinue,
-                                                           it.param1, it.param2, it.param3, it.param4, x, y, it.z,
-                                                           MISSION_TYPE)
+                                                           it.param1, it.param2, it.param3, it.param4, x, y, it.z, mt)
         self.reply(ctx, out)
 
     # -------------------------------------------------------------- other
     def on_clear_all(self, msg, ctx) -> None:
-        if self._refuse_type(ctx, msg):
-            return
-        self._upload = None
-        self.store.replace([])
-        self.fc.mission_replaced()
-        self._ack(ctx, msg, mavlink.MAV_MISSION_ACCEPTED)
+        mt = getattr(msg, "mission_type", MISSION_TYPE)
+        if mt == ALL_TYPES:
+            types = list(self.stores)
+        else:
+            mt = self._type(ctx, msg)
+            if mt is None:
+                return
+            types = [mt]
+        up = self._upload
+        if up is not None and up["type"] in types:
+            self._upload = None
+        for t in types:
+            self._replaced(t, [])
+        self._ack(ctx, msg, mavlink.MAV_MISSION_ACCEPTED, mt)
 
     def on_set_current(self, msg, ctx) -> None:
         r = self.fc.set_mission_current(msg.seq)

@@ -27,6 +27,7 @@ from trisitl.foundation.mavlink_io import UdpLink, mavlink
 from autopilot.ekf import Ekf
 from autopilot.estimator import GroundTruthEstimator
 from autopilot.events import HOME_CHANGED, NOTICE, WARNING, MissionItemReached, StatusText
+from autopilot.fence_rally import validate_fence, validate_rally
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.commands import CommandHandlers, NodeServices
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
@@ -61,11 +62,12 @@ class AutopilotNode:
                                  on_change=self._param_changed)
         self.estimator = Ekf() if self.params.get_int("TRI_ESTIMATOR") == 1 else GroundTruthEstimator()
         store = MissionStore(self.state_dir / "mission.json")
-        self.stack = FlightStack(airframe, self.params, self.estimator, store)
+        fence = MissionStore(self.state_dir / "fence.json", validate=validate_fence)
+        rally = MissionStore(self.state_dir / "rally.json", validate=validate_rally)
+        self.stack = FlightStack(airframe, self.params, self.estimator, store, fence_store=fence, rally_store=rally)
         self.fc = self.stack.commander
         self.events = self.stack.events
-        if store.load_warning:
-            self.params.load_warnings.append(store.load_warning)
+        self.params.load_warnings.extend(s.load_warning for s in (store, fence, rally) if s.load_warning)
         for w in self.params.load_warnings:
             self.fc.say(WARNING, w[-50:])
             self._log(w)

@@ -215,7 +215,7 @@ class MissionMode(NavigatorMode):
             nav.speed = params["MPC_TKO_SPEED"]
         elif item.command == NAV_RETURN_TO_LAUNCH:
             self.leg = RETURN_LEG
-            self.phases.climb(here, home, "Landing at home")
+            self.phases.go_back(here)  # as RTL: home or the closest rally point
         elif item.command == NAV_LAND:
             self.leg = LAND_LEG
             if math.hypot(target[0] - here[0], target[1] - here[1]) > params["NAV_ACC_RAD"]:

@@ -1,4 +1,5 @@
-"""Return to launch (PX4 AUTO_RTL): climb to RTL_RETURN_ALT above home, return, land.
+"""Return to launch (PX4 AUTO_RTL): climb to RTL_RETURN_ALT above home, return to home or the
+closest rally point (RTL_TYPE 0), land.
 
 :class:`ReturnPhases` is the climb / return / land sequence itself; the
 mission's RETURN_TO_LAUNCH and LAND items fly the same sequence.
@@ -11,6 +12,7 @@ from trisitl.foundation.rotations import Vec3
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
 from autopilot.events import INFO
+from autopilot.fence_rally import return_destination
 from autopilot.modes import Mode
 from autopilot.navigator.base import NavigatorMode
 
@@ -32,6 +34,15 @@ class ReturnPhases:
         nav.speed = None
         z_rtl = nav.vehicle.home[2] - nav.params["RTL_RETURN_ALT"]
         nav.shaper.target = (here[0], here[1], min(here[2], z_rtl))
+
+    def go_back(self, here: Vec3) -> None:
+        """RTL (RTL_TYPE 0, PX4's home/rally point return): climb, then to home or the closest rally
+        point, whichever is closer, and land there."""
+        v = self.nav.vehicle
+        home = v.home if v.home is not None else here
+        destination, index = return_destination(v.rally.items, v.origin, home, here)
+        self.climb(here, destination, "Landing at home" if index is None else f"Landing at rally point {index}")
+        return index
 
     def fly_to(self, here: Vec3, destination: Vec3) -> None:
         """Straight to ``destination`` at the current height, then land."""
@@ -81,8 +92,8 @@ class RtlMode(NavigatorMode):
         return self.phases.landing
 
     def activate(self, e: Estimate) -> None:
-        self.phases.climb(e.position, self.nav.vehicle.home, "Landing at home")
-        self.nav.say(INFO, "Returning to launch")
+        index = self.phases.go_back(e.position)
+        self.nav.say(INFO, "Returning to launch" if index is None else f"Returning to rally point {index}")
 
     def step(self, e: Estimate, dt: float) -> ReferenceSample:
         self.phases.progress()
