@@ -737,3 +737,43 @@ def test_sitl_mission_persists_across_an_autopilot_restart(tmp_path):
         assert cur.total == len(items)
     finally:
         pair.stop()
+
+
+def _plan_items(v: Vehicle, mission_type: int) -> list[MissionItem]:
+    """A small plan of each type around home: a mission, a fence (a 3-vertex inclusion polygon and
+    an exclusion circle), two rally points."""
+    home = v.last["HOME_POSITION"]
+    geo = (home.latitude * 1e-7, home.longitude * 1e-7, home.altitude * 1e-3)
+    R = FRAME_GLOBAL_RELATIVE_ALT_INT
+    if mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
+        return home_items(v, [(2, 0)], 3.0)
+    if mission_type == mavlink.MAV_MISSION_TYPE_FENCE:
+        vertices = [(50, -50), (50, 50), (-50, 0)]
+        items = [MissionItem(i, R, mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, 0, 1, 3.0, 0, 0, 0,
+                             *_e7(n, e, geo), 0.0) for i, (n, e) in enumerate(vertices)]
+        return items + [MissionItem(3, R, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 0, 1, 5.0, 0, 0, 0,
+                                    *_e7(10, 10, geo), 0.0)]
+    return [MissionItem(i, R, mavlink.MAV_CMD_NAV_RALLY_POINT, 0, 1, 0, 0, 0, 0, *_e7(n, e, geo), 10.0)
+            for i, (n, e) in enumerate([(20, 0), (0, -20)])]
+
+
+@pytest.mark.sitl
+@pytest.mark.parametrize("mission_type", [mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
+                                          mavlink.MAV_MISSION_TYPE_RALLY], ids=["mission", "fence", "rally"])
+def test_sitl_each_mission_type_uploads_downloads_and_clears(sitl, mission_type):
+    """pymavlink, as QGroundControl moves plans: each type with its own count, items and acks; a
+    clear of one type leaves the others."""
+    v = sitl.vehicle
+    others = [t for t in (0, 1, 2) if t != mission_type]
+    for t in others:  # something of every other type on the vehicle
+        MissionClient(v, mission_type=t).upload(_plan_items(v, t))
+    client = MissionClient(v, mission_type=mission_type)
+    items = _plan_items(v, mission_type)
+    client.upload(items)
+    back = client.download()
+    assert items_equal(back, [it.as_wire() for it in items])
+    client.clear()
+    assert client.download() == []
+    for t in others:
+        assert len(MissionClient(v, mission_type=t).download()) == len(_plan_items(v, t))
+        MissionClient(v, mission_type=t).clear()
