@@ -50,3 +50,28 @@ def sdk_log(keep: int = 40):
         yield lines
     finally:
         mavsdk.log_unsubscribe()
+
+
+def run_flight(sitl, flight, instance: int, timeout: float) -> dict:
+    """``asyncio.run(flight(instance, log))`` within ``timeout`` s, then stop ``sitl`` whatever happened; a
+    failure is reported with the steps logged, MAVSDK's own log and the vehicle's output."""
+    log: list[str] = []
+    with sdk_log() as sdk_lines:
+        try:
+            try:
+                return asyncio.run(asyncio.wait_for(flight(instance, log), timeout=timeout))
+            except Exception as exc:  # noqa: BLE001 - report with the steps, MAVSDK's log and the vehicle output
+                raise AssertionError(f"{type(exc).__name__}: {exc}\nsteps: {log}\nMAVSDK:\n" + "\n".join(sdk_lines)
+                                     + f"\nvehicle:\n{sitl.output()}") from exc
+        finally:
+            sitl.stop()
+
+
+async def land_and_disarm(action, telemetry) -> None:
+    """Land, and wait for the auto-disarm."""
+    await asyncio.wait_for(action.land(), 10)
+
+    async def disarmed():
+        return not await telemetry.armed()
+
+    await until("disarm after landing", disarmed, timeout=60)

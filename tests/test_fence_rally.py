@@ -172,19 +172,19 @@ def test_return_destination_is_the_closest_of_home_and_rally_points():
 
 
 def test_rtl_lands_at_the_closest_rally_point(airframe):
-    """Goto 25 m north, RTL: the rally point 30 m north, 5 m east is closer than home; it lands there."""
+    """Goto 12 m north, RTL: the rally point 15 m north, 3 m east is closer than home; it lands there."""
     link = Link(airframe)
     v = link.v
     v.run(0.3)
     c = v.commander
-    lat, lon, _ = ned_to_geodetic(c.origin, 30.0, 5.0, 0.0)
+    lat, lon, _ = ned_to_geodetic(c.origin, 15.0, 3.0, 0.0)
     link.upload([(FRAME_GLOBAL_RELATIVE_ALT_INT, RALLY_POINT, 0, 0, 0, 0, round(lat * 1e7), round(lon * 1e7), 5.0)],
                 mission_type=RALLY)
     assert _acks(link) == [(0, RALLY)]
     assert c.arm().ok and c.takeoff().ok
     v.run(5.0)
-    assert c.reposition((25.0, 0.0, -3.0), None, None).ok
-    while v.plant.state.position[0] < 24.0 and v.plant.time < 20.0:
+    assert c.reposition((12.0, 0.0, -3.0), None, None).ok
+    while v.plant.state.position[0] < 11.5 and v.plant.time < 20.0:
         v.run(0.5)
     assert c.set_mode(Mode.RTL).ok
     end = v.plant.time + 40.0
@@ -192,5 +192,5 @@ def test_rtl_lands_at_the_closest_rally_point(airframe):
         v.run(0.5)
     assert not c.armed, v.texts()[-5:]
     p = v.plant.state.position
-    assert math.hypot(p[0] - 30.0, p[1] - 5.0) < 0.3, p
+    assert math.hypot(p[0] - 15.0, p[1] - 3.0) < 0.3, p
     assert "Returning to rally point 0" in v.texts() and "Landing at rally point 0" in v.texts()

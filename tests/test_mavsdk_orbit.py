@@ -22,7 +22,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync, ActionError, OrbitYawBeha
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
 from gcs_scripts.tlog import Tlog  # noqa: E402
-from mavsdk_support import autopilot, sdk_log, until  # noqa: E402
+from mavsdk_support import autopilot, land_and_disarm, run_flight, until  # noqa: E402
 from test_gcs_tools import Sitl, pick_instance  # noqa: E402
 from trisitl.foundation import px4_modes  # noqa: E402
 from trisitl.foundation.geodesy import geodetic_to_ned  # noqa: E402
@@ -68,12 +68,7 @@ async def fly(instance: int, log: list[str]) -> dict:
         await until("the orbit flown", orbited, timeout=60)
         out["mode while orbiting"] = await telemetry.flight_mode()
         await asyncio.wait_for(action.hold(), 10)
-        await asyncio.wait_for(action.land(), 10)
-
-        async def disarmed():
-            return not await telemetry.armed()
-
-        await until("disarm after landing", disarmed, timeout=60)
+        await land_and_disarm(action, telemetry)
         log.append("landed")
     return out
 
@@ -81,16 +76,7 @@ async def fly(instance: int, log: list[str]) -> dict:
 def test_mavsdk_do_orbit(tmp_path):
     n = pick_instance()
     sitl = Sitl(tmp_path, n, speed="4").start()
-    log: list[str] = []
-    with sdk_log() as sdk_lines:
-        try:
-            try:
-                out = asyncio.run(asyncio.wait_for(fly(n, log), timeout=120))
-            except Exception as exc:  # noqa: BLE001 - report with the steps, MAVSDK's log and the vehicle output
-                raise AssertionError(f"{type(exc).__name__}: {exc}\nsteps: {log}\nMAVSDK:\n" + "\n".join(sdk_lines)
-                                     + f"\nvehicle:\n{sitl.output()}") from exc
-        finally:
-            sitl.stop()
+    out = run_flight(sitl, fly, n, timeout=120)
     assert "denied" in out["radius 0"].lower(), out["radius 0"]
 
     orbit_mode = px4_modes.custom_mode("ORBIT")

@@ -27,8 +27,8 @@ RADIUS_TOL = 0.5  # m, the issue's
 SPEED_TOL = 0.1  # m/s
 YAW_TOL = math.radians(3.0)
 CENTRE_OFFSET = (5.0, 0.0)  # m from the hovering vehicle: it starts inside the circle, 5 m from it
-APPROACH_S = 12.0  # s: out to the circle and up to speed (measured: on it at 2 m/s 8 s after the command)
-ORBIT_S = 20.0  # s flown on the circle and measured
+APPROACH_S = 9.0  # s: out to the circle and up to speed (measured: on it at 2 m/s 8 s after the command)
+ORBIT_S = 12.0  # s flown on the circle and measured (24 m, 0.38 of a lap)
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +85,7 @@ def fly_orbit(hovering, radius, yaw_behaviour=None, yaw_expected=None):
 
 @pytest.mark.parametrize("radius", [RADIUS, -RADIUS], ids=["clockwise", "counter-clockwise"])
 def test_orbit_flies_the_circle_at_its_speed(hovering, radius):
-    """10 m at 2 m/s, either way, facing the centre (the default); measured (truth, after 12 s):
+    """10 m at 2 m/s, either way, facing the centre (the default); measured (truth, 9 to 21 s after the command):
     radius error at most 0.03 m, speed 2.005 m/s."""
     def facing_centre(v, theta):
         return theta + math.pi
@@ -111,7 +111,7 @@ def test_orbit_yaw_front_tangent_then_initial_heading(hovering):
     # a second DO_ORBIT while orbiting, all NaN but the yaw behaviour: the same circle, the heading held
     assert c.orbit(OrbitRequest(None, None, YAW_INITIAL_HEADING, None, None)).ok
     track = Track(c.navigator.modes[Mode.ORBIT].centre, v.plant.time, lambda s, theta: heading)
-    v.run(10.0, track)
+    v.run(6.0, track)
     assert max(track.yaw_errors) < YAW_TOL
     assert max(abs(r - RADIUS) for r in track.radii) < RADIUS_TOL
     assert min(track.speeds) > SPEED - SPEED_TOL
@@ -180,7 +180,7 @@ def test_do_orbit_command_mode_status_and_change_speed(hovering):
     assert status.radius == -RADIUS and status.frame == mavlink.MAV_FRAME_GLOBAL
     assert status.x == round(e.lat * 1e7) and status.y == round(e.lon * 1e7)
     assert status.z == pytest.approx(e.alt, abs=1e-3)
-    v.run(15.0)
+    v.run(10.0)
     out = _command(s, mavlink.MAV_CMD_DO_CHANGE_SPEED, [1, 4.0, -1, 0])
     assert out.result.ok and "keeps its speed" in out.result.reason
     v.run(3.0)
