@@ -83,14 +83,23 @@ def fly_orbit(hovering, radius, yaw_behaviour=None, yaw_expected=None):
     return v, track
 
 
-@pytest.mark.parametrize("radius", [RADIUS, -RADIUS], ids=["clockwise", "counter-clockwise"])
-def test_orbit_flies_the_circle_at_its_speed(hovering, radius):
-    """10 m at 2 m/s, either way, facing the centre (the default); measured (truth, 9 to 21 s after the command):
-    radius error at most 0.03 m, speed 2.005 m/s."""
-    def facing_centre(v, theta):
-        return theta + math.pi
+def facing_centre(v, theta):
+    return theta + math.pi
 
-    v, track = fly_orbit(hovering, radius, None, facing_centre)
+
+def along_the_tangent_ccw(v, theta):  # counter-clockwise: the velocity is 90 deg before the direction from the centre
+    return theta - math.pi / 2
+
+
+@pytest.mark.parametrize("radius, yaw_behaviour, yaw_expected", [
+    (RADIUS, None, facing_centre),  # NaN: PX4's default, front to the centre
+    (-RADIUS, YAW_FRONT_TANGENT, along_the_tangent_ccw),
+], ids=["clockwise facing the centre", "counter-clockwise front tangent"])
+def test_orbit_flies_the_circle_at_its_speed(hovering, radius, yaw_behaviour, yaw_expected):
+    """10 m at 2 m/s, either way; measured (truth, 9 to 21 s after the command): radius error at most
+    0.03 m, speed 2.005 m/s, yaw within 0.3 deg. Then, counter-clockwise, a second DO_ORBIT while
+    orbiting, all NaN but the yaw behaviour (initial heading): the same circle, the heading held."""
+    v, track = fly_orbit(hovering, radius, yaw_behaviour, yaw_expected)
     err = max(abs(r - RADIUS) for r in track.radii)
     assert err < RADIUS_TOL, err
     assert max(abs(s - SPEED) for s in track.speeds) < SPEED_TOL
@@ -98,23 +107,17 @@ def test_orbit_flies_the_circle_at_its_speed(hovering, radius):
     expected = math.copysign(SPEED * ORBIT_S / RADIUS, radius)
     assert track.swept == pytest.approx(expected, rel=0.03)
     assert max(track.yaw_errors) < YAW_TOL
-
-
-def test_orbit_yaw_front_tangent_then_initial_heading(hovering):
-    def tangent(v, theta):  # clockwise: the velocity is 90 deg past the direction from the centre
-        return theta + math.pi / 2
-
-    v, track = fly_orbit(hovering, RADIUS, YAW_FRONT_TANGENT, tangent)
-    assert max(track.yaw_errors) < YAW_TOL
+    if radius > 0:
+        return
     c = v.commander
     heading = c.yaw
-    # a second DO_ORBIT while orbiting, all NaN but the yaw behaviour: the same circle, the heading held
     assert c.orbit(OrbitRequest(None, None, YAW_INITIAL_HEADING, None, None)).ok
     track = Track(c.navigator.modes[Mode.ORBIT].centre, v.plant.time, lambda s, theta: heading)
     v.run(6.0, track)
     assert max(track.yaw_errors) < YAW_TOL
     assert max(abs(r - RADIUS) for r in track.radii) < RADIUS_TOL
     assert min(track.speeds) > SPEED - SPEED_TOL
+    assert c.navigator.modes[Mode.ORBIT].radius == -RADIUS
 
 
 def test_orbit_refusals_change_nothing(hovering, airframe):
