@@ -135,14 +135,14 @@ class OrbitMode(NavigatorMode):
                                                   f"on a {abs(radius):g} m radius")
         return ACCEPTED
 
-    def take(self, e: Estimate) -> None:
+    def take(self, e: Estimate, entering: bool = False) -> None:
         """Fly the checked request from now on (entering the mode, or a new DO_ORBIT while orbiting)."""
         req, self._pending = self._pending, None
         if req is None:
             return
         self.centre, self.z, self.radius = req.centre, req.z, req.radius
         self.speed = min(req.speed, self.speed_limit(req.radius))
-        if req.yaw_behaviour != self.yaw_behaviour or self.nav.active is not self:
+        if entering or req.yaw_behaviour != self.yaw_behaviour:
             self.initial_heading = euler_from_rot(e.R)[2]
         self.yaw_behaviour = req.yaw_behaviour
 
@@ -151,7 +151,7 @@ class OrbitMode(NavigatorMode):
         self.tracker.reset(*self.nav.start)
         self.s = self.s_dot = 0.0
         self.on_circle = False
-        self.take(e)
+        self.take(e, entering=True)
 
     def rest(self, e: Estimate) -> None:
         self.tracker.reset(e.position)
