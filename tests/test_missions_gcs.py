@@ -727,12 +727,17 @@ def test_sitl_mission_persists_across_an_autopilot_restart(tmp_path):
         items = home_items(v, [(3, 0), (3, 3)], 4.0)
         MissionClient(v).upload(items)
         want = [it.as_wire() for it in items]
+        plans = {t: _plan_items(v, t) for t in (mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY)}
+        for t, plan in plans.items():  # the fence and rally points persist too (fence.json, rally.json)
+            MissionClient(v, mission_type=t).upload(plan)
     finally:
         pair.stop()
     pair = _start_pair(tmp_path / "b", state_dir=state)  # a new autopilot process, the same state folder
     try:
         back = MissionClient(pair.vehicle).download()
         assert items_equal(back, want)
+        for t, plan in plans.items():
+            assert items_equal(MissionClient(pair.vehicle, mission_type=t).download(), [it.as_wire() for it in plan])
         cur = pair.vehicle.wait("MISSION_CURRENT", timeout=10)
         assert cur.total == len(items)
     finally:
