@@ -2,7 +2,7 @@
 10 m at 2 m/s around where the vehicle is (NaN centre and altitude), then Hold and land.
 
 MAVSDK raises on a COMMAND_ACK that is not ACCEPTED (so its return is the ACK checked); its
-telemetry has no Orbit flight mode, so the mode, ORBIT_EXECUTION_STATUS and the radius flown are
+telemetry has no Orbit flight mode (it shows PX4's POSCTL/ORBIT as POSCTL), so the mode, ORBIT_EXECUTION_STATUS and the radius flown are
 read from the vehicle's .tlog afterwards (HEARTBEAT, ORBIT_EXECUTION_STATUS, GLOBAL_POSITION_INT
 of the GCS link). Every await has a timeout.
 """
@@ -78,6 +78,7 @@ def test_mavsdk_do_orbit(tmp_path):
     sitl = Sitl(tmp_path, n, speed="4").start()
     out = run_flight(sitl, fly, n, timeout=120)
     assert "denied" in out["radius 0"].lower(), out["radius 0"]
+    assert out["mode while orbiting"] == FlightMode.POSCTL  # MAVSDK shows PX4's POSCTL/ORBIT as POSCTL
 
     orbit_mode = px4_modes.custom_mode("ORBIT")
     in_orbit = False
@@ -104,5 +105,4 @@ def test_mavsdk_do_orbit(tmp_path):
     assert len(radii) > 50
     err = max(abs(r - RADIUS) for r in radii)
     assert err < 0.5, err
-    print(f"MAVSDK orbit: radius error {err:.3f} m over {len(radii)} positions; MAVSDK showed "
-          f"{out['mode while orbiting']}")
+    print(f"MAVSDK orbit: radius error {err:.3f} m over {len(radii)} positions")
