@@ -60,7 +60,13 @@ def rotor_wrench(af: Airframe, f1: float, f2: float, f3: float, alpha: float) ->
 @dataclass
 class PlantConfig:
     """Plant options. Disturbances are constant: force in NED (N), torque in
-    body FRD (N m). Wind (NED, m/s) acts through the airframe's quadratic drag."""
+    body FRD (N m). Wind (NED, m/s) acts through the airframe's quadratic drag.
+
+    ``cg_offset`` (body FRD, m) puts the true centre of gravity away from the
+    point the airframe's arms are measured from: the state is the centre of
+    gravity's, ``J`` is about it, and the rotors' force acts at arms ``r_i -
+    cg_offset``, so their torque gains ``-cg_offset x F_ab``. Truth only: the
+    airframe file (the autopilot's belief) knows nothing of it."""
 
     dt: float = 0.004
     ideal_actuators: bool = False
@@ -69,6 +75,7 @@ class PlantConfig:
     disturbance_force: Vec3 = (0.0, 0.0, 0.0)
     disturbance_torque: Vec3 = (0.0, 0.0, 0.0)
     wind: Vec3 = (0.0, 0.0, 0.0)
+    cg_offset: Vec3 = (0.0, 0.0, 0.0)
 
 
 @dataclass
@@ -164,6 +171,10 @@ class Plant:
         cT = af.c_T
         (Fb, tau) = rotor_wrench(af, cT * act.w1 * act.w1, cT * act.w2 * act.w2, cT * act.w3 * act.w3, act.alpha)
         dtq = self.cfg.disturbance_torque
+        c = self.cfg.cg_offset
+        if c[0] or c[1] or c[2]:  # the rotors' arms from the true centre of gravity: tau - c x F_ab
+            tau = (tau[0] - (c[1] * Fb[2] - c[2] * Fb[1]), tau[1] - (c[2] * Fb[0] - c[0] * Fb[2]),
+                   tau[2] - (c[0] * Fb[1] - c[1] * Fb[0]))
         self._tau = (tau[0] + dtq[0], tau[1] + dtq[1], tau[2] + dtq[2])
         self._Fb = Fb
         dt = self.cfg.dt

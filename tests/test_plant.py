@@ -135,3 +135,24 @@ def test_a_tilted_vehicle_at_rest_settles_level_and_the_gyro_sees_it(airframe):
     assert abs(roll) < 1e-4 and abs(pitch) < 1e-4 and yaw == pytest.approx(math.radians(30.0), abs=1e-9)
     assert turned == pytest.approx(math.radians(-10.0), abs=1e-3)  # the rotation the gyro integrates
     assert p.state.position == (0.0, 0.0, 0.0)
+
+
+def test_cg_offset_along_x_is_the_same_as_moving_the_arms():
+    """A centre of gravity dx forward of the arms' origin: rotor 1 at l1 - dx, rotors 2, 3 at l2 + dx."""
+    import dataclasses
+
+    from trisitl.foundation.airframe import load_airframe
+    from sitl_plant.actuators import ActuatorCommand
+    from sitl_plant.dynamics import Plant, PlantConfig
+
+    af = load_airframe()
+    dx = 0.02
+    moved = dataclasses.replace(af, l1=af.l1 - dx, l2=af.l2 + dx)
+    cmd = ActuatorCommand((6100.0, 4300.0, 4250.0), 0.07)
+    a = Plant(af, PlantConfig(ground=False, ideal_actuators=True, cg_offset=(dx, 0.0, 0.0)))
+    b = Plant(moved, PlantConfig(ground=False, ideal_actuators=True))
+    for _ in range(50):
+        a.step(cmd)
+        b.step(cmd)
+    for u, v in zip(a.state.angular_velocity + a.state.position, b.state.angular_velocity + b.state.position):
+        assert abs(u - v) < 1e-12
