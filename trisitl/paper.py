@@ -24,7 +24,7 @@ from autopilot.allocation import hover_trim
 from autopilot.controller import Gains, GeometricController, ResolverConfig
 from autopilot.reference import HoldReference, PiecewiseLinearReference
 from sitl_plant.actuators import ActuatorCommand
-from sitl_plant.dynamics import PlantConfig
+from sitl_plant.dynamics import PlantConfig, RigidBodyState
 
 CONTROL_RATE_HZ = 60.0  # Table 2: T_s = 1/60 s
 PLANT_DT_S = 1.0 / 240.0  # four physics steps per control step
@@ -64,18 +64,28 @@ def paper_reference(accel_limit: float = 2.0, sample_period: float = 1.0 / CONTR
 
 
 def run_case(airframe: Airframe, kind: str, k_i: float, settings: PaperSettings = PaperSettings()) -> FlightLog:
-    gains = Gains(k_i=k_i)
+    return fly_case(airframe, kind, Gains(k_i=k_i), settings)
+
+
+def fly_case(belief: Airframe, kind: str, gains: Gains, settings: PaperSettings = PaperSettings(),
+             truth: Airframe | None = None, plant: PlantConfig | None = None,
+             initial_state: RigidBodyState | None = None) -> FlightLog:
+    """One paper case (``kind`` hover or trajectory) with any gains; the controller believes
+    ``belief``, the plant flies ``truth`` (default: the same) with ``plant``'s options (its step
+    and actuator settings are the paper's whatever it says) from ``initial_state`` (default: the
+    origin, at rest). Campaigns fly their paper scenarios through here."""
     resolver = ResolverConfig(kind=settings.resolver, exact_model=settings.exact_model,
                               max_iterations=settings.max_iterations)
-    controller = GeometricController(airframe, gains, resolver)
+    controller = GeometricController(belief, gains, resolver)
     reference = HoldReference() if kind == "hover" else paper_reference(settings.accel_limit)
-    plant = PlantConfig(dt=PLANT_DT_S, ideal_actuators=True, ground=False)
-    # the vehicle starts at the origin in hover, rotors and tail at the trim
-    trim = hover_trim(controller.resolver.model, airframe.weight)
-    speeds = tuple(math.sqrt(f / airframe.c_T) for f in trim[:3])
+    cfg = plant if plant is not None else PlantConfig()
+    cfg.dt, cfg.ideal_actuators, cfg.ground = PLANT_DT_S, True, False
+    # the vehicle starts in hover, rotors and tail at the trim it believes in
+    trim = hover_trim(controller.resolver.model, belief.weight)
+    speeds = tuple(math.sqrt(f / belief.c_T) for f in trim[:3])
     on_sensors = OnSensors(settings.sensor_noise, settings.seed) if settings.estimator == "ekf" else None
-    log = fly(airframe, controller, reference, settings.duration_s, CONTROL_RATE_HZ, plant,
-              initial_actuators=ActuatorCommand(speeds, trim[3]), on_sensors=on_sensors)
+    log = fly(truth or belief, controller, reference, settings.duration_s, CONTROL_RATE_HZ, cfg,
+              initial_state=initial_state, initial_actuators=ActuatorCommand(speeds, trim[3]), on_sensors=on_sensors)
     log.estimation_errors = on_sensors.errors if on_sensors is not None else None
     return log
 

@@ -111,3 +111,36 @@ def write_figures(logs: dict[str, FlightLog], out: Path) -> list[Path]:
     ax.legend(fontsize=8)
     paths.append(_save(fig, out / "fig12_trajectory_ki1.2_rotor_speeds.png"))
     return paths
+
+
+def write_flight_figures(log: FlightLog, out: Path, title: str, stem: str = "flight") -> list[Path]:
+    """The paper's figures for one flight (a campaign trial's replay): position and error,
+    Euler and tail angles (as Fig. 5/6), the path in 3-D (Fig. 7), ||e_R|| (Fig. 9), rotor speeds (Fig. 12)."""
+    paths = []
+    fig, axs = plt.subplots(2, 2, figsize=(12, 8))
+    _positions(axs[0, 0], log, f"{title}: position (dashed: reference)")
+    _errors(axs[0, 1], log, f"{title}: position error")
+    _angles(axs[1, 0], axs[1, 1], log, title)
+    paths.append(_save(fig, out / f"{stem}_position_angles.png"))
+
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    ref, p = log.ref_position, log.position
+    ax.plot(ref[:, 0], ref[:, 1], -ref[:, 2], "k--", lw=1.2, label="reference")
+    ax.plot(p[:, 0], p[:, 1], -p[:, 2], color="tab:blue", lw=1.0, label="flown")
+    ax.set(title=f"{title}: path", xlabel="north x [m]", ylabel="east y [m]", zlabel="height -z [m]")
+    ax.legend(fontsize=8)
+    paths.append(_save(fig, out / f"{stem}_path.png"))
+
+    fig, axs = plt.subplots(1, 2, figsize=(13, 4.5))
+    axs[0].plot(log.t, np.maximum(log.e_R_norm, 1e-12), color="tab:blue", lw=1.0)
+    axs[0].set(title=f"{title}: attitude error ||e_R|| (eq 11)", xlabel="time [s]", ylabel="||e_R|| [-]", yscale="log")
+    axs[0].grid(True, alpha=0.3, which="both")
+    for i in range(3):
+        axs[1].plot(log.t, log.rotor_speeds[:, i], color=COLORS[i], lw=1.0,
+                    label=f"rotor {i + 1}" + (" (tail)" if i == 0 else ""))
+    axs[1].set(title=f"{title}: rotor speeds", xlabel="time [s]", ylabel="rotor speed [rpm]")
+    axs[1].grid(True, alpha=0.3)
+    axs[1].legend(fontsize=8)
+    paths.append(_save(fig, out / f"{stem}_attitude_rotors.png"))
+    return paths
