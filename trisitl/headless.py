@@ -209,13 +209,15 @@ class SimulatedVehicle:
     Ground truth reaches the estimator through geodetic coordinates, as over
     the wire (without the wire's integer quantisation); with
     ``estimator="ekf"`` the EKF gets the plant's sensor models instead
-    (``sensor_noise`` off, default or a NoiseConfig; ``seed``). For unit tests of
-    modes and failsafes, and for headless campaigns of many flights.
+    (``sensor_noise`` off, default or a NoiseConfig; ``seed``). ``truth`` is the
+    airframe the plant flies when it differs from the one the autopilot believes
+    (``airframe``). For unit tests of modes and failsafes, and for headless
+    campaigns of many flights.
     """
 
     def __init__(self, airframe: Airframe, params=None, home=None, plant_config: PlantConfig | None = None,
                  param_overrides: dict | None = None, mission_store=None, estimator: str = "groundtruth",
-                 sensor_noise="off", seed: int = 0):
+                 sensor_noise="off", seed: int = 0, truth: Airframe | None = None):
         from autopilot.ekf import Ekf
         from autopilot.estimator import GroundTruthEstimator
         from autopilot.flight_stack import FlightStack
@@ -233,7 +235,7 @@ class SimulatedVehicle:
         self.stack = FlightStack(airframe, self.params, self.estimator, mission_store)
         self.commander = self.stack.commander
         self.frame = LocalFrame(home or DEFAULT_HOME)
-        self.plant = Plant(airframe, plant_config or PlantConfig(dt=0.004))
+        self.plant = Plant(truth or airframe, plant_config or PlantConfig(dt=0.004))
         self.sensors = SensorModel(home or DEFAULT_HOME, seed=seed, noise=sensor_noise, rate=1.0 / self.plant.cfg.dt)
         self.step_index = 0
         self.epoch = 1.0  # s, like the plant process's time_usec

@@ -1,0 +1,121 @@
+"""Run a campaign's trials: in this process (``workers=0``), on local worker processes
+(``concurrent.futures.ProcessPoolExecutor``, the default) or on a Dask cluster
+(``scheduler="tcp://HOST:PORT"``). docs/campaigns.md says why the local pool is the
+standard library's. Results are written as each trial finishes; trials already in the
+folder are skipped.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from trisitl.campaign.results import ResultsFolder
+from trisitl.campaign.spec import CampaignSpec
+from trisitl.campaign.trials import run_trial
+
+
+def _progress(total: int, initial_failures: int, enabled: bool):
+    try:
+        from tqdm import tqdm
+    except ImportError:  # the campaign extra brings tqdm; without it, no bar
+        return None
+    bar = tqdm(total=total, unit="trial", disable=not enabled, file=sys.stderr, dynamic_ncols=True,
+               desc="campaign")
+    bar.set_postfix(failures=initial_failures)
+    return bar
+
+
+def _serial(spec, todo):
+    for i in todo:
+        yield run_trial(spec, i)
+
+
+def _pool(spec, todo, workers: int):
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=workers) as ex:
+        futures = [ex.submit(run_trial, spec, i) for i in todo]
+        try:
+            for f in as_completed(futures):
+                yield f.result()
+        finally:
+            for f in futures:
+                f.cancel()
+
+
+def _dask(spec, todo, address: str, timeout: float = 30.0):
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise RuntimeError("--scheduler needs Dask: pip install 'trisitl[campaign]'") from None
+    with Client(address, timeout=timeout) as client:
+        spec_f = client.scatter(spec, broadcast=True)  # sent once to each worker, not with every trial
+        futures = [client.submit(run_trial, spec_f, i, pure=False, key=f"trial-{i}-{os.getpid()}-{time.time_ns()}")
+                   for i in todo]
+        try:
+            for f in as_completed(futures):
+                yield f.result()
+        finally:
+            client.cancel(futures)
+
+
+def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None, scheduler: str | None = None,
+                 trials: int | None = None, progress: bool = True, say=print) -> dict:
+    """Fly the spec's first ``trials`` trials (all by default) not yet in ``out``; returns the summary."""
+    folder = ResultsFolder(out, spec)
+    n = spec.trials if trials is None else min(trials, spec.trials)
+    done = folder.done
+    todo = [i for i in range(n) if i not in done]
+    if scheduler:
+        runner, source, kind = "dask", _dask(spec, todo, scheduler), f"dask {scheduler}"
+    else:
+        workers = (os.cpu_count() or 1) if workers is None else workers
+        if workers <= 0 or len(todo) <= 1:
+            runner, source, kind = "serial", _serial(spec, todo), "in-process"
+        else:
+            runner, source, kind = "pool", _pool(spec, todo, workers), f"{workers} local worker processes"
+    failures = sum(1 for r in folder.rows if r["outcome"] != "completed" and r["trial"] < n)
+    if done:
+        say(f"resuming: {len(done)} trials already in {out}, {len(todo)} to fly")
+    say(f"{spec.name}: {len(todo)} trials of {spec.scenario.kind} on {kind}")
+    bar = _progress(len(todo), failures, progress)
+    t0 = time.perf_counter()
+    flown = 0
+    interrupted = False
+    try:
+        for result in source:
+            folder.add(result)
+            flown += 1
+            if result["row"]["outcome"] != "completed":
+                failures += 1
+            if bar is not None:
+                bar.set_postfix(failures=failures, refresh=False)
+                bar.update(1)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if bar is not None:
+            bar.close()
+        source.close()
+    wall = time.perf_counter() - t0
+    rows = [r for r in folder.rows if r["trial"] < n]
+    outcomes = {}
+    for r in rows:
+        outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+    summary = {
+        "campaign": spec.name, "scenario": spec.scenario.kind, "trials_in_spec": spec.trials, "trials_run_for": n,
+        "trials_done": len(rows), "flown_now": flown, "outcomes": outcomes, "runner": runner, "where": kind,
+        "wall_s": round(wall, 3), "trials_per_minute": round(60.0 * flown / wall, 2) if flown and wall > 0 else None,
+        "trial_wall_s_sum": round(sum(r["wall_s"] for r in folder.rows[-flown:]) if flown else 0.0, 3),
+        "workers_peak_rss_mb": round(max((r["worker_rss_mb"] for r in rows), default=0.0), 1),
+        "interrupted": interrupted,
+    }
+    folder.finish(summary)
+    say(f"{len(rows)}/{n} trials in {out}: {outcomes}; {summary['trials_per_minute']} trials/min now, "
+        f"workers' peak RSS {summary['workers_peak_rss_mb']} MB")
+    if interrupted:
+        raise KeyboardInterrupt
+    return summary
