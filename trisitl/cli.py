@@ -84,6 +84,12 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_arguments(p)
     p.set_defaults(func=check.run)
 
+    from trisitl.campaign import cli as campaign
+
+    p = sub.add_parser("campaign", help="many seeded headless flights with varied vehicles, wind and gains; replay; report")
+    campaign.add_arguments(p)
+    p.set_defaults(func=campaign.run)
+
     from benchmarks import suite
 
     p = sub.add_parser("bench", help="benchmarks: control step, resolver, plant, lockstep, against RotorPy")
