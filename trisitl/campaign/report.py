@@ -164,7 +164,7 @@ def check_region(spec: CampaignSpec, pair: tuple[str, str], xs, ys, rows: list[d
     return ok
 
 
-def gain_plane(spec: CampaignSpec, rows: list[dict], path: Path, resolution: int = 28) -> tuple[Path, dict] | None:
+def gain_plane(spec: CampaignSpec, rows: list[dict], path: Path, resolution: int = 22) -> tuple[Path, dict] | None:
     pair = _gain_pair(spec)
     if pair is None:
         return None

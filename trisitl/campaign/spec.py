@@ -232,7 +232,7 @@ def parse_dist(name: str, key: Key, raw) -> Dist:
         _check_value(name, key, clip[0], "clip low")
         _check_value(name, key, clip[1], "clip high")
     else:
-        for x, what in ((a - 5 * b, "mean - 5 sd"), (a + 5 * b, "mean + 5 sd")):
+        for x, what in ((a - 5 * b, "normal mean - 5 sd"), (a + 5 * b, "normal mean + 5 sd")):
             try:
                 _check_value(name, key, x, what)
             except SpecError as exc:

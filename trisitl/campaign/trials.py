@@ -15,6 +15,7 @@ import dataclasses
 import math
 import resource
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -263,7 +264,8 @@ def fly_trial(spec: CampaignSpec, index: int) -> tuple[dict, FlightLog, dict]:
 def _score(spec: CampaignSpec, log: FlightLog, outcome: str, detail: str) -> dict:
     sc = spec.scenario
     finite = bool(np.all(np.isfinite(log.position)))
-    with np.errstate(invalid="ignore"):
+    with warnings.catch_warnings(), np.errstate(invalid="ignore"):  # a flight shorter than 7 s has no RMS after 7 s
+        warnings.simplefilter("ignore", RuntimeWarning)
         m = metrics(log)
     tilt = np.degrees(np.arccos(np.clip(np.cos(log.euler[:, 0]) * np.cos(log.euler[:, 1]), -1.0, 1.0)))
     err = np.linalg.norm(log.position_error, axis=1)
