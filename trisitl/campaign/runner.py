@@ -111,6 +111,9 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int | None = None, sche
         "wall_s": round(wall, 3), "trials_per_minute": round(60.0 * flown / wall, 2) if flown and wall > 0 else None,
         "trial_wall_s_sum": round(sum(r["wall_s"] for r in folder.rows[-flown:]) if flown else 0.0, 3),
         "workers_peak_rss_mb": round(max((r["worker_rss_mb"] for r in rows), default=0.0), 1),
+        # flat memory: the workers' peak RSS after their first and after their last trials of this run
+        "workers_rss_mb_first_last": [round(r["worker_rss_mb"], 1) for r in
+                                      (folder.rows[-flown:][:2] + folder.rows[-flown:][-2:] if flown else [])],
         "interrupted": interrupted,
     }
     folder.finish(summary)
