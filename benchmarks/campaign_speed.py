@@ -14,6 +14,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -42,6 +43,11 @@ turbulence_w20 = 15.4
 estimator = "ekf"
 noise = "default"
 """
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def _scheduler(workers: int, timeout: float = 60.0):
@@ -77,18 +83,21 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     spec = parse_spec(SPEC.format(trials=a.trials))
     res = {"trials": a.trials, "scenario": "paper_trajectory 40 s, EKF, default noise, W20 15.4 m/s", "cpus": os.cpu_count()}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for i in range(a.trials):
         run_trial(spec, i)
-    serial = time.perf_counter() - t0
-    res["serial_loop"] = {"wall_s": round(serial, 2), "trials_per_minute": round(60 * a.trials / serial, 1)}
+    serial, serial_cpu = time.perf_counter() - t0, time.process_time() - c0
+    res["load_average_1min_at_start"] = os.getloadavg()[0]
+    res["serial_loop"] = {"wall_s": round(serial, 2), "trials_per_minute": round(60 * a.trials / serial, 1),
+                          "cpu_s_per_trial": round(serial_cpu / a.trials, 3)}
     print(f"serial loop: {res['serial_loop']}", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         for name, kw in (("pool_1_worker", {"workers": 1}), ("pool_2_workers", {"workers": 2})):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), _children_cpu()
             s = run_campaign(spec, Path(tmp) / name, progress=False, say=lambda *x: None, **kw)
             wall = time.perf_counter() - t0
             res[name] = {"wall_s": round(wall, 2), "trials_per_minute": round(60 * a.trials / wall, 1),
+                         "workers_cpu_s_per_trial": round((_children_cpu() - c0) / a.trials, 3),
                          "workers_peak_rss_mb": s["workers_peak_rss_mb"]}
             print(f"{name}: {res[name]}", flush=True)
         address, procs = _scheduler(2)
@@ -107,7 +116,10 @@ def main(argv=None) -> int:
                     pr.wait(timeout=20)
                 except subprocess.TimeoutExpired:
                     pr.kill()
-    res["overhead_1_worker_vs_serial"] = round(res["pool_1_worker"]["wall_s"] / serial - 1.0, 3)
+    res["overhead_1_worker_vs_serial_wall"] = round(res["pool_1_worker"]["wall_s"] / serial - 1.0, 3)
+    # CPU per trial (load-independent): the pool's workers against the serial loop
+    res["overhead_1_worker_vs_serial_cpu"] = round(res["pool_1_worker"]["workers_cpu_s_per_trial"]
+                                                   / res["serial_loop"]["cpu_s_per_trial"] - 1.0, 3)
     text = json.dumps(res, indent=2)
     print(text)
     if a.json:
