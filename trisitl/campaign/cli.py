@@ -41,8 +41,8 @@ def _replay(argv: list[str]) -> int:
     p.add_argument("--no-plots", action="store_true")
     a = p.parse_args(argv)
     from trisitl.campaign.results import load_results, same_numbers
-    from trisitl.campaign.trials import METRIC_COLUMNS, fly_trial
-    from trisitl.paper import metrics, write_log_csv
+    from trisitl.campaign.trials import METRIC_COLUMNS, fly_trial, paper_metrics
+    from trisitl.paper import write_log_csv
 
     spec, rows = load_results(Path(a.dir))
     if not 0 <= a.trial < spec.trials:
@@ -53,7 +53,7 @@ def _replay(argv: list[str]) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result = {"trial": a.trial, "values": values, **row}
     if log is not None:
-        result["paper_metrics"] = metrics(log)
+        result["paper_metrics"] = paper_metrics(log)
         write_log_csv(log, out / f"trial_{a.trial}.csv")
         if not a.no_plots:
             from trisitl.paper_figures import write_flight_figures

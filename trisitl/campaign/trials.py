@@ -261,12 +261,17 @@ def fly_trial(spec: CampaignSpec, index: int) -> tuple[dict, FlightLog, dict]:
     return values, log, _score(spec, log, outcome, detail)
 
 
+def paper_metrics(log: FlightLog) -> dict:
+    """``trisitl paper``'s metrics; a flight shorter than 7 s has NaN for the RMS after 7 s, quietly."""
+    with warnings.catch_warnings(), np.errstate(invalid="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return metrics(log)
+
+
 def _score(spec: CampaignSpec, log: FlightLog, outcome: str, detail: str) -> dict:
     sc = spec.scenario
     finite = bool(np.all(np.isfinite(log.position)))
-    with warnings.catch_warnings(), np.errstate(invalid="ignore"):  # a flight shorter than 7 s has no RMS after 7 s
-        warnings.simplefilter("ignore", RuntimeWarning)
-        m = metrics(log)
+    m = paper_metrics(log)
     tilt = np.degrees(np.arccos(np.clip(np.cos(log.euler[:, 0]) * np.cos(log.euler[:, 1]), -1.0, 1.0)))
     err = np.linalg.norm(log.position_error, axis=1)
     dt = float(np.median(np.diff(log.t))) if len(log.t) > 1 else 1.0 / CONTROL_RATE_HZ
