@@ -17,6 +17,8 @@ USAGE = __doc__.split("\n\n", 1)[1]
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.usage = USAGE
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = "running a spec:\n" + _run_parser().format_help().split("options:", 1)[1]
     p.add_argument("words", nargs=argparse.REMAINDER, help="SPEC.toml and options, or replay / report (see usage)")
 
 
