@@ -42,7 +42,7 @@ def test_low_altitude_intensities_and_scale_lengths():
     # at 1000 ft the low-altitude model meets the medium-altitude one: isotropic, L = 1000 ft
     assert (su, sw) == pytest.approx((1.0, 1.0))
     assert (Lu, Lw) == pytest.approx((1000 * FOOT, 1000 * FOOT))
-    su, sw, Lu, Lw, h = low_altitude(50 * FOOT, 10.0)  # MIL-F-8785C figure 10/11 at 50 ft
+    su, sw, Lu, Lw, h = low_altitude(50 * FOOT, 10.0)
     c = 0.177 + 0.000823 * 50
     assert sw == pytest.approx(1.0) and su == pytest.approx(1.0 / c ** 0.4)
     assert Lw == pytest.approx(50 * FOOT) and Lu == pytest.approx(50 * FOOT / c ** 1.2)
@@ -228,3 +228,37 @@ def test_trisitl_paper_refuses_wind_on_the_drag_free_airframe(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--drag-coefficient" in err and "drag_coefficient" in err
     assert not (tmp_path / "p").exists()
+
+
+def test_the_paper_hover_without_integrator_stands_off_downwind_by_the_drag():
+    from trisitl.paper import PaperSettings, run_case
+
+    af, W = _draggy(0.04), 3.0
+    log = run_case(af, "hover", 0.0, PaperSettings(duration_s=12.0, wind=(W, 0.0, 0.0)))
+    # k_x e_x = c_d W^2 / m (Table 2's k_x = 5.6): the drag is a constant force only the integrator cancels
+    assert log.position_error[-1][0] == pytest.approx(0.04 * W * W / (af.mass * 5.6), rel=2e-3)
+
+
+def test_the_plant_process_core_takes_the_wind_options():
+    args = _parse(bridge.add_arguments, ["--wind", "0,5,0", "--drag-coefficient", "0.05", "--turbulence", "light",
+                                         "--gust", "0.5,0.5,0,0,-2", "--wind-seed", "3", "--seed", "8"])
+    mean, turbulence, gusts = bridge.wind_settings(args, args.seed)
+    assert turbulence.seed == 3
+    af = bridge.with_drag(load_airframe(args.airframe), args)
+    core = bridge.PlantCore(af, wind=mean, turbulence=turbulence, gusts=gusts,
+                            state=RigidBodyState(position=(0.0, 0.0, -50.0)))
+    for _ in range(250):
+        core.advance()
+    assert core.plant.cfg.turbulence == TurbulenceConfig(15 * KNOT, 3) and core.plant.cfg.gusts == gusts
+    assert core.plant.state.velocity[1] > 0.5  # falling, it drifts east with the wind
+    with pytest.raises(ValueError, match="drag_coefficient"):
+        bridge.PlantCore(load_airframe(), wind=mean)
+
+
+def test_ground_truth_airspeed_is_the_speed_through_the_air():
+    af = _draggy(0.05)
+    core = bridge.PlantCore(af, wind=(0.0, 6.0, 0.0))  # at rest on the ground in a 6 m/s wind
+    sq = core.messages()[-2]
+    assert sq.get_type() == "HIL_STATE_QUATERNION"
+    assert (sq.vx, sq.vy, sq.vz) == (0, 0, 0) and sq.true_airspeed == sq.ind_airspeed == 600
+    assert bridge.PlantCore(af).messages()[-2].true_airspeed == 0
