@@ -247,7 +247,10 @@ def _fly_stack(spec: CampaignSpec, s: TrialSetup) -> tuple[FlightLog, str, str]:
     log = rec.log("complete")
     if rec.failsafe:
         return log, "failsafe", rec.failsafe
-    return log, "completed" if finished else "timeout", "" if finished else f"not landed after {sc.duration_s:g} s"
+    if finished:
+        return log, "completed", ""
+    where = "on the ground, not disarmed" if v.plant.on_ground else f"in {c.mode.name}"
+    return log, "timeout", f"still armed after {sc.duration_s:g} s ({where})"
 
 
 def fly_trial(spec: CampaignSpec, index: int) -> tuple[dict, FlightLog, dict]:
