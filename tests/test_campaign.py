@@ -63,6 +63,8 @@ def same(a: dict, b: dict) -> bool:
      "wind.turbulence_w20 set but airframe.drag_coefficient is allowed to be 0"),
     ("[gains]\nk_x = { grid = { start = 1, stop = 2 } }\n", "gains.k_x: grid table needs exactly start, stop, num"),
     ("[windy]\nspeed = 1\n", "unknown key 'windy'"),
+    ("[wind]\nmean = [1.0, 2.0]\n", "wind.mean must be [n, e, d]"),
+    ("[wind]\nmean = [1.0, 2.0, 0.0]\n", "wind.mean_n, wind.mean_e set but airframe.drag_coefficient is 0"),
     ("[initial]\nroll_deg = 200\n", "initial.roll_deg: value 200 is out of bounds"),
 ])
 def test_bad_specs_fail_naming_the_key(extra, message):

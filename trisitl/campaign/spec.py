@@ -291,7 +291,15 @@ def parse_spec(text: str, source: str = "<spec>", base: Path | None = None, nomi
     vary: dict[str, Dist] = {}
     belief_is_truth = False
     for section, keys in SECTIONS.items():
-        table = data.get(section, {})
+        table = dict(data.get(section, {}))
+        if section == "wind" and "mean" in table:  # mean = [n, e, d]: the three components, fixed
+            mean = table.pop("mean")
+            if not (isinstance(mean, list) and len(mean) == 3 and all(_is_number(x) for x in mean)):
+                raise SpecError(f"{source}: wind.mean must be [n, e, d] in m/s, got {mean!r}")
+            for axis, x in zip("ned", mean):
+                if f"mean_{axis}" in table:
+                    raise SpecError(f"{source}: wind.mean and wind.mean_{axis} at once")
+                table[f"mean_{axis}"] = x
         for k, raw in table.items():
             name_k = _where(section, k)
             if section == "belief" and k == "same_as_truth":
