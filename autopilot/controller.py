@@ -12,7 +12,7 @@ from trisitl.foundation.rotations import Mat3, Vec3
 
 from autopilot.allocation import ActuatorLimits, Allocation, AllocationModel, make_resolver
 from autopilot.attitude_control import attitude_control
-from autopilot.envelope import Envelope
+from autopilot.envelope import Envelope, limit_tilt, max_collective_thrust
 from autopilot.position_control import DesiredRates, PositionController, desired_attitude
 
 
@@ -46,6 +46,20 @@ class ReferenceSample:
     velocity: Vec3 = (0.0, 0.0, 0.0)
     acceleration: Vec3 = (0.0, 0.0, 0.0)
     yaw: float = 0.0
+
+
+@dataclass(frozen=True)
+class AttitudeReference(ReferenceSample):
+    """An attitude (or body-rate) setpoint to fly as it is (offboard SET_ATTITUDE_TARGET): the
+    position controller is skipped. ``R_d`` body to NED; ``omega_d`` rad/s in the desired body
+    frame (feedforward); ``thrust`` the collective thrust normalised 0..1 of the maximum
+    collective thrust (:func:`max_collective_thrust`), as PX4 reads SET_ATTITUDE_TARGET.thrust.
+    The inherited fields say where the vehicle is (position, velocity), the acceleration the
+    setpoint commands and its heading, for whoever reads a reference (telemetry, mode changes)."""
+
+    R_d: Mat3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    omega_d: Vec3 = (0.0, 0.0, 0.0)
+    thrust: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -97,6 +111,7 @@ class GeometricController:
         self.position = PositionController(airframe.mass, airframe.g, g.k_x, g.k_v, g.k_i, g.chi_max, envelope)
         self.rates = DesiredRates(g.rates_tau, rates_mode, envelope.rate_max if envelope is not None else None)
         self._R_d: Mat3 | None = None
+        self.collective_max = max_collective_thrust(airframe)  # N: AttitudeReference.thrust = 1
 
     def reset(self) -> None:
         self.position.reset()
@@ -129,3 +144,32 @@ class GeometricController:
         self.position.accumulate(dt, frozen)
         return ControlOutput(pos.thrust, tau, R_d, omega_d, pos.e_x, pos.e_v, e_R, e_W, pos.chi, alloc, frozen,
                              pos.limited)
+
+    def update_attitude(self, state: VehicleState, ref: AttitudeReference, dt: float,
+                        landing: bool = False) -> ControlOutput:
+        """Fly an attitude setpoint directly: eqs (10)-(12) on ``R_d``, ``Omega_d`` of the setpoint
+        and the resolver on its thrust; eqs (14)-(16) are skipped and the integrator is frozen
+        (kept, so position control takes over where it left). With an envelope the tilt of
+        ``R_d`` is clamped to MPC_TILTMAX_AIR (MPC_TILTMAX_LND with ``landing``), the thrust to
+        [MPC_THR_MIN, MPC_THR_MAX] and ``|Omega_d|`` to TRI_OMEGA_D_MAX (docs/safety.md)."""
+        g = self.gains
+        R_d, omega_d = ref.R_d, ref.omega_d
+        f = ref.thrust * self.collective_max
+        limited = False
+        env = self.envelope
+        if env is not None:
+            R_d, limited = limit_tilt(R_d, env.tilt_max_land if landing else env.tilt_max)
+            if not env.thrust_min <= f <= env.thrust_max:
+                f, limited = min(max(f, env.thrust_min), env.thrust_max), True
+            n = (omega_d[0] * omega_d[0] + omega_d[1] * omega_d[1] + omega_d[2] * omega_d[2]) ** 0.5
+            if n > env.rate_max:
+                s = env.rate_max / n
+                omega_d, limited = (omega_d[0] * s, omega_d[1] * s, omega_d[2] * s), True
+        tau, e_R, e_W = attitude_control(self.af.J, g.k_R, g.k_Omega, state.R, state.angular_velocity,
+                                         R_d, omega_d, (0.0, 0.0, 0.0))
+        alloc = self.resolver.resolve(tau, f)
+        # the position loop's memory of R_d: its first Omega_d after this starts from zero, not a jump
+        self.rates.reset()
+        self._R_d = R_d
+        zero = (0.0, 0.0, 0.0)
+        return ControlOutput(f, tau, R_d, omega_d, zero, zero, e_R, e_W, self.position.chi, alloc, True, limited)

@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass
 
 from trisitl.foundation.airframe import Airframe
-from trisitl.foundation.rotations import Vec3
+from trisitl.foundation.rotations import Mat3, Vec3
 
 from autopilot.allocation import AllocationModel, hover_trim
 
@@ -85,6 +85,35 @@ class Envelope:
             s = h_max / h
             ax, ay, limited = ax * s, ay * s, True
         return ((ax, ay, az), True) if limited else (A, False)
+
+
+def limit_tilt(R_d: Mat3, tilt_max: float) -> tuple[Mat3, bool]:
+    """An attitude setpoint ``R_d`` with its body z axis at most ``tilt_max`` (rad) from the
+    vertical: ``(R_d, False)`` when it already is, else the rotation about the horizontal axis
+    normal to its tilt that brings it back to ``tilt_max`` (heading and tilt direction kept),
+    and True. Upside down exactly (no tilt direction), it tilts toward its own x axis's side.
+
+    The offboard attitude and rate setpoints pass through this (docs/safety.md): the thrust
+    vector's limit (:meth:`Envelope.limit`) for a setpoint that gives the attitude itself."""
+    bx, by, bz = R_d[0][2], R_d[1][2], R_d[2][2]  # body z in NED; upright is (0, 0, 1) (thrust up)
+    c_max = math.cos(tilt_max)
+    if bz >= c_max:
+        return R_d, False
+    h = math.hypot(bx, by)
+    delta = math.atan2(h, bz) - tilt_max  # > 0: how far beyond the limit
+    if h < 1e-9:  # exactly upside down: no tilt direction; use the x axis's horizontal part
+        bx, by = R_d[0][0], R_d[1][0]
+        h = math.hypot(bx, by) or 1.0
+    ux, uy = bx / h, by / h  # horizontal direction of the tilt
+    # rotate by -delta about k = (-uy, ux, 0), the horizontal axis normal to the tilt (k x b3 points
+    # away from the vertical): Rodrigues for a unit axis with k_z = 0
+    c, s = math.cos(delta), -math.sin(delta)
+    kx, ky = -uy, ux
+    v = 1.0 - c
+    Q = ((c + kx * kx * v, kx * ky * v, ky * s),
+         (kx * ky * v, c + ky * ky * v, -kx * s),
+         (-ky * s, kx * s, c))
+    return tuple(tuple(sum(Q[i][k] * R_d[k][j] for k in range(3)) for j in range(3)) for i in range(3)), True
 
 
 def max_collective_thrust(airframe: Airframe, exact: bool = True) -> float:

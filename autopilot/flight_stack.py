@@ -27,8 +27,8 @@ from trisitl.foundation.hil import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELD
 
 from autopilot.allocation import ActuatorLimits
 from autopilot.commander import Commander
-from autopilot.controller import ControlOutput, Gains, GeometricController, ResolverConfig
-from autopilot.envelope import envelope_from_params
+from autopilot.controller import AttitudeReference, ControlOutput, Gains, GeometricController, ResolverConfig
+from autopilot.envelope import envelope_from_params, max_collective_thrust
 from autopilot.estimator import Estimator
 from autopilot.failure_injection import FailureInjector
 from autopilot.mission import MissionStore
@@ -82,6 +82,8 @@ class FlightStack:
         self.estimator = estimator
         self.failures = failures if failures is not None else FailureInjector()
         self.commander = Commander(airframe.weight, params, mission_store)
+        nav = self.commander.navigator  # the scale of offboard attitude setpoints' thrust
+        nav.hover_thrust, nav.g = airframe.weight / max_collective_thrust(airframe), airframe.g
         self.events = self.commander.events
         self.output = STOPPED
         self.control: ControlOutput | None = None
@@ -190,7 +192,10 @@ class FlightStack:
         # handed over as it is, not copied into one every step
         landed = c.land_detector.state
         near_ground = landed is LandedState.TAKEOFF or landed is LandedState.LANDING  # MPC_TILTMAX_LND
-        out = self.controller.update(e, ref, dt, near_ground)
+        if isinstance(ref, AttitudeReference):  # an offboard attitude / body-rate setpoint: no position loop
+            out = self.controller.update_attitude(e, ref, dt, near_ground)
+        else:
+            out = self.controller.update(e, ref, dt, near_ground)
         self.control = out
         a = out.allocation
         self.output = ActuatorOutputs(a.rotor_speeds, a.servo_angle, True)

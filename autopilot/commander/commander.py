@@ -201,6 +201,12 @@ class Commander:
         """Take one offboard setpoint (already split by type_mask). Bad ones are refused and change nothing."""
         return self.offboard.accept(self.time, self.estimate, frame, position, velocity, acceleration, yaw, yaw_rate)
 
+    def offboard_attitude(self, q, body_rates: Vec3 | None, yaw_rate: float | None,
+                          thrust: float | None) -> CommandResult:
+        """Take one attitude or body-rate setpoint (SET_ATTITUDE_TARGET, already split by type_mask).
+        Bad ones are refused and change nothing."""
+        return self.offboard.accept_attitude(self.time, q, body_rates, yaw_rate, thrust)
+
     # ---------------------------------------------------------------- mission
     def mission_replaced(self) -> None:
         """A new mission was accepted: start it afresh; leave mission mode if flying it."""

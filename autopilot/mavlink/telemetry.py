@@ -13,8 +13,9 @@ from trisitl.foundation import VERSION as __version__
 from trisitl.foundation.geodesy import ned_to_geodetic
 from trisitl.foundation.hil import controls_from_actuators
 from trisitl.foundation.mavlink_io import mavlink
-from trisitl.foundation.rotations import euler_from_rot
+from trisitl.foundation.rotations import euler_from_rot, rot_to_quat
 
+from autopilot.controller import AttitudeReference
 from autopilot.flight_stack import FlightStack
 from autopilot.modes import Mode, custom_mode
 
@@ -25,6 +26,7 @@ CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 )
 
@@ -44,10 +46,12 @@ SENSOR_PREARM = S.MAV_SYS_STATUS_PREARM_CHECK
 DEFAULT_RATES = {
     "gcs": {"HEARTBEAT": 1, "ESTIMATOR_STATUS": 1, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 1, "ATTITUDE": 20, "ATTITUDE_QUATERNION": 10,
             "LOCAL_POSITION_NED": 10, "GLOBAL_POSITION_INT": 10, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
-            "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "VFR_HUD": 4, "MISSION_CURRENT": 1},
+            "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "ATTITUDE_TARGET": 2, "VFR_HUD": 4,
+            "MISSION_CURRENT": 1},
     "api": {"HEARTBEAT": 1, "ESTIMATOR_STATUS": 1, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 2, "ATTITUDE": 20, "ATTITUDE_QUATERNION": 30,
             "LOCAL_POSITION_NED": 30, "GLOBAL_POSITION_INT": 30, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
-            "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "VFR_HUD": 4, "MISSION_CURRENT": 1},
+            "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "ATTITUDE_TARGET": 10, "VFR_HUD": 4,
+            "MISSION_CURRENT": 1},
 }
 
 
@@ -70,6 +74,7 @@ class Telemetry:
             "LOCAL_POSITION_NED": self.local_position_ned, "GLOBAL_POSITION_INT": self.global_position_int,
             "GPS_RAW_INT": self.gps_raw_int, "HOME_POSITION": self.home_position,
             "SERVO_OUTPUT_RAW": self.servo_output_raw, "POSITION_TARGET_LOCAL_NED": self.position_target_local_ned,
+            "ATTITUDE_TARGET": self.attitude_target,
             "VFR_HUD": self.vfr_hud, "MISSION_CURRENT": self.mission_current,
             "AUTOPILOT_VERSION": self.autopilot_version, "ESTIMATOR_STATUS": self.estimator_status,
         }
@@ -210,13 +215,26 @@ class Telemetry:
 
     def position_target_local_ned(self):
         ref = self.fc.reference
-        if ref is None:
+        if ref is None or isinstance(ref, AttitudeReference):  # an attitude setpoint has no position target
             return None
         p, v, a = ref.position, ref.velocity, ref.acceleration
         ignore_yaw_rate = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
         return mavlink.MAVLink_position_target_local_ned_message(self.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED,
                                                                  ignore_yaw_rate, p[0], p[1], p[2], v[0], v[1], v[2],
                                                                  a[0], a[1], a[2], ref.yaw, 0.0)
+
+    def attitude_target(self):
+        """ATTITUDE_TARGET: what the attitude controller flew at its last step (PX4 streams its
+        attitude and rate setpoints): ``R_d`` as a quaternion, ``Omega_d`` (rad/s, the desired body
+        frame; the body-rate setpoint in rate offboard, the feedforward otherwise) and the
+        collective thrust normalised to the maximum collective thrust, as SET_ATTITUDE_TARGET's."""
+        c = self.stack.control
+        if c is None or not self.stack.output.armed:
+            return None
+        q = rot_to_quat(c.R_d)
+        w = c.omega_d
+        thrust = c.thrust / self.stack.controller.collective_max
+        return mavlink.MAVLink_attitude_target_message(self.time_boot_ms, 0, list(q), w[0], w[1], w[2], thrust)
 
     def vfr_hud(self):
         fc = self.fc

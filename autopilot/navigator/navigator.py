@@ -47,6 +47,10 @@ class Navigator:
         self.yaw_ref = 0.0
         self.speed: float | None = None  # along-line speed override (goto, DO_CHANGE_SPEED)
         self.takeoff_altitude_amsl: float | None = None  # the next takeoff's altitude, when given
+        # the vehicle's, set by the flight stack: the hover thrust as a fraction of the maximum collective
+        # thrust (offboard attitude setpoints' thrust scale; PX4's MPC_THR_HOVER default until then), gravity
+        self.hover_thrust = 0.5
+        self.g = 9.81
         self.reference: ReferenceSample | None = None
         self.start = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # see start_from_vehicle
         self._pending = False  # a mode entered without an estimate: activated at the next step that has one

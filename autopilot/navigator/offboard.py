@@ -15,7 +15,7 @@ import enum
 import math
 from dataclasses import dataclass
 
-from trisitl.foundation.rotations import Vec3, euler_from_rot
+from trisitl.foundation.rotations import Vec3, euler_from_rot, mat_vec
 
 from autopilot.command_limits import MAX_DISTANCE, MAX_HEIGHT
 from autopilot.command_result import ACCEPTED, CommandResult, denied, rejected
@@ -24,6 +24,7 @@ from autopilot.estimator import Estimate
 from autopilot.modes import Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
+from autopilot.navigator.offboard_attitude import AttitudeSetpoint, OffboardAttitude, attitude_setpoint
 from autopilot.setpoint_tracker import SetpointTracker
 
 MAX_SETPOINT_SPEED = 20.0  # m/s
@@ -54,14 +55,25 @@ def _norm(v: Vec3) -> float:
 
 
 class OffboardInput:
-    """The latest accepted setpoint and when it came (plant time)."""
+    """The latest accepted setpoint (position / velocity / acceleration, or attitude / body rates:
+    the latest of either kind is flown) and when it came (plant time)."""
 
     def __init__(self):
-        self.setpoint: OffboardSetpoint | None = None
+        self.setpoint: OffboardSetpoint | AttitudeSetpoint | None = None
         self.time = -math.inf
 
     def fresh(self, t: float, timeout: float) -> bool:
         return t - self.time <= timeout
+
+    def accept_attitude(self, t: float, q, body_rates: Vec3 | None, yaw_rate: float | None,
+                        thrust: float | None) -> CommandResult:
+        """One SET_ATTITUDE_TARGET (see :func:`attitude_setpoint`); a refused one changes nothing."""
+        sp = attitude_setpoint(q, body_rates, yaw_rate, thrust)
+        if isinstance(sp, CommandResult):
+            return sp
+        self.setpoint = sp
+        self.time = t
+        return ACCEPTED
 
     def accept(self, t: float, e: Estimate | None, frame: SetpointFrame, position: Vec3 | None,
                velocity: Vec3 | None, acceleration: Vec3 | None, yaw: float | None,
@@ -87,7 +99,10 @@ class OffboardInput:
             def rot(v):
                 return None if v is None else (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
 
-            velocity, acceleration = rot(velocity), rot(acceleration)
+            # as PX4 reads MAV_FRAME_BODY_NED: velocity turned by the heading only (FRD with the
+            # heading, level), acceleration by the whole attitude (the body FRD frame)
+            velocity = rot(velocity)
+            acceleration = None if acceleration is None else mat_vec(e.R, acceleration)
             if position is not None and frame is SetpointFrame.BODY_OFFSET_NED:
                 position = rot(position)
             if yaw is not None and frame is SetpointFrame.BODY_OFFSET_NED:
@@ -111,6 +126,8 @@ class OffboardMode(NavigatorMode):
     def __init__(self, nav):
         super().__init__(nav)
         self.tracker = SetpointTracker()
+        self.attitude = OffboardAttitude(nav)
+        self.flying_attitude = False  # the last step flew an attitude or body-rate setpoint
 
     def refusal(self) -> CommandResult | None:
         nav = self.nav
@@ -121,11 +138,19 @@ class OffboardMode(NavigatorMode):
     def activate(self, e: Estimate) -> None:
         self.nav.configure(self.tracker)
         self.tracker.reset(*self.nav.start)
+        self.flying_attitude = False
 
     @property
     def target(self):
         sp = self.nav.offboard.setpoint
+        if isinstance(sp, AttitudeSetpoint):
+            e = self.nav.vehicle.estimate
+            return self.attitude.target(e) if e is not None else self.tracker.p
         return sp.position if sp is not None and sp.position is not None else self.tracker.p
+
+    @property
+    def landing(self) -> bool:
+        return self.flying_attitude and self.attitude.landing
 
     def hold_on_ground(self, e: Estimate) -> None:
         """On the ground the reference stays at the vehicle; a climb the setpoint asks for builds
@@ -138,6 +163,15 @@ class OffboardMode(NavigatorMode):
         sp = nav.offboard.setpoint
         if sp is None:
             return nav.shaped(e, dt)
+        if isinstance(sp, AttitudeSetpoint):  # flown by the attitude controller directly
+            if not self.flying_attitude:
+                self.flying_attitude = True
+                self.attitude.reset(e)
+            return self.attitude.step(e, dt, sp)
+        if self.flying_attitude:  # back to position / velocity setpoints: from where the vehicle is
+            self.flying_attitude = False
+            self.tracker.reset(e.position, e.velocity, nav.bounded_acceleration(nav.reference.acceleration))
+            nav.yaw_target = nav.yaw_ref = euler_from_rot(e.R)[2]
         if sp.yaw is not None:
             nav.yaw_target = sp.yaw
             yaw = nav.step_yaw(dt)
