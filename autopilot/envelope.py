@@ -91,7 +91,7 @@ def limit_tilt(R_d: Mat3, tilt_max: float) -> tuple[Mat3, bool]:
     """An attitude setpoint ``R_d`` with its body z axis at most ``tilt_max`` (rad) from the
     vertical: ``(R_d, False)`` when it already is, else the rotation about the horizontal axis
     normal to its tilt that brings it back to ``tilt_max`` (heading and tilt direction kept),
-    and True. Upside down exactly (no tilt direction), it tilts toward its own x axis's side.
+    and True. Upside down exactly (no tilt direction), it rolls back about its own x axis.
 
     The offboard attitude and rate setpoints pass through this (docs/safety.md): the thrust
     vector's limit (:meth:`Envelope.limit`) for a setpoint that gives the attitude itself."""
@@ -101,8 +101,8 @@ def limit_tilt(R_d: Mat3, tilt_max: float) -> tuple[Mat3, bool]:
         return R_d, False
     h = math.hypot(bx, by)
     delta = math.atan2(h, bz) - tilt_max  # > 0: how far beyond the limit
-    if h < 1e-9:  # exactly upside down: no tilt direction; use the x axis's horizontal part
-        bx, by = R_d[0][0], R_d[1][0]
+    if h < 1e-9:  # exactly upside down: no tilt direction; roll back about the x axis (heading kept)
+        bx, by = R_d[1][0], -R_d[0][0]
         h = math.hypot(bx, by) or 1.0
     ux, uy = bx / h, by / h  # horizontal direction of the tilt
     # rotate by -delta about k = (-uy, ux, 0), the horizontal axis normal to the tilt (k x b3 points

@@ -4,7 +4,8 @@ In-process (SimulatedVehicle, ground truth, no sockets), on the plant's truth:
 
 1. every mode change (Hold, Land, Takeoff, RTL, Position, Mission, Offboard) at
    moments of every phase of a mission-plus-RTL flight;
-2. offboard setpoints of every kind and frame, from the ground and in the air;
+2. offboard setpoints of every kind and frame, from the ground and in the air; attitude and
+   body-rate setpoints beyond the tilt limit;
 3. the reproductions the issue reported (flips and a failure detector trip on
    the old flight controller);
 4. saturation: rotors and servo at their limits keep the vehicle upright and
@@ -41,6 +42,7 @@ from autopilot.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, Missio
 from autopilot.modes import LandedState, Mode
 from autopilot.navigator.offboard import SetpointFrame
 from autopilot.setpoint_tracker import K_P
+from trisitl.foundation.rotations import rot_from_euler, rot_to_quat
 from trisitl.headless import SimulatedVehicle
 
 DT = 0.004  # s, plant step = control period (TRI_CTRL_RATE 250 Hz)
@@ -267,6 +269,47 @@ def test_offboard_setpoints_fly_within_the_limits(offboard_starts, start, kind, 
     assert c.mode is Mode.OFFBOARD and c.landed is LandedState.IN_AIR, what  # it flew, from the ground too
     assert -v.plant.state.position[2] > 1.0, what
     assert watch.acc_step <= ACC_STEP_MAX, f"{what}: {watch.summary()}"
+
+
+# ================================================== 2b. the attitude sweep
+# SET_ATTITUDE_TARGET asking for more than the envelope allows: attitudes beyond MPC_TILTMAX_AIR
+# (45 deg), upside down, and body rates that would roll past it (up to 360 deg/s per axis, the largest
+# accepted), each at the thrust that holds the height at 45 deg of tilt and at full thrust. The tilt
+# is clamped to 45 deg (measured peaks: 44.5 deg for the attitudes, upside down included; 41.0 to
+# 43.4 deg for the rates, whose integral slows toward the limit), whatever the thrust (the
+# desaturation gives up thrust, never roll or pitch).
+ATTITUDES = {
+    "roll 80 deg": (rot_to_quat(rot_from_euler(math.radians(80.0), 0.0, AIR_YAW)), None),
+    "pitch -80 deg": (rot_to_quat(rot_from_euler(0.0, math.radians(-80.0), AIR_YAW)), None),
+    "roll 60 pitch 60 deg": (rot_to_quat(rot_from_euler(math.radians(60.0), math.radians(60.0), AIR_YAW)), None),
+    "upside down": (rot_to_quat(rot_from_euler(math.pi, 0.0, AIR_YAW)), None),
+    "roll rate 90 deg/s": (None, (math.radians(90.0), 0.0, 0.0)),
+    "pitch rate -360 deg/s": (None, (0.0, math.radians(-360.0), 0.0)),
+    "all rates 300 deg/s": (None, (math.radians(300.0),) * 3),
+}
+ATTITUDE_CASES = [(kind, thrust) for kind in ATTITUDES for thrust in ("hold 45 deg", "full")]
+
+
+@pytest.mark.parametrize("kind, thrust", ATTITUDE_CASES, ids=[f"{k}-{t}" for k, t in ATTITUDE_CASES])
+def test_attitude_setpoints_beyond_the_limits_stay_within_the_tilt_limit(offboard_starts, kind, thrust):
+    v = copy.deepcopy(offboard_starts["air"])
+    c = v.commander
+    q, rates = ATTITUDES[kind]
+    level = c.navigator.hover_thrust / math.cos(math.radians(TILT_MAX))
+    thr = level if thrust == "hold 45 deg" else 1.0
+    watch = Watch()
+
+    def each(s):
+        if int(round(s.plant.time / DT)) % 5 == 0:
+            r = s.commander.offboard_attitude(q, rates, None, thr)
+            assert r.ok, r.reason
+        watch(s)
+
+    run_to(v, v.plant.time + 0.2, each)
+    assert c.set_mode(Mode.OFFBOARD).ok
+    run_to(v, v.plant.time + 2.0, each)
+    assert_upright(v, watch, what=f"attitude {kind} at {thrust} thrust", acc_step=False)  # no reference jerk here
+    assert c.mode is Mode.OFFBOARD
 
 
 # ================================================== 3. the issue's reproductions

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from trisitl.foundation.rotations import Vec3, euler_from_rot, mat_vec
 
@@ -71,6 +71,9 @@ class OffboardInput:
         sp = attitude_setpoint(q, body_rates, yaw_rate, thrust)
         if isinstance(sp, CommandResult):
             return sp
+        last = self.setpoint
+        if sp.thrust is None and isinstance(last, AttitudeSetpoint):  # thrust ignored: the last one given
+            sp = replace(sp, thrust=last.thrust)
         self.setpoint = sp
         self.time = t
         return ACCEPTED
