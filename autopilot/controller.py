@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from trisitl.foundation.airframe import Airframe
-from trisitl.foundation.rotations import Mat3, Vec3
+from trisitl.foundation.rotations import Mat3, Vec3, mat_t_vec, mat_vec
 
 from autopilot.allocation import ActuatorLimits, Allocation, AllocationModel, make_resolver
 from autopilot.attitude_control import attitude_control
@@ -159,6 +159,8 @@ class GeometricController:
         env = self.envelope
         if env is not None:
             R_d, limited = limit_tilt(R_d, env.tilt_max_land if landing else env.tilt_max)
+            if limited:  # the same rotation rate in space, in the clamped frame
+                omega_d = mat_t_vec(R_d, mat_vec(ref.R_d, omega_d))
             if not env.thrust_min <= f <= env.thrust_max:
                 f, limited = min(max(f, env.thrust_min), env.thrust_max), True
             n = (omega_d[0] * omega_d[0] + omega_d[1] * omega_d[1] + omega_d[2] * omega_d[2]) ** 0.5

@@ -301,3 +301,36 @@ def test_set_attitude_target_type_mask_as_px4_reads_it(airframe):
     assert sp is None and said == ["Attitude setpoint ignored: quaternion not unit"]
     sp, said = decoded(airframe, 128, rates=(10.0, 0.0, 0.0))
     assert sp is None and said == ["Attitude setpoint ignored: rate out of range"]
+
+
+def test_attitude_target_telemetry_is_the_setpoint_flown(hovering):
+    """ATTITUDE_TARGET (streamed, 2 Hz to a GCS, 10 Hz to an API link) carries the attitude, rates
+    and thrust the controller flew: the clamped attitude (45 deg for 60 deg asked) and the thrust."""
+    from autopilot.mavlink.telemetry import DEFAULT_RATES, Telemetry
+
+    assert DEFAULT_RATES["api"]["ATTITUDE_TARGET"] == 10
+    v = copy.deepcopy(hovering)
+    thrust = 0.6
+    each = attitude_stream(q_of(60.0), yaw_rate=0.2, thrust=thrust)
+    in_offboard(v, each)
+    v.run(0.5, each)
+    m = Telemetry(v.stack, 1).attitude_target()
+    assert m.get_type() == "ATTITUDE_TARGET"
+    assert math.degrees(euler_from_rot(quat_to_rot(tuple(m.q)))[0]) == pytest.approx(45.0, abs=1e-3)
+    assert m.thrust == pytest.approx(thrust, abs=1e-6)
+    assert m.body_yaw_rate == pytest.approx(0.2 * math.cos(math.radians(45.0)), abs=1e-6)
+
+
+def test_attitude_setpoint_lifts_off_above_hover_and_lands_below_half_of_it(airframe):
+    """Armed on the ground, level at thrust 0.6 (> 0.456, the hover thrust): lifts off and climbs;
+    then 0.2 (< half the hover thrust): comes down, ground contact, auto-disarm (COM_DISARM_LAND)."""
+    v = SimulatedVehicle(airframe)
+    v.run(0.2)
+    c = v.commander
+    assert c.arm().ok
+    each = attitude_stream(q_of(0.0), thrust=0.6)
+    in_offboard(v, each)
+    v.run(2.0, each)
+    assert c.landed is LandedState.IN_AIR and -v.plant.state.position[2] > 3.0
+    v.run(6.0, attitude_stream(q_of(0.0), thrust=0.2))
+    assert not c.armed and v.texts()[-2:] == ["Landing detected", "Disarmed (landed)"]
