@@ -76,11 +76,18 @@ def _defs() -> list[ParamDef]:
                  "mission items required: 0 none, 1 a takeoff, 2 a landing, 3 both, 4 both or neither (PX4's 0-4)"),
         ParamDef("MPC_YAWRAUTO_MAX", 45.0, 5.0, 360.0, f,
                  "yaw rate limit of every reference, offboard yaw rates too (deg/s; the tail servo's yaw costs tilt)"),
+        ParamDef("MPC_VEL_MANUAL", 10.0, 0.5, 20.0, f,
+                 "Position mode: horizontal speed at full stick (m/s; MPC_XY_VEL_MAX still limits it)"),
+        ParamDef("MPC_HOLD_DZ", 0.1, 0.0, 0.9, f, "stick deadzone of the manual modes (fraction of the travel)"),
+        ParamDef("MPC_MAN_Y_MAX", 150.0, 0.0, 400.0, f,
+                 "manual modes: yaw rate at full stick (deg/s; MPC_YAWRAUTO_MAX still limits it)"),
         ParamDef("TRI_MIS_REF", 0, 0, 1, i, "mission reference: 0 smooth jerk-limited, 1 the paper's linear interpolation"),
         ParamDef("TRI_MIS_ACC", 2.0, 0.1, 20.0, f, "linear mission reference: corner acceleration saturation (m/s^2)"),
         # --- commander and failsafes
         ParamDef("COM_OF_LOSS_T", 1.0, 0.1, 60.0, f, "offboard setpoint loss timeout (s)"),
         ParamDef("COM_OBL_ACT", 1, 0, 2, i, "offboard loss action: 0 Land, 1 Hold, 2 Return"),
+        ParamDef("COM_RC_LOSS_T", 0.5, 0.0, 35.0, f,
+                 "manual control (MANUAL_CONTROL) older than this counts as centred sticks (s)"),
         ParamDef("COM_DISARM_LAND", 2.0, -1.0, 20.0, f, "auto-disarm this long after landing (s; -1 off)"),
         ParamDef("COM_DISARM_PRFLT", 10.0, -1.0, 60.0, f, "auto-disarm this long after arming without takeoff (s; -1 off)"),
         # --- what ground stations ask for (PX4 SITL values)

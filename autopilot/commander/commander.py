@@ -207,6 +207,10 @@ class Commander:
         Bad ones are refused and change nothing."""
         return self.offboard.accept_attitude(self.time, q, body_rates, yaw_rate, thrust)
 
+    def manual_control(self, x: float, y: float, z: float, r: float) -> CommandResult:
+        """One MANUAL_CONTROL in PX4's scaling (:class:`autopilot.manual_input.ManualInput`)."""
+        return self.navigator.manual.accept(self.time, x, y, z, r)
+
     # ---------------------------------------------------------------- mission
     def mission_replaced(self) -> None:
         """A new mission was accepted: start it afresh; leave mission mode if flying it."""

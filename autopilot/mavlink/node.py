@@ -32,6 +32,7 @@ from autopilot.mavlink.commands import CommandHandlers, NodeServices
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 from autopilot.mavlink.hil_link import HilLink
 from autopilot.mavlink.mission_protocol import MissionProtocol
+from autopilot.mavlink.manual_control import ManualControlInput
 from autopilot.mavlink.offboard_input import OffboardInput
 from autopilot.mavlink.params_protocol import ParamsProtocol
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
@@ -94,12 +95,14 @@ class AutopilotNode:
                                                      self.drain_events), self.links)
         self.param_protocol = ParamsProtocol(self.params, self.links, self._log)
         self.offboard = OffboardInput(self.stack, self.links)
+        self.manual = ManualControlInput(self.stack, self.links)
         self.missions = MissionProtocol(self.fc, self.links.reply, self.links.say_to)
         self.links.route("HEARTBEAT", self._on_heartbeat, addressed=False)
         self.links.route("TIMESYNC", self._on_timesync, addressed=False)
         self.commands.register()
         self.param_protocol.register()
         self.offboard.register()
+        self.manual.register()
         for msg_type, handler in self.missions.handlers().items():
             self.links.route(msg_type, handler)
 

@@ -4,10 +4,11 @@ Adding a mode means adding one file with a :class:`NavigatorMode` subclass
 and listing it here.
 """
 
-from autopilot.navigator.hold import HoldMode, PositionMode
+from autopilot.navigator.hold import HoldMode
 from autopilot.navigator.land import LandMode
 from autopilot.navigator.mission import MissionMode
 from autopilot.navigator.offboard import OffboardMode
+from autopilot.navigator.position import PositionMode
 from autopilot.navigator.rtl import RtlMode
 from autopilot.navigator.takeoff import TakeoffMode
 

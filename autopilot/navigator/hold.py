@@ -1,5 +1,5 @@
-"""Hold (PX4 AUTO_LOITER) and Position (POSCTL): brake, then hold where the vehicle stopped,
-or fly to a goto target (DO_REPOSITION) and hold there.
+"""Hold (PX4 AUTO_LOITER): brake, then hold where the vehicle stopped, or fly to a goto
+target (DO_REPOSITION) and hold there (Position mode with centred sticks too, position.py).
 
 As PX4's Hold: on activation the reference brakes from the speed and acceleration it had
 (a velocity setpoint of zero through the :class:`SetpointTracker`, jerk-limited, no lag)
@@ -69,9 +69,3 @@ class HoldMode(NavigatorMode):
             return last  # holding still: the same sample, not a new one every step
         self._last = ReferenceSample(p, v, a, yaw)
         return self._last
-
-
-class PositionMode(HoldMode):
-    """POSCTL without sticks holds its position, as Hold does."""
-
-    mode = Mode.POSCTL

@@ -15,6 +15,7 @@ from trisitl.foundation.rotations import Vec3, euler_from_rot
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
 from autopilot.events import EventQueue
+from autopilot.manual_input import ManualInput
 from autopilot.modes import LandedState, Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.params import ParamStore
@@ -42,6 +43,7 @@ class Navigator:
         self.vehicle = vehicle
         self.mission = mission_progress
         self.offboard = offboard_input
+        self.manual = ManualInput()  # sticks (MANUAL_CONTROL), filled by the commander's manual_control
         self.shaper = SetpointShaper(1, 1, 1, 1, 1)
         self.yaw_target = 0.0
         self.yaw_ref = 0.0
