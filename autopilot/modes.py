@@ -11,7 +11,8 @@ from trisitl.foundation import px4_modes
 class Mode(enum.Enum):
     """The navigator modes; the value is the PX4 mode name ground stations show."""
 
-    POSCTL = "POSCTL"  # position hold (no sticks here)
+    POSCTL = "POSCTL"  # Position: MANUAL_CONTROL sticks as velocities, centred holds
+    ALTCTL = "ALTCTL"  # Altitude: sticks as tilt and climb rate
     HOLD = "AUTO_LOITER"
     TAKEOFF = "AUTO_TAKEOFF"
     LAND = "AUTO_LAND"

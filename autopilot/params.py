@@ -81,6 +81,7 @@ def _defs() -> list[ParamDef]:
         ParamDef("MPC_HOLD_DZ", 0.1, 0.0, 0.9, f, "stick deadzone of the manual modes (fraction of the travel)"),
         ParamDef("MPC_MAN_Y_MAX", 150.0, 0.0, 400.0, f,
                  "manual modes: yaw rate at full stick (deg/s; MPC_YAWRAUTO_MAX still limits it)"),
+        ParamDef("MPC_MAN_TILT_MAX", 35.0, 1.0, 85.0, f, "Altitude mode: tilt at full roll / pitch stick (deg)"),
         ParamDef("TRI_MIS_REF", 0, 0, 1, i, "mission reference: 0 smooth jerk-limited, 1 the paper's linear interpolation"),
         ParamDef("TRI_MIS_ACC", 2.0, 0.1, 20.0, f, "linear mission reference: corner acceleration saturation (m/s^2)"),
         # --- commander and failsafes

@@ -106,3 +106,46 @@ def test_throttle_up_on_the_ground_takes_off_in_position_mode(airframe):
     assert c.landed is LandedState.ON_GROUND
     v.run(3.0, sticks(z=900))
     assert c.landed is LandedState.IN_AIR and -v.plant.state.position[2] > 2.0
+
+
+# ============================================================ Altitude (ALTCTL)
+@pytest.fixture(scope="module")
+def in_altitude_mode(airframe):
+    """Hovering at 2.5 m in ALTCTL (nose north), sticks centred."""
+    v = SimulatedVehicle(airframe)
+    v.run(0.2)
+    c = v.commander
+    assert c.arm().ok and c.takeoff().ok
+    v.run(8.0)
+    assert c.manual_control(0, 0, 500, 0).ok and c.set_mode(Mode.ALTCTL).ok
+    return v
+
+
+def test_altitude_mode_sticks_tilt_and_centred_throttle_holds_the_height(in_altitude_mode):
+    """Centred: the height is held (level; the tail's push drifts it sideways, Altitude mode does not
+    hold the position). Pitch stick 0.5 (0.444 of the travel x MPC_MAN_TILT_MAX 35 deg = 15.6 deg nose
+    down): forward at g tan(15.6 deg) = 2.73 m/s^2, height held. Measured: 0.7 mm in 3 s; pitch
+    -15.4 deg, 2.732 m/s^2, 6 mm of height."""
+    v = copy.deepcopy(in_altitude_mode)
+    z0 = v.plant.state.position[2]
+    v.run(3.0, sticks())
+    assert abs(v.plant.state.position[2] - z0) < 0.01 and abs(v.plant.state.velocity[2]) < 0.01
+    v.run(2.0, sticks(x=500))
+    tilt = 0.4 / 0.9 * math.radians(35.0)
+    assert euler_from_rot(quat_to_rot(v.plant.state.quaternion))[1] == pytest.approx(-tilt, abs=math.radians(0.5))
+    v0 = v.plant.state.velocity
+    v.run(1.0, sticks(x=500))
+    assert v.plant.state.velocity[0] - v0[0] == pytest.approx(9.81 * math.tan(tilt), abs=0.03)
+    assert abs(v.plant.state.position[2] - z0) < 0.02
+
+
+def test_altitude_mode_throttle_climbs_descends_and_lands(in_altitude_mode):
+    """Throttle full up: 2 m/s up (MPC_Z_VEL_MAX_UP); full down: 1 m/s down, to the ground, where the
+    land detector sees the contact and the vehicle disarms (COM_DISARM_LAND)."""
+    v = copy.deepcopy(in_altitude_mode)
+    v.run(3.0, sticks(z=1000))
+    assert v.plant.state.velocity[2] == pytest.approx(-2.0, abs=0.05)
+    v.run(5.0, sticks(z=0))
+    assert v.plant.state.velocity[2] == pytest.approx(1.0, abs=0.05)
+    v.run(15.0, sticks(z=0))
+    assert not v.commander.armed and v.texts()[-2:] == ["Landing detected", "Disarmed (landed)"]

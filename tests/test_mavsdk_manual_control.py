@@ -1,7 +1,8 @@
 """Manual control without an RC, driven by MAVSDK 4's manual_control plugin as its users fly PX4:
 sticks streamed with ``set_manual_control_input`` (x, y, r -1..1, z 0..1 with 0.5 centred: MAVSDK
 sends MANUAL_CONTROL x 1000), ``start_position_control`` (POSCTL), a pitch stick flying forward,
-centred sticks holding. Every await has a timeout; the vehicle is always stopped.
+centred sticks holding; then ``start_altitude_control`` (ALTCTL) and full throttle climbing at
+MPC_Z_VEL_MAX_UP. Every await has a timeout; the vehicle is always stopped.
 """
 
 from __future__ import annotations
@@ -83,6 +84,21 @@ async def fly(instance: int, log: list[str]) -> dict:
 
             await until("stopped on centred sticks", holding, timeout=60)
             out["mode"] = await telemetry.flight_mode()
+            await asyncio.wait_for(manual.start_altitude_control(), 10)
+
+            async def altctl():
+                return await telemetry.flight_mode() == FlightMode.ALTCTL
+
+            await until("flight mode ALTCTL", altctl)
+            stick[2] = 1.0  # throttle full up: MPC_Z_VEL_MAX_UP
+
+            async def climbing():
+                v = await telemetry.velocity_ned()
+                return v if abs(v.down_m_s + 2.0) < 0.1 else None
+
+            out["climb"] = (await until("climbing at 2 m/s on full throttle", climbing, timeout=60)).down_m_s
+            log.append(f"climb {out['climb']}")
+            stick[2] = 0.5
         finally:
             stop.set()
             await asyncio.wait_for(sender, 5)
@@ -110,4 +126,5 @@ def test_mavsdk_manual_control_in_position_mode(tmp_path):
             sitl.stop()
     assert math.hypot(*out["forward"][:2]) == pytest.approx(FORWARD, abs=0.1)
     assert out["mode"] == FlightMode.POSCTL
+    assert out["climb"] == pytest.approx(-2.0, abs=0.1)
     print(f"MAVSDK manual control: {tuple(round(c, 2) for c in out['forward'])} m/s on {PITCH} of pitch stick")

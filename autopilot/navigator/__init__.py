@@ -4,6 +4,7 @@ Adding a mode means adding one file with a :class:`NavigatorMode` subclass
 and listing it here.
 """
 
+from autopilot.navigator.altitude import AltitudeMode
 from autopilot.navigator.hold import HoldMode
 from autopilot.navigator.land import LandMode
 from autopilot.navigator.mission import MissionMode
@@ -12,4 +13,4 @@ from autopilot.navigator.position import PositionMode
 from autopilot.navigator.rtl import RtlMode
 from autopilot.navigator.takeoff import TakeoffMode
 
-MODE_CLASSES = (HoldMode, PositionMode, TakeoffMode, LandMode, RtlMode, MissionMode, OffboardMode)
+MODE_CLASSES = (HoldMode, PositionMode, TakeoffMode, LandMode, RtlMode, MissionMode, OffboardMode, AltitudeMode)

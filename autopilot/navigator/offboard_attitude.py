@@ -153,12 +153,15 @@ class OffboardAttitude:
             if tilted:  # held at the limit: no roll or pitch rate carries it further
                 omega_d = (0.0, 0.0, omega_d[2])
             self.R_d = R_d
-        b3 = (R_d[0][2], R_d[1][2], R_d[2][2])
-        # the acceleration the setpoint commands (thrust in units of the hover thrust, which makes g):
-        # telemetry, and where the next mode's reference starts
-        g = self.nav.g
-        k = g * self.thrust / self.nav.hover_thrust
-        acc = (-k * b3[0], -k * b3[1], g - k * b3[2])
-        self.reference = AttitudeReference(e.position, e.velocity, acc, euler_from_rot(R_d)[2], R_d, omega_d,
-                                           self.thrust)
+        self.reference = attitude_reference(self.nav, e, R_d, omega_d, self.thrust)
         return self.reference
+
+
+def attitude_reference(nav, e: Estimate, R_d: Mat3, omega_d: Vec3, thrust: float) -> AttitudeReference:
+    """The reference of an attitude flown as it is, with the vehicle's position and velocity and the
+    acceleration it commands (thrust in units of the hover thrust, which makes g: telemetry, and
+    where the next mode's reference starts)."""
+    g = nav.g
+    k = g * thrust / nav.hover_thrust
+    acc = (-k * R_d[0][2], -k * R_d[1][2], g - k * R_d[2][2])
+    return AttitudeReference(e.position, e.velocity, acc, euler_from_rot(R_d)[2], R_d, omega_d, thrust)
