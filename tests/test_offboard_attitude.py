@@ -334,3 +334,18 @@ def test_attitude_setpoint_lifts_off_above_hover_and_lands_below_half_of_it(airf
     assert c.landed is LandedState.IN_AIR and -v.plant.state.position[2] > 3.0
     v.run(6.0, attitude_stream(q_of(0.0), thrust=0.2))
     assert not c.armed and v.texts()[-2:] == ["Landing detected", "Disarmed (landed)"]
+
+
+def test_body_ned_velocity_turns_by_the_heading_and_acceleration_by_the_attitude(hovering):
+    """PX4's MAV_FRAME_BODY_NED: a velocity is turned by the heading only (level: its down stays
+    down), an acceleration by the whole attitude (R times it); here Hold's 1.6 deg of roll trim."""
+    from trisitl.foundation.rotations import mat_vec
+
+    c = copy.deepcopy(hovering).commander
+    R = c.estimate.R
+    assert c.offboard_setpoint(SetpointFrame.BODY_NED, None, (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), None, None).ok
+    sp = c.offboard.setpoint
+    yaw = euler_from_rot(R)[2]
+    assert sp.velocity == pytest.approx((-math.sin(yaw), math.cos(yaw), 0.0), abs=1e-12)
+    assert sp.acceleration == pytest.approx(mat_vec(R, (0.0, 1.0, 0.0)), abs=1e-12)
+    assert abs(sp.acceleration[2]) > 0.02  # the roll trim tips it
