@@ -143,9 +143,9 @@ def test_altitude_mode_throttle_climbs_descends_and_lands(in_altitude_mode):
     """Throttle full up: 2 m/s up (MPC_Z_VEL_MAX_UP); full down: 1 m/s down, to the ground, where the
     land detector sees the contact and the vehicle disarms (COM_DISARM_LAND)."""
     v = copy.deepcopy(in_altitude_mode)
-    v.run(3.0, sticks(z=1000))
+    v.run(2.0, sticks(z=1000))
     assert v.plant.state.velocity[2] == pytest.approx(-2.0, abs=0.05)
-    v.run(5.0, sticks(z=0))
+    v.run(4.0, sticks(z=0))
     assert v.plant.state.velocity[2] == pytest.approx(1.0, abs=0.05)
-    v.run(15.0, sticks(z=0))
+    v.run(9.0, sticks(z=0))
     assert not v.commander.armed and v.texts()[-2:] == ["Landing detected", "Disarmed (landed)"]

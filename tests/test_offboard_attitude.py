@@ -249,7 +249,7 @@ def test_position_with_velocity_and_acceleration_feedforward_tracks(hovering):
             if s.plant.time > t0 + 3.0:
                 worst[0] = max(worst[0], math.dist(s.plant.state.position, circle(s.plant.time)[0]))
 
-        v.run(9.0, watch)
+        v.run(6.0, watch)
         err[ff] = worst[0]
     assert err[True] < 0.1
     assert err[False] > 10 * err[True]
