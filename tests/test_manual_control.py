@@ -149,3 +149,35 @@ def test_altitude_mode_throttle_climbs_descends_and_lands(in_altitude_mode):
     assert v.plant.state.velocity[2] == pytest.approx(1.0, abs=0.05)
     v.run(9.0, sticks(z=0))
     assert not v.commander.armed and v.texts()[-2:] == ["Landing detected", "Disarmed (landed)"]
+
+
+def test_manual_control_message_goes_to_its_target_only(airframe):
+    """MANUAL_CONTROL's ``target`` is the vehicle's system id (MAVSDK sets it); another's is ignored,
+    a bad one is refused with a notice."""
+    from trisitl.foundation.mavlink_io import mavlink
+
+    from autopilot.mavlink.manual_control import ManualControlInput
+
+    class Links:
+        system_id = 1
+
+        def __init__(self):
+            self.routes, self.said = {}, []
+
+        def route(self, name, handler):
+            self.routes[name] = handler
+
+        def say_to(self, peer, severity, text):
+            self.said.append(text)
+
+    v = SimulatedVehicle(airframe)
+    links = Links()
+    ManualControlInput(v.stack, links).register()
+    handler = links.routes["MANUAL_CONTROL"]
+    manual = v.commander.navigator.manual
+    handler(mavlink.MAVLink_manual_control_message(2, 1000, 0, 500, 0, 0), None)
+    assert manual.pitch == 0.0
+    handler(mavlink.MAVLink_manual_control_message(1, 1000, -1000, 750, 0, 0), None)
+    assert (manual.pitch, manual.roll, manual.throttle) == (1.0, -1.0, 0.5)
+    handler(mavlink.MAVLink_manual_control_message(0, 0, 0, -5, 0, 0), None)
+    assert links.said == ["Manual control ignored: out of range"] and manual.pitch == 1.0
