@@ -2,7 +2,7 @@
 
 In-process (SimulatedVehicle, ground truth, no sockets), on the plant's truth:
 
-1. every mode change (Hold, Land, Takeoff, RTL, Position, Mission, Offboard) at
+1. every mode change (Hold, Land, Takeoff, RTL, Position, Mission, Offboard, Altitude) at
    moments of every phase of a mission-plus-RTL flight;
 2. offboard setpoints of every kind and frame, from the ground and in the air; attitude and
    body-rate setpoints beyond the tilt limit;
@@ -159,7 +159,10 @@ MOMENTS = {
     "rtl descent": RTL_START + 12.0, "rtl flare 1 m": RTL_START + 18.13, "rtl flare 0.5 m": RTL_START + 18.84,
     "rtl flare 0.2 m": RTL_START + 19.27,
 }
-TARGETS = [Mode.HOLD, Mode.LAND, Mode.TAKEOFF, Mode.RTL, Mode.POSCTL, Mode.MISSION, Mode.OFFBOARD]
+TARGETS = [Mode.HOLD, Mode.LAND, Mode.TAKEOFF, Mode.RTL, Mode.POSCTL, Mode.MISSION, Mode.OFFBOARD, Mode.ALTCTL]
+# Altitude flies an attitude (sticks centred: level, holding the height), not a jerk-limited reference:
+# its switch levels the vehicle at once, as PX4's does, and the reference-acceleration step is not asserted
+NOT_JERK_LIMITED = (Mode.ALTCTL,)
 
 
 def mission_store() -> MissionStore:
@@ -215,7 +218,7 @@ def test_mode_change_at_any_moment_keeps_the_vehicle_upright(snapshots, moment, 
     run_to(v, v.plant.time + WINDOW, each)
     # Land and RTL may land; a switch to the mode already flying (RTL in RTL) keeps its landing
     may_land = mode in LANDING_MODES or (landing_before and mode is mode_before) or moment in INSIDE_STOPPING_DISTANCE
-    assert_upright(v, watch, may_land, f"{mode.name} at {moment}")
+    assert_upright(v, watch, may_land, f"{mode.name} at {moment}", acc_step=mode not in NOT_JERK_LIMITED)
 
 
 # ================================================== 2. the offboard sweep
