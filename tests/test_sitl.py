@@ -13,7 +13,7 @@ from trisitl.foundation import px4_modes
 from sitl_helpers import SitlPair
 
 # the modes this vehicle flies: (main, sub) and HEARTBEAT.custom_mode from the repository's one definition
-FLOWN = ("POSCTL", "OFFBOARD", "AUTO_TAKEOFF", "AUTO_LOITER", "AUTO_RTL", "AUTO_LAND")
+FLOWN = ("POSCTL", "ALTCTL", "OFFBOARD", "AUTO_TAKEOFF", "AUTO_LOITER", "AUTO_RTL", "AUTO_LAND")
 PX4_VALUES = {name: px4_modes.custom_mode(name) for name in FLOWN}
 MODE_ARGS = {name: px4_modes.MODES[name] for name in FLOWN}
 
@@ -197,6 +197,13 @@ def test_arm_takeoff_hover_land_disarm(pair):
         if m.time_boot_ms - t0 > 5000:
             break
     assert worst < 0.10
+    # ATTITUDE_TARGET: the attitude and thrust flown; hovering, the hover thrust (weight / maximum collective
+    # thrust, 0.456) and Hold's trim of 1.6 deg of roll against the tail rotor's push (on the truth; the EKF's
+    # estimate moves it by some tenths: measured -1.27 deg)
+    at = v.wait("ATTITUDE_TARGET")
+    assert at.thrust == pytest.approx(0.456, abs=0.01)
+    w, x, y, z = at.q
+    assert math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))) == pytest.approx(-1.6, abs=0.8)
     gp = v.wait("GLOBAL_POSITION_INT")
     assert gp.relative_alt == pytest.approx(3000, abs=100)
     v.land()
