@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import time
 
 import mavsdk
@@ -50,3 +51,64 @@ def sdk_log(keep: int = 40):
         yield lines
     finally:
         mavsdk.log_unsubscribe()
+
+
+def fly_with_mavsdk(tmp_path, flight, timeout: float = 150.0, speed: str = "4") -> dict:
+    """Start the SITL pair (``trisitl run --speed``), run ``flight(instance, log)`` (a coroutine
+    returning a dict) under ``timeout`` s of wall time, always stop the pair; a failure reports the
+    steps logged, MAVSDK's log and the vehicle's output."""
+    from test_gcs_tools import Sitl, pick_instance
+
+    n = pick_instance()
+    sitl = Sitl(tmp_path, n, speed=speed).start()
+    log: list[str] = []
+    with sdk_log() as sdk_lines:
+        try:
+            try:
+                return asyncio.run(asyncio.wait_for(flight(n, log), timeout=timeout))
+            except Exception as exc:  # noqa: BLE001
+                raise AssertionError(f"{type(exc).__name__}: {exc}\nsteps: {log}\nMAVSDK:\n" + "\n".join(sdk_lines)
+                                     + f"\nvehicle:\n{sitl.output()}") from exc
+        finally:
+            sitl.stop()
+
+
+async def take_off(telemetry, action, altitude: float) -> None:
+    """Healthy, armed, taken off to ``altitude`` m above home and holding (PX4: Hold after the takeoff)."""
+    from mavsdk.asyncio.plugins.telemetry import FlightMode
+
+    async def healthy():
+        h = await telemetry.health()
+        return h.is_global_position_ok and h.is_home_position_ok
+
+    await until("health", healthy)
+    await asyncio.wait_for(action.set_takeoff_altitude(altitude), 5)
+    await asyncio.wait_for(action.arm(), 10)
+    await asyncio.wait_for(action.takeoff(), 10)
+
+    async def up():
+        p = await telemetry.position()
+        return p.relative_altitude_m > altitude - 0.3 and await telemetry.flight_mode() == FlightMode.HOLD
+
+    await until(f"takeoff to {altitude:g} m", up, timeout=60)
+
+
+async def land_and_disarm(telemetry, action) -> None:
+    await asyncio.wait_for(action.land(), 10)
+
+    async def disarmed():
+        return not await telemetry.armed()
+
+    await until("disarm after landing", disarmed, timeout=60)
+
+
+async def until_velocity(what: str, telemetry, north: float, east: float, tol: float = 0.1,
+                         timeout: float = 60.0) -> tuple[float, float, float]:
+    """Wait until the vehicle flies (north, east, 0) m/s within ``tol``; returns its velocity (NED)."""
+
+    async def flying():
+        v = await telemetry.velocity_ned()
+        ok = math.hypot(v.north_m_s - north, v.east_m_s - east) < tol and abs(v.down_m_s) < tol
+        return (v.north_m_s, v.east_m_s, v.down_m_s) if ok else None
+
+    return await until(what, flying, timeout=timeout)

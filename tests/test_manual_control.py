@@ -18,18 +18,24 @@ from autopilot.modes import LandedState, Mode
 DT = 0.004
 
 
-@pytest.fixture(scope="module")
-def in_position_mode(airframe):
-    """Hovering at 2.5 m in POSCTL, nose turned to 90 deg (east), sticks centred."""
+def hovering_in(airframe, mode: Mode, yaw: float | None = None) -> SimulatedVehicle:
+    """Taken off to 2.5 m, the nose turned to ``yaw`` (None: north), then ``mode`` with sticks centred."""
     v = SimulatedVehicle(airframe)
     v.run(0.2)
     c = v.commander
     assert c.arm().ok and c.takeoff().ok
     v.run(6.0)
-    assert c.reposition(None, math.pi / 2, None).ok
+    if yaw is not None:
+        assert c.reposition(None, yaw, None).ok
     v.run(3.0)
-    assert c.manual_control(0, 0, 500, 0).ok and c.set_mode(Mode.POSCTL).ok
+    assert c.manual_control(0, 0, 500, 0).ok and c.set_mode(mode).ok
     return v
+
+
+@pytest.fixture(scope="module")
+def in_position_mode(airframe):
+    """Hovering at 2.5 m in POSCTL, nose turned to 90 deg (east), sticks centred."""
+    return hovering_in(airframe, Mode.POSCTL, math.pi / 2)
 
 
 def sticks(x=0, y=0, z=500, r=0, every=5):
@@ -112,13 +118,7 @@ def test_throttle_up_on_the_ground_takes_off_in_position_mode(airframe):
 @pytest.fixture(scope="module")
 def in_altitude_mode(airframe):
     """Hovering at 2.5 m in ALTCTL (nose north), sticks centred."""
-    v = SimulatedVehicle(airframe)
-    v.run(0.2)
-    c = v.commander
-    assert c.arm().ok and c.takeoff().ok
-    v.run(8.0)
-    assert c.manual_control(0, 0, 500, 0).ok and c.set_mode(Mode.ALTCTL).ok
-    return v
+    return hovering_in(airframe, Mode.ALTCTL)
 
 
 def test_altitude_mode_sticks_tilt_and_centred_throttle_holds_the_height(in_altitude_mode):
@@ -158,20 +158,10 @@ def test_manual_control_message_goes_to_its_target_only(airframe):
 
     from autopilot.mavlink.manual_control import ManualControlInput
 
-    class Links:
-        system_id = 1
-
-        def __init__(self):
-            self.routes, self.said = {}, []
-
-        def route(self, name, handler):
-            self.routes[name] = handler
-
-        def say_to(self, peer, severity, text):
-            self.said.append(text)
+    from test_offboard_attitude import FakeLinks
 
     v = SimulatedVehicle(airframe)
-    links = Links()
+    links = FakeLinks()
     ManualControlInput(v.stack, links).register()
     handler = links.routes["MANUAL_CONTROL"]
     manual = v.commander.navigator.manual

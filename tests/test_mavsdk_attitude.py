@@ -23,8 +23,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync, VelocityBodyYawspeed  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
-from mavsdk_support import autopilot, sdk_log, until  # noqa: E402
-from test_gcs_tools import Sitl, pick_instance  # noqa: E402
+from mavsdk_support import autopilot, fly_with_mavsdk, land_and_disarm, take_off, until, until_velocity  # noqa: E402
 
 from autopilot.envelope import max_collective_thrust  # noqa: E402
 from trisitl.foundation.airframe import load_airframe  # noqa: E402
@@ -44,20 +43,7 @@ async def fly(instance: int, log: list[str]) -> dict:
     async with autopilot(instance) as drone:
         telemetry, action, offboard = TelemetryAsync(drone), ActionAsync(drone), OffboardAsync(drone)
 
-        async def healthy():
-            h = await telemetry.health()
-            return h.is_global_position_ok and h.is_home_position_ok
-
-        await until("health", healthy)
-        await asyncio.wait_for(action.set_takeoff_altitude(5.0), 5)
-        await asyncio.wait_for(action.arm(), 10)
-        await asyncio.wait_for(action.takeoff(), 10)
-
-        async def up():
-            p = await telemetry.position()
-            return p.relative_altitude_m > 4.7 and await telemetry.flight_mode() == FlightMode.HOLD
-
-        await until("takeoff to 5 m", up, timeout=60)
+        await take_off(telemetry, action, 5.0)
         log.append("at 5 m")
         attitude = Attitude(ROLL_DEG, 0.0, YAW_DEG, hover / math.cos(math.radians(ROLL_DEG)))
         await asyncio.wait_for(offboard.set_attitude(attitude), 5)
@@ -76,38 +62,16 @@ async def fly(instance: int, log: list[str]) -> dict:
         await asyncio.wait_for(offboard.set_velocity_body(VelocityBodyYawspeed(FORWARD, 0.0, 0.0, 0.0)), 5)
         want = (FORWARD * math.cos(math.radians(YAW_DEG)), FORWARD * math.sin(math.radians(YAW_DEG)))
 
-        async def along_heading():
-            v = await telemetry.velocity_ned()
-            ok = math.hypot(v.north_m_s - want[0], v.east_m_s - want[1]) < 0.1 and abs(v.down_m_s) < 0.1
-            return v if ok else None
-
-        v = await until("2 m/s forward along the 60 deg heading", along_heading, timeout=60)
-        out["velocity"] = (v.north_m_s, v.east_m_s, v.down_m_s)
+        out["velocity"] = await until_velocity("2 m/s forward along the 60 deg heading", telemetry, *want)
         out["mode"] = await telemetry.flight_mode()
         log.append(f"velocity {out['velocity']}")
         await asyncio.wait_for(offboard.stop(), 15)
-        await asyncio.wait_for(action.land(), 10)
-
-        async def disarmed():
-            return not await telemetry.armed()
-
-        await until("disarm after landing", disarmed, timeout=60)
+        await land_and_disarm(telemetry, action)
     return out
 
 
 def test_mavsdk_offboard_attitude_then_body_velocity(tmp_path):
-    n = pick_instance()
-    sitl = Sitl(tmp_path, n, speed="4").start()
-    log: list[str] = []
-    with sdk_log() as sdk_lines:
-        try:
-            try:
-                out = asyncio.run(asyncio.wait_for(fly(n, log), timeout=150))
-            except Exception as exc:  # noqa: BLE001
-                raise AssertionError(f"{type(exc).__name__}: {exc}\nsteps: {log}\nMAVSDK:\n" + "\n".join(sdk_lines)
-                                     + f"\nvehicle:\n{sitl.output()}") from exc
-        finally:
-            sitl.stop()
+    out = fly_with_mavsdk(tmp_path, fly)
     assert out["roll_deg"] == pytest.approx(ROLL_DEG, abs=0.5) and _angle_error(out["yaw_deg"], YAW_DEG) < 1.0
     assert out["mode"] == FlightMode.OFFBOARD
     print(f"MAVSDK offboard attitude: roll {out['roll_deg']:.2f} deg, yaw {out['yaw_deg']:.2f} deg; "

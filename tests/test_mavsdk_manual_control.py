@@ -20,8 +20,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.manual_control import ManualControlAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
-from mavsdk_support import autopilot, sdk_log, until  # noqa: E402
-from test_gcs_tools import Sitl, pick_instance  # noqa: E402
+from mavsdk_support import autopilot, fly_with_mavsdk, land_and_disarm, take_off, until, until_velocity  # noqa: E402
 
 PITCH = 0.45  # of the stick: past MPC_HOLD_DZ (0.1), 0.389 of the travel x MPC_VEL_MANUAL (10 m/s) = 3.89 m/s
 FORWARD = (PITCH - 0.1) / 0.9 * 10.0
@@ -32,20 +31,7 @@ async def fly(instance: int, log: list[str]) -> dict:
     async with autopilot(instance) as drone:
         telemetry, action, manual = TelemetryAsync(drone), ActionAsync(drone), ManualControlAsync(drone)
 
-        async def healthy():
-            h = await telemetry.health()
-            return h.is_global_position_ok and h.is_home_position_ok
-
-        await until("health", healthy)
-        await asyncio.wait_for(action.set_takeoff_altitude(5.0), 5)
-        await asyncio.wait_for(action.arm(), 10)
-        await asyncio.wait_for(action.takeoff(), 10)
-
-        async def up():
-            p = await telemetry.position()
-            return p.relative_altitude_m > 4.7 and await telemetry.flight_mode() == FlightMode.HOLD
-
-        await until("takeoff to 5 m", up, timeout=60)
+        await take_off(telemetry, action, 5.0)
         log.append("at 5 m")
         stick = [0.0, 0.0, 0.5, 0.0]
         stop = asyncio.Event()
@@ -68,13 +54,7 @@ async def fly(instance: int, log: list[str]) -> dict:
             want = (FORWARD * math.cos(heading), FORWARD * math.sin(heading))
             stick[0] = PITCH
 
-            async def forward():
-                v = await telemetry.velocity_ned()
-                ok = math.hypot(v.north_m_s - want[0], v.east_m_s - want[1]) < 0.1 and abs(v.down_m_s) < 0.1
-                return v if ok else None
-
-            v = await until("forward at 3.89 m/s on the pitch stick", forward, timeout=60)
-            out["forward"] = (v.north_m_s, v.east_m_s, v.down_m_s)
+            out["forward"] = await until_velocity("forward at 3.89 m/s on the pitch stick", telemetry, *want)
             log.append(f"forward {out['forward']}")
             stick[0] = 0.0
 
@@ -102,28 +82,12 @@ async def fly(instance: int, log: list[str]) -> dict:
         finally:
             stop.set()
             await asyncio.wait_for(sender, 5)
-        await asyncio.wait_for(action.land(), 10)
-
-        async def disarmed():
-            return not await telemetry.armed()
-
-        await until("disarm after landing", disarmed, timeout=60)
+        await land_and_disarm(telemetry, action)
     return out
 
 
 def test_mavsdk_manual_control_in_position_mode(tmp_path):
-    n = pick_instance()
-    sitl = Sitl(tmp_path, n, speed="4").start()
-    log: list[str] = []
-    with sdk_log() as sdk_lines:
-        try:
-            try:
-                out = asyncio.run(asyncio.wait_for(fly(n, log), timeout=150))
-            except Exception as exc:  # noqa: BLE001
-                raise AssertionError(f"{type(exc).__name__}: {exc}\nsteps: {log}\nMAVSDK:\n" + "\n".join(sdk_lines)
-                                     + f"\nvehicle:\n{sitl.output()}") from exc
-        finally:
-            sitl.stop()
+    out = fly_with_mavsdk(tmp_path, fly)
     assert math.hypot(*out["forward"][:2]) == pytest.approx(FORWARD, abs=0.1)
     assert out["mode"] == FlightMode.POSCTL
     assert out["climb"] == pytest.approx(-2.0, abs=0.1)

@@ -257,6 +257,10 @@ def test_position_with_velocity_and_acceleration_feedforward_tracks(hovering):
 
 # ========================================================= SET_ATTITUDE_TARGET on the wire
 class FakeLinks:
+    """The ground-station links as an input handler sees them: its routes, what it says back."""
+
+    system_id = 1
+
     def __init__(self):
         self.routes, self.said = {}, []
 

@@ -38,8 +38,10 @@ from autopilot.estimator import Estimate
 
 MAX_BODY_RATE = math.radians(360.0)  # rad/s, per axis: faster setpoints are refused
 LEASH = math.radians(30.0)  # rad: how far an integrated body-rate attitude may run ahead of the vehicle
-TILT_APPROACH = 2.0  # 1/s: near MPC_TILTMAX_AIR, the tilt of an integrated body-rate attitude grows at most this x what is left
-LANDING_THRUST = 0.5  # of the hover thrust: below it the setpoint lets the vehicle down (a landing, for the land detector)
+# 1/s: the tilt of an integrated body-rate attitude grows at most this x what is left to MPC_TILTMAX_AIR
+TILT_APPROACH = 2.0
+# of the hover thrust: below it the setpoint lets the vehicle down (a landing, for the land detector)
+LANDING_THRUST = 0.5
 CLIMB_TARGET = 1.0  # m: the target above the vehicle of an attitude setpoint that climbs (a lift-off request)
 ZERO = (0.0, 0.0, 0.0)
 
