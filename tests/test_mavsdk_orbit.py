@@ -68,7 +68,7 @@ async def fly(instance: int, log: list[str]) -> dict:
         await until("the orbit flown", orbited, timeout=60)
         out["mode while orbiting"] = await telemetry.flight_mode()
         await asyncio.wait_for(action.hold(), 10)
-        await land_and_disarm(action, telemetry)
+        await land_and_disarm(telemetry, action)
         log.append("landed")
     return out
 

@@ -15,6 +15,7 @@ from trisitl.foundation.rotations import Vec3, euler_from_rot
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
 from autopilot.events import EventQueue
+from autopilot.manual_input import ManualInput
 from autopilot.modes import LandedState, Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.params import ParamStore
@@ -42,11 +43,16 @@ class Navigator:
         self.vehicle = vehicle
         self.mission = mission_progress
         self.offboard = offboard_input
+        self.manual = ManualInput()  # sticks (MANUAL_CONTROL), filled by the commander's manual_control
         self.shaper = SetpointShaper(1, 1, 1, 1, 1)
         self.yaw_target = 0.0
         self.yaw_ref = 0.0
         self.speed: float | None = None  # along-line speed override (goto, DO_CHANGE_SPEED)
         self.takeoff_altitude_amsl: float | None = None  # the next takeoff's altitude, when given
+        # the vehicle's, set by the flight stack: the hover thrust as a fraction of the maximum collective
+        # thrust (offboard attitude setpoints' thrust scale; PX4's MPC_THR_HOVER default until then), gravity
+        self.hover_thrust = 0.5
+        self.g = 9.81
         self.reference: ReferenceSample | None = None
         self.start = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # see start_from_vehicle
         self._pending = False  # a mode entered without an estimate: activated at the next step that has one
