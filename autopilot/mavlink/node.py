@@ -29,6 +29,7 @@ from autopilot.estimator import GroundTruthEstimator
 from autopilot.events import HOME_CHANGED, NOTICE, WARNING, MissionItemReached, StatusText
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.commands import CommandHandlers, NodeServices
+from autopilot.mavlink.file_services import FileServices
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 from autopilot.mavlink.hil_link import HilLink
 from autopilot.mavlink.mission_protocol import MissionProtocol
@@ -102,6 +103,9 @@ class AutopilotNode:
         self.offboard.register()
         for msg_type, handler in self.missions.handlers().items():
             self.links.route(msg_type, handler)
+        self.files = FileServices(self.state_dir, log_path, self.ports.instance, self.tlog, self.params,
+                                  lambda: self.fc.armed, self.links)  # LOG_* and MAVLink FTP
+        self.files.register()
 
         self._mission_current_sent = None
         self._status_sent = None
@@ -130,17 +134,18 @@ class AutopilotNode:
     def run(self, duration: float | None = None) -> int:
         """Serve until stopped (SIGINT/SIGTERM) or ``duration`` s of simulated time."""
         self._log(f"plant 127.0.0.1:{self.ports.plant}, GCS -> {self.ports.gcs_remote}, API -> {self.ports.api_remote}")
-        service_plant, service_gcs, fc = self.hil.service, self.links.service, self.fc
+        service_plant, service_gcs, fc, files = self.hil.service, self.links.service, self.fc, self.files
         try:
             while self.running:
                 got = service_plant()
                 service_gcs()
+                files.pump()
                 if duration is not None and fc.time >= duration:
                     break
                 if not got:
                     self.hil.silent()
                     if not self.busy_poll:
-                        self._wait(0.01)
+                        self._wait(0.001 if files.busy else 0.01)
         finally:
             self.close()
         return 0

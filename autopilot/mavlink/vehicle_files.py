@@ -1,0 +1,181 @@
+"""The vehicle's folder, as its ground stations see it: its flight logs and a read-only view of its state.
+
+Served by the LOG_* protocol (:mod:`.log_protocol`: the logs, ids 1..N oldest
+first) and by MAVLink FTP (:mod:`.ftp`), whose root is::
+
+    /logs/<name>.tlog        this vehicle's flight logs (``*_instance<N>.tlog`` in the --log folder)
+    /state/params.json       the persisted parameters (read-only)
+    /state/mission.json      the stored mission (read-only)
+    /@PARAM/param.pck        every parameter, packed (:mod:`.param_pack`)
+
+A path is split on ``/`` and resolved inside this tree only: ``..``, a NUL or
+a backslash is refused (:class:`PathRefused`), anything else not in the tree
+is not found, and a real file is served only when its resolved path (symlinks
+followed) stays inside its folder. The log being written is flushed before
+it is listed or opened, so its listed size is what a download gets.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from pathlib import Path
+from typing import Callable, NamedTuple
+
+STATE_FILES = ("params.json", "mission.json")  # what /state shows of the state dir
+
+
+class PathRefused(ValueError):
+    """A path that tries to leave the tree (``..``) or is malformed: FileProtected."""
+
+
+class NotInTree(LookupError):
+    """A path the tree does not hold: FileNotFound."""
+
+
+def split_path(path: str) -> tuple[str, ...]:
+    """The components of a client's path inside the vehicle's tree (pure).
+
+    Leading, trailing and doubled slashes are ignored (``/logs/``, ``logs``,
+    ``//logs`` are the same folder); ``.`` is dropped; ``..`` is refused
+    rather than resolved, so no path names anything above the root."""
+    if "\x00" in path or "\\" in path:
+        raise PathRefused(path)
+    parts = []
+    for part in path.split("/"):
+        if part in ("", "."):
+            continue
+        if part == "..":
+            raise PathRefused(path)
+        parts.append(part)
+    return tuple(parts)
+
+
+class LogFile(NamedTuple):
+    id: int  # 1..N, oldest first
+    path: Path
+    time_utc: int  # s since the Unix epoch: the first record's timestamp, else the file's mtime
+    size: int  # bytes
+
+
+def tlog_start_utc(path: Path) -> int:
+    """When a .tlog starts: its first record's timestamp (big-endian uint64 microseconds)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+        if len(head) == 8:
+            return struct.unpack(">Q", head)[0] // 1_000_000
+        return int(path.stat().st_mtime)
+    except OSError:
+        return 0
+
+
+def inside(folder: Path, path: Path) -> bool:
+    """Whether ``path`` (symlinks resolved) is in ``folder`` (resolved)."""
+    try:
+        real = path.resolve(strict=True)
+    except (OSError, RuntimeError):
+        return False
+    return real.parent == folder.resolve()
+
+
+class VehicleFiles:
+    """``log_path``: the log being written (None with --no-log: no logs are served);
+    ``flush``: makes what was written of it readable; ``params_pck(query)`` packs the parameters."""
+
+    def __init__(self, state_dir: Path, log_path: Path | None, instance: int,
+                 flush: Callable[[], None] | None = None, params_pck: Callable[[str], bytes] | None = None):
+        self.state_dir = Path(state_dir)
+        self.log_path = Path(log_path) if log_path is not None else None
+        self.log_dir = self.log_path.parent if self.log_path is not None else None
+        self.suffix = f"_instance{instance}.tlog"
+        self.flush = flush
+        self.params_pck = params_pck
+
+    # --------------------------------------------------------------- the logs
+    def logs(self) -> list[LogFile]:
+        """This vehicle's logs, oldest first (the names start with the start time), with ids 1..N."""
+        if self.log_dir is None:
+            return []
+        if self.flush is not None:
+            self.flush()
+        try:
+            names = sorted(p.name for p in self.log_dir.iterdir() if p.name.endswith(self.suffix))
+        except OSError:
+            return []
+        out = []
+        for name in names:
+            p = self.log_dir / name
+            if not p.is_file() or not inside(self.log_dir, p):
+                continue
+            out.append(LogFile(len(out) + 1, p, tlog_start_utc(p), p.stat().st_size))
+        return out
+
+    def is_current(self, path: Path) -> bool:
+        return self.log_path is not None and Path(path).resolve() == self.log_path.resolve()
+
+    def erase_logs(self) -> int:
+        """Remove every finished log of this vehicle (never the one being written); how many."""
+        n = 0
+        for entry in self.logs():
+            if self.is_current(entry.path):
+                continue
+            try:
+                entry.path.unlink()
+                n += 1
+            except OSError:
+                pass
+        return n
+
+    # ------------------------------------------------------------- the tree
+    def _folder(self, name: str) -> Path | None:
+        return {"logs": self.log_dir, "state": self.state_dir}.get(name)
+
+    def _visible(self, folder: str, name: str) -> bool:
+        return name.endswith(self.suffix) if folder == "logs" else name in STATE_FILES
+
+    def real_file(self, parts: tuple[str, ...]) -> Path:
+        """The real file behind ``/logs/<name>`` or ``/state/<name>``; NotInTree otherwise."""
+        if len(parts) != 2 or not self._visible(parts[0], parts[1]):
+            raise NotInTree("/".join(parts))
+        folder = self._folder(parts[0])
+        if folder is None:
+            raise NotInTree("/".join(parts))
+        p = folder / parts[1]
+        if not p.exists() and not p.is_symlink():
+            raise NotInTree("/".join(parts))
+        if not p.is_file() or not inside(folder, p):
+            raise PathRefused("/".join(parts))  # a symlink out of the folder, or not a regular file
+        return p
+
+    def listdir(self, parts: tuple[str, ...]) -> list[tuple[str, str, int]]:
+        """(kind "F" or "D", name, size) of a folder of the tree, sorted; NotInTree when it is none."""
+        if not parts:
+            return [("D", "@PARAM", 0), ("D", "logs", 0), ("D", "state", 0)]
+        if parts == ("@PARAM",):
+            return [("F", "param.pck", len(self.params_pck(""))) if self.params_pck else ("F", "param.pck", 0)]
+        if len(parts) != 1 or parts[0] not in ("logs", "state"):
+            raise NotInTree("/".join(parts))
+        folder = self._folder(parts[0])
+        if folder is None:
+            return []
+        if parts[0] == "logs" and self.flush is not None:
+            self.flush()
+        out = []
+        try:
+            names = sorted(os.listdir(folder))
+        except OSError:
+            return []
+        for name in names:
+            if not self._visible(parts[0], name):
+                continue
+            p = folder / name
+            if p.is_file() and inside(folder, p):
+                out.append(("F", name, p.stat().st_size))
+        return out
+
+    def read_all_virtual(self, parts: tuple[str, ...], query: str) -> bytes | None:
+        """The bytes of a virtual file (``@PARAM/param.pck``), None when ``parts`` is not one."""
+        if parts == ("@PARAM", "param.pck") and self.params_pck is not None:
+            return self.params_pck(query)
+        return None
