@@ -136,7 +136,12 @@ def test_burst_read_streams_the_file_with_consecutive_sequence_numbers(tree):
     assert [p.seq for p in packets] == list(range(first_seq, first_seq + len(packets)))
     assert [p.burst_complete for p in packets] == [0] * (len(packets) - 1) + [1]
     assert b"".join(p.data[:p.size] for p in packets) == tree.contents["current"]
+    assert len(packets) == 21  # 5008 bytes in 239-byte packets: one burst
     assert _nak(c.send(ftp.BURST, session=session, offset=5008)) == ftp.EOF
+    c.send(ftp.BURST, session=session, offset=8, size=10)  # a long file: bursts of BURST_PACKETS
+    packets = [decode(p) for _, p in server.pump(1000)]
+    assert len(packets) == ftp.BURST_PACKETS and packets[-1].burst_complete == 1
+    assert [p.offset for p in packets[:2]] == [8, 18] and not server.busy
 
 
 def test_a_session_reads_the_file_as_opened(tree):

@@ -3,8 +3,11 @@
 One object for the node: it builds the folder (:mod:`.vehicle_files`), the
 log protocol (:mod:`.log_protocol`) and the FTP server (:mod:`.ftp`), routes
 their messages, and ``pump()`` streams what is in progress: at most one pump
-per :data:`PUMP_PERIOD` of wall time, a bounded number of packets each, so a
-download takes a bounded share of the node loop whatever the lockstep speed.
+per :data:`PUMP_PERIOD` of wall time, each sending what the target packet
+rate allows since the last one, never more than :data:`MAX_PER_PUMP`: a
+download goes at about the same rate whether the node loop turns at 100 Hz
+(a loaded machine) or 5 kHz (lockstep at full speed), takes a bounded share
+of each iteration, and does not outrun what a Python client reads.
 """
 
 from __future__ import annotations
@@ -19,8 +22,10 @@ from autopilot.mavlink.param_pack import pack_store
 from autopilot.mavlink.vehicle_files import VehicleFiles
 
 PUMP_PERIOD = 0.001  # s of wall time between two pumps
-LOG_DATA_PER_PUMP = 24  # LOG_DATA (90 bytes each) per pump
-FTP_PER_PUMP = 12  # burst packets (up to 239 bytes each) per pump
+LOG_DATA_RATE = 12000  # LOG_DATA per s of wall time (90 bytes each: 1.1 MB/s)
+FTP_RATE = 5000  # burst packets per s of wall time (239 bytes each at most: 1.2 MB/s)
+MAX_PER_PUMP = 64  # packets of each kind in one pump
+MAX_GAP = 0.02  # s: a longer pause between pumps does not add to the next one
 
 
 class FileServices:
@@ -28,9 +33,9 @@ class FileServices:
                  links):
         self.files = VehicleFiles(state_dir, log_path, instance, tlog.flush if tlog is not None else None,
                                   lambda query: pack_store(params, query))
-        self.logs = LogProtocol(self.files, links, armed, LOG_DATA_PER_PUMP)
-        self.ftp = FtpProtocol(FtpServer(self.files, armed), links, FTP_PER_PUMP)
-        self._next_pump = 0.0
+        self.logs = LogProtocol(self.files, links, armed)
+        self.ftp = FtpProtocol(FtpServer(self.files, armed), links)
+        self._last_pump = 0.0
 
     def register(self) -> None:
         self.logs.register()
@@ -44,8 +49,10 @@ class FileServices:
         if not (self.logs.busy or self.ftp.busy):
             return
         now = time.monotonic()
-        if now < self._next_pump:
+        dt = now - self._last_pump
+        if dt < PUMP_PERIOD:
             return
-        self._next_pump = now + PUMP_PERIOD
-        self.logs.pump()
-        self.ftp.pump()
+        self._last_pump = now
+        dt = min(dt, MAX_GAP)
+        self.logs.pump(max(1, min(MAX_PER_PUMP, round(dt * LOG_DATA_RATE))))
+        self.ftp.pump(max(1, min(MAX_PER_PUMP, round(dt * FTP_RATE))))

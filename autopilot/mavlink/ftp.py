@@ -8,7 +8,10 @@ of packets per pump (:mod:`.file_services`).
 As the MAVLink FTP spec says: an answer's sequence number is the request's
 plus one; a request received again (same bytes, same sequence number) gets
 the same answer again, not a second execution; a burst read streams ACKs with
-consecutive sequence numbers, the last flagged ``burst_complete``; a read at
+consecutive sequence numbers, the last flagged ``burst_complete``; a burst is
+at most :data:`BURST_PACKETS` long (as ArduPilot bounds it: a client asks for
+the next from where the last packet ended, which paces the transfer to what it
+reads; PX4 sends the whole file in one burst); a read at
 or past the end is NAK EOF; an unknown opcode is NAK UnknownCommand.
 
 Served: TerminateSession, ResetSessions, ListDirectory, OpenFileRO, ReadFile,
@@ -38,6 +41,7 @@ from autopilot.mavlink.vehicle_files import NotInTree, PathRefused, VehicleFiles
 HEADER = struct.Struct("<HBBBBBBI")  # seq, session, opcode, size, req_opcode, burst_complete, padding, offset
 MAX_DATA = 251 - HEADER.size  # 239
 MAX_SESSIONS = 4
+BURST_PACKETS = 64  # packets in one burst: the client asks for the next (paced by what it reads)
 
 # opcodes
 NONE, TERMINATE, RESET, LIST, OPEN_RO, READ, CREATE, WRITE, REMOVE, MKDIR, RMDIR, OPEN_WO, TRUNCATE, RENAME, \
@@ -107,10 +111,11 @@ class OpenFile:
 
 
 class Burst:
-    __slots__ = ("client", "session", "seq", "offset", "chunk")
+    __slots__ = ("client", "session", "seq", "offset", "chunk", "left")
 
     def __init__(self, client, session: int, seq: int, offset: int, chunk: int):
         self.client, self.session, self.seq, self.offset, self.chunk = client, session, seq, offset, chunk
+        self.left = BURST_PACKETS
 
 
 class FtpServer:
@@ -274,7 +279,8 @@ class FtpServer:
             for session, b in list(self.bursts.items()):
                 f = self.sessions[session]
                 data = f.read(b.offset, b.chunk)
-                last = b.offset + len(data) >= f.size
+                b.left -= 1
+                last = b.offset + len(data) >= f.size or b.left <= 0
                 out.append((b.client, encode(b.seq, session, ACK, BURST, b.offset, data, int(last))))
                 b.seq = (b.seq + 1) & 0xFFFF
                 b.offset += len(data)
@@ -289,10 +295,9 @@ class FtpServer:
 class FtpProtocol:
     """FILE_TRANSFER_PROTOCOL on the ground-station links; ``pump()`` streams the bursts."""
 
-    def __init__(self, server: FtpServer, links, budget: int):
+    def __init__(self, server: FtpServer, links):
         self.server = server
         self.links = links
-        self.budget = budget
         self._peers: dict = {}
 
     def register(self) -> None:
@@ -312,6 +317,6 @@ class FtpProtocol:
         msg = mavlink.MAVLink_file_transfer_protocol_message(0, client[2], client[3], answer.ljust(251, b"\x00"))
         send_unlogged(self._peers[client], msg)  # file data stays out of the flight log
 
-    def pump(self) -> None:
-        for client, answer in self.server.pump(self.budget):
+    def pump(self, budget: int) -> None:
+        for client, answer in self.server.pump(budget):
             self._send(client, answer)

@@ -77,11 +77,10 @@ def log_entries(logs: list[LogFile], start: int, end: int) -> list[tuple[int, in
 class LogProtocol:
     """``armed()``: whether the vehicle is armed (erasing is refused then)."""
 
-    def __init__(self, files: VehicleFiles, links, armed: Callable[[], bool], budget: int):
+    def __init__(self, files: VehicleFiles, links, armed: Callable[[], bool]):
         self.files = files
         self.links = links
         self.armed = armed
-        self.budget = budget
         self._listed: list[LogFile] | None = None
         self._transfer = None  # (peer, log id, open file, Chunker)
 
@@ -133,12 +132,12 @@ class LogProtocol:
             self._transfer[2].close()
             self._transfer = None
 
-    def pump(self) -> None:
-        """Send the next chunks of the transfer in progress (once per node loop iteration)."""
+    def pump(self, budget: int) -> None:
+        """Send the next ``budget`` chunks of the transfer in progress."""
         if self._transfer is None:
             return
         peer, log_id, fh, chunker = self._transfer
-        for ofs, n in chunker.take(self.budget):
+        for ofs, n in chunker.take(budget):
             data = b""
             if n:
                 fh.seek(ofs)
