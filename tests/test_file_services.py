@@ -246,3 +246,57 @@ def test_param_pck_with_defaults_and_a_slice():
     assert [(n, v) for n, v, _ in d.defaults] == [(b"A_ONE", 1.0), (b"A_TWO", 7), (b"B", 2)]
     part = pack_params(items, "start=1&count=1")
     assert struct.unpack("<HHH", part[:6]) == (0x671B, 1, 3)
+
+
+class _Wire:
+    """A link and its socket, recording what the protocol sends (no socket)."""
+
+    def __init__(self):
+        self.sent = []
+        self.sock = self
+
+    def pack(self, msg):
+        return msg
+
+    def sendto(self, msg, addr):
+        self.sent.append(msg)
+
+
+class _Links:
+    def __init__(self):
+        self.said, self.replies, self.system_id = [], [], 1
+
+    def route(self, *a, **k):
+        pass
+
+    def reply(self, peer, msg):
+        self.replies.append(msg)
+
+    def say_to(self, peer, severity, text):
+        self.said.append(text)
+
+
+def test_log_protocol_streams_queues_gap_requests_and_refuses_erase_when_armed(tree):
+    from types import SimpleNamespace
+
+    from autopilot.mavlink.log_protocol import LogProtocol
+
+    wire, links, armed = _Wire(), _Links(), [False]
+    peer = SimpleNamespace(link=wire, addr=("127.0.0.1", 1))
+    p = LogProtocol(tree, links, lambda: armed[0])
+    p.on_request_list(SimpleNamespace(start=0, end=0xFFFF), peer)
+    assert [(m.id, m.num_logs, m.size) for m in links.replies] == [(1, 2, 1008), (2, 2, 5008)]
+    p.on_request_data(SimpleNamespace(id=1, ofs=0, count=0xFFFFFFFF), peer)
+    p.pump(3)
+    # MAVProxy's way: several gap ranges at once, all served in turn behind the stream
+    p.on_request_data(SimpleNamespace(id=1, ofs=90, count=90), peer)
+    p.on_request_data(SimpleNamespace(id=1, ofs=900, count=108), peer)
+    while p.busy:
+        p.pump(5)
+    got = [(m.ofs, m.count) for m in wire.sent]
+    assert got[:12] == [(i * 90, 90) for i in range(11)] + [(990, 18)]
+    assert got[12:] == [(90, 90), (900, 90), (990, 18)]
+    assert b"".join(bytes(m.data[:m.count]) for m in wire.sent[:12]) == tree.contents["old"]
+    armed[0] = True
+    p.on_erase(SimpleNamespace(), peer)
+    assert links.said == ["Log erase refused: armed"] and len(tree.logs()) == 2

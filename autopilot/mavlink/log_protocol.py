@@ -6,10 +6,13 @@
   LOG_ENTRY with id 0 and num_logs 0, as PX4.
 - LOG_REQUEST_DATA (id, ofs, count; count 0xFFFFFFFF: to the end) -> LOG_DATA
   chunks of 90 bytes, streamed a bounded number per node loop iteration
-  (:mod:`.file_services`) so the flight loop never waits on a download. A request replaces
-  the one in progress, which is how QGroundControl and MAVSDK re-request the
-  chunks they missed; a request at or past the end is answered by one
-  LOG_DATA with count 0 (the end of the log).
+  (:mod:`.file_services`) so the flight loop never waits on a download. A
+  request to the end of the log (count reaching past it: how a download
+  starts, or restarts from the first gap) replaces what is in progress; a
+  bounded range of the same log from the same client (QGroundControl's and
+  MAVSDK's re-request of what they missed; MAVProxy sends up to 20 at once)
+  is queued behind it, up to :data:`MAX_QUEUED`; a request at or past the end
+  is answered by one LOG_DATA with count 0 (the end of the log).
 - LOG_ERASE -> every finished log of this vehicle removed, never the one
   being written; refused while armed (STATUSTEXT).
 - LOG_REQUEST_END -> the transfer in progress stops.
@@ -29,6 +32,7 @@ from autopilot.events import WARNING
 from autopilot.mavlink.vehicle_files import LogFile, VehicleFiles
 
 CHUNK = 90  # LOG_DATA.data
+MAX_QUEUED = 64  # ranges waiting behind the one being sent
 ALL = 0xFFFFFFFF
 
 
@@ -82,7 +86,7 @@ class LogProtocol:
         self.links = links
         self.armed = armed
         self._listed: list[LogFile] | None = None
-        self._transfer = None  # (peer, log id, open file, Chunker)
+        self._transfer = None  # (peer, log id, open file, [Chunker, ranges queued behind it...])
 
     def register(self) -> None:
         self.links.route("LOG_REQUEST_LIST", self.on_request_list)
@@ -100,20 +104,27 @@ class LogProtocol:
             self.links.reply(peer, mavlink.MAVLink_log_entry_message(*fields))
 
     def on_request_data(self, msg, peer) -> None:
-        self._stop()
         if self._listed is None:
             self._listed = self.files.logs()
         entry = next((e for e in self._listed if e.id == msg.id), None)
         if entry is None:
+            self._stop()
             self.links.say_to(peer, WARNING, f"Log {msg.id} not found")
             send_unlogged(peer, mavlink.MAVLink_log_data_message(msg.id, msg.ofs, 0, bytes(CHUNK)))
             return
+        chunker = Chunker(msg.ofs, msg.count, entry.size)
+        t = self._transfer
+        if t is not None and t[0] == peer and t[1] == entry.id and msg.ofs + msg.count <= entry.size:
+            if len(t[3]) <= MAX_QUEUED:
+                t[3].append(chunker)
+            return
+        self._stop()
         try:
             fh = open(entry.path, "rb")
         except OSError:
             self.links.say_to(peer, WARNING, f"Log {msg.id} cannot be read")
             return
-        self._transfer = (peer, entry.id, fh, Chunker(msg.ofs, msg.count, entry.size))
+        self._transfer = (peer, entry.id, fh, [chunker])
 
     def on_erase(self, msg, peer) -> None:
         if self.armed():
@@ -136,12 +147,17 @@ class LogProtocol:
         """Send the next ``budget`` chunks of the transfer in progress."""
         if self._transfer is None:
             return
-        peer, log_id, fh, chunker = self._transfer
-        for ofs, n in chunker.take(budget):
-            data = b""
-            if n:
-                fh.seek(ofs)
-                data = fh.read(n)
-            send_unlogged(peer, mavlink.MAVLink_log_data_message(log_id, ofs, len(data), data.ljust(CHUNK, b"\x00")))
-        if chunker.done:
+        peer, log_id, fh, ranges = self._transfer
+        while budget > 0 and ranges:
+            chunks = ranges[0].take(budget)
+            budget -= len(chunks)
+            for ofs, n in chunks:
+                data = b""
+                if n:
+                    fh.seek(ofs)
+                    data = fh.read(n)
+                send_unlogged(peer, mavlink.MAVLink_log_data_message(log_id, ofs, len(data), data.ljust(CHUNK, b"\x00")))
+            if ranges[0].done:
+                ranges.pop(0)
+        if not ranges:
             self._stop()
