@@ -223,3 +223,66 @@ def test_mavsdk_log_files_and_ftp(vehicle, tmp_path):
     print(f"FTP burst download, MAVSDK ftp: {_rate(OLD_LOG_BYTES, out['ftp_s'])}")
     assert out["files"][log.name] == OLD_LOG_BYTES and vehicle.tlog().name in out["files"]
     assert out["identical"] is True
+
+
+# ------------------------------------------------------------------ MAVProxy
+class MavProxy:
+    """``mavproxy.py`` on the vehicle's GCS port, fed commands on stdin; its output collected."""
+
+    def __init__(self, port: int, sysid: int, tmp: Path):
+        import shutil
+        import subprocess
+        import threading
+
+        exe = shutil.which("mavproxy.py")
+        if exe is None:
+            pytest.skip("mavproxy.py not installed (pip install MAVProxy==1.8.75)")
+        self.proc = subprocess.Popen(
+            [exe, f"--master=udpin:127.0.0.1:{port}", f"--target-system={sysid}", "--no-state",
+             f"--state-basedir={tmp}", f"--logfile={tmp / 'mavproxy.tlog'}"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+            cwd=tmp, start_new_session=True)
+        self.lines: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip())
+
+    def send(self, command: str) -> None:
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def wait_for(self, text: str, timeout: float) -> str:
+        deadline = time.monotonic() + timeout
+        seen = 0
+        while time.monotonic() < deadline:
+            for line in self.lines[seen:]:
+                if text in line:
+                    return line
+            seen = max(0, len(self.lines) - 1)
+            time.sleep(0.1)
+        raise AssertionError(f"MAVProxy never said {text!r}; it said:\n" + "\n".join(self.lines[-30:]))
+
+    def stop(self) -> None:
+        from trisitl.testing import stop_process_group
+
+        stop_process_group(self.proc, 10)
+
+
+def test_mavproxy_log_list_download_and_ftp_list(vehicle, tmp_path):
+    mp = MavProxy(14550 + vehicle.instance, 1 + vehicle.instance, tmp_path)
+    try:
+        mp.wait_for("Detected vehicle", 30)
+        mp.send("log list")
+        line = mp.wait_for("Log 1 ", 30)
+        assert f"size {OLD_LOG_BYTES}" in line and "numLogs 2" in line
+        target = tmp_path / "mavproxy_log1.tlog"
+        mp.send(f"log download 1 {target}")
+        done = mp.wait_for("Finished downloading", 180)
+        assert target.read_bytes() == vehicle.old_log.read_bytes()
+        print(f"\nLOG_* download, MAVProxy: {done}")
+        mp.send("ftp list /logs")
+        mp.wait_for(vehicle.old_log.name, 30)
+    finally:
+        mp.stop()
