@@ -4,8 +4,8 @@ One object for the node: it builds the folder (:mod:`.vehicle_files`), the
 log protocol (:mod:`.log_protocol`) and the FTP server (:mod:`.ftp`), routes
 their messages, and ``pump()`` streams what is in progress: at most one pump
 per :data:`PUMP_PERIOD` of wall time, each sending what the target packet
-rate allows since the last one, never more than :data:`MAX_PER_PUMP`: a
-download goes at about the same rate whether the node loop turns at 100 Hz
+rate allows since the last one, never more than :data:`MAX_PER_PUMP` nor
+for longer than :data:`MAX_PUMP_TIME`: a download goes at about the same rate whether the node loop turns at 100 Hz
 (a loaded machine) or 5 kHz (lockstep at full speed), takes a bounded share
 of each iteration, and does not outrun what a Python client reads.
 """
@@ -25,6 +25,7 @@ PUMP_PERIOD = 0.001  # s of wall time between two pumps
 LOG_DATA_RATE = 12000  # LOG_DATA per s of wall time (90 bytes each: 1.1 MB/s)
 FTP_RATE = 5000  # burst packets per s of wall time (239 bytes each at most: 1.2 MB/s)
 MAX_PER_PUMP = 64  # packets of each kind in one pump
+MAX_PUMP_TIME = 0.0015  # s of wall time one pump may take (a packet costs 20-60 us to build and send)
 MAX_GAP = 0.02  # s: a longer pause between pumps does not add to the next one
 
 
@@ -54,5 +55,6 @@ class FileServices:
             return
         self._last_pump = now
         dt = min(dt, MAX_GAP)
-        self.logs.pump(max(1, min(MAX_PER_PUMP, round(dt * LOG_DATA_RATE))))
-        self.ftp.pump(max(1, min(MAX_PER_PUMP, round(dt * FTP_RATE))))
+        deadline = now + MAX_PUMP_TIME
+        self.logs.pump(max(1, min(MAX_PER_PUMP, round(dt * LOG_DATA_RATE))), deadline)
+        self.ftp.pump(max(1, min(MAX_PER_PUMP, round(dt * FTP_RATE))), deadline)

@@ -28,7 +28,9 @@ growing; its session ends at the size OpenFileRO reported).
 
 from __future__ import annotations
 
+import math
 import struct
+import time
 import zlib
 from pathlib import Path
 from typing import Callable, NamedTuple
@@ -317,6 +319,12 @@ class FtpProtocol:
         msg = mavlink.MAVLink_file_transfer_protocol_message(0, client[2], client[3], answer.ljust(251, b"\x00"))
         send_unlogged(self._peers[client], msg)  # file data stays out of the flight log
 
-    def pump(self, budget: int) -> None:
-        for client, answer in self.server.pump(budget):
-            self._send(client, answer)
+    def pump(self, budget: int, deadline: float = math.inf) -> None:
+        """Up to ``budget`` burst packets, until ``deadline`` (time.monotonic)."""
+        for _ in range(budget):
+            sent = self.server.pump(1)
+            if not sent:
+                break
+            self._send(*sent[0])
+            if time.monotonic() > deadline:
+                break

@@ -24,6 +24,8 @@ into the flight log (a download would otherwise grow the log it reads).
 
 from __future__ import annotations
 
+import math
+import time
 from typing import Callable
 
 from trisitl.foundation.mavlink_io import mavlink
@@ -143,21 +145,22 @@ class LogProtocol:
             self._transfer[2].close()
             self._transfer = None
 
-    def pump(self, budget: int) -> None:
-        """Send the next ``budget`` chunks of the transfer in progress."""
+    def pump(self, budget: int, deadline: float = math.inf) -> None:
+        """Send the next ``budget`` chunks of the transfer in progress, until ``deadline`` (time.monotonic)."""
         if self._transfer is None:
             return
         peer, log_id, fh, ranges = self._transfer
         while budget > 0 and ranges:
-            chunks = ranges[0].take(budget)
-            budget -= len(chunks)
-            for ofs, n in chunks:
+            for ofs, n in ranges[0].take(1):
                 data = b""
                 if n:
                     fh.seek(ofs)
                     data = fh.read(n)
                 send_unlogged(peer, mavlink.MAVLink_log_data_message(log_id, ofs, len(data), data.ljust(CHUNK, b"\x00")))
+                budget -= 1
             if ranges[0].done:
                 ranges.pop(0)
+            if time.monotonic() > deadline:
+                break
         if not ranges:
             self._stop()
