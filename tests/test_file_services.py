@@ -159,6 +159,9 @@ def test_session_limit_reset_and_crc(tree):
     assert _nak(c.send(ftp.OPEN_RO, "/state/params.json")) == ftp.NO_SESSIONS
     assert c.send(ftp.RESET).opcode == ftp.ACK
     assert c.send(ftp.OPEN_RO, "/state/params.json").session == 0
+    assert c.send(ftp.OPEN_RO, "/state/params.json", session=198).session == 198  # the client's number, free
+    assert c.send(ftp.TERMINATE, session=198).opcode == ftp.ACK
+    assert c.send(ftp.OPEN_RO, "/state/params.json", session=0).session == 1  # 0 is taken
     r = c.send(ftp.CRC32, f"/logs/2026-01-01_10-00-00_instance{INSTANCE}.tlog")
     reg = 0  # PX4's crc32part, bit by bit: reflected 0xEDB88320, register from 0, no final inversion
     for byte in tree.contents["old"]:

@@ -270,10 +270,15 @@ class MavProxy:
         stop_process_group(self.proc, 10)
 
 
-def test_mavproxy_log_list_download_and_ftp_list(vehicle, tmp_path):
+def test_mavproxy_param_ftp_log_list_download_and_ftp_list(vehicle, tmp_path):
     mp = MavProxy(14550 + vehicle.instance, 1 + vehicle.instance, tmp_path)
     try:
         mp.wait_for("Detected vehicle", 30)
+        # MAVProxy fetches the parameters as @PARAM/param.pck?withdefaults=1 when FTP answers
+        from autopilot.params import ParamStore
+
+        count = len(ParamStore(1.0))
+        assert f"Received {count} parameters (ftp)" in mp.wait_for("parameters (ftp)", 60)
         mp.send("log list")
         line = mp.wait_for("Log 1 ", 30)
         assert f"size {OLD_LOG_BYTES}" in line and "numLogs 2" in line

@@ -21,7 +21,8 @@ RemoveFile of a finished flight log while disarmed. The tree is otherwise
 read-only: CreateFile, OpenFileWO, TruncateFile, CreateDirectory,
 RemoveDirectory and Rename are NAK FileProtected, WriteFile NAK
 InvalidSession (no session is ever open for writing). At most
-:data:`MAX_SESSIONS` files are open at once (NAK NoSessionsAvailable).
+:data:`MAX_SESSIONS` files are open at once (NAK NoSessionsAvailable); an
+OpenFileRO gets the session number it carries when that one is free.
 A session reads the file as it was when opened (the log being written keeps
 growing; its session ends at the size OpenFileRO reported).
 """
@@ -226,12 +227,14 @@ class FtpServer:
         return OpenFile(self.tree.real_file(parts))
 
     def _open(self, req: Request) -> bytes:
-        free = [s for s in range(self.max_sessions) if s not in self.sessions]
-        if not free:
+        if len(self.sessions) >= self.max_sessions:
             return self._nak(req, NO_SESSIONS)
+        # the session number the client asked for when it is free (ArduPilot's way, which MAVProxy
+        # 1.8.75 expects back: it names its sessions), else the lowest free one (PX4's way)
+        sid = req.session if req.session not in self.sessions else min(set(range(256)) - set(self.sessions))
         f = self._file(req.path())
-        self.sessions[free[0]] = f
-        return self._ack(req, struct.pack("<I", f.size), offset=0, session=free[0])
+        self.sessions[sid] = f
+        return self._ack(req, struct.pack("<I", f.size), offset=0, session=sid)
 
     @staticmethod
     def _chunk(req: Request) -> int:
