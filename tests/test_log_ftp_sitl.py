@@ -134,6 +134,10 @@ def _mavftp(m):
 def test_mavftp_lists_and_gets_a_log_with_burst_read(vehicle, tmp_path):
     m = _gcs(vehicle)
     try:
+        m.mav.command_long_send(m.target_system, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                mavutil.mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+        av = m.recv_match(type="AUTOPILOT_VERSION", blocking=True, timeout=10)
+        assert av is not None and av.capabilities & mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_FTP
         ftp = _mavftp(m)
         ret = ftp.cmd_list(["/"])
         assert ret.error_code == 0, ret
