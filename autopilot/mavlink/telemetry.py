@@ -30,6 +30,7 @@ CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
     | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    | mavlink.MAV_PROTOCOL_CAPABILITY_FTP  # autopilot/mavlink/ftp.py
 )
 
 S = mavlink  # MAV_SYS_STATUS_SENSOR bits below
