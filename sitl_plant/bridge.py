@@ -47,7 +47,7 @@ import time
 from trisitl.foundation.airframe import Airframe, AirframeError, load_airframe
 from trisitl.foundation.hil import (DEFAULT_HOME, PLANT_COMPONENT_ID, SENSOR_FIELDS, actuators_from_controls,
                                     parse_home, ports_for)
-from trisitl.foundation.mavlink_io import UdpLink, mavlink
+from trisitl.foundation.mavlink_io import PeerWait, UdpLink, mavlink
 
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState
@@ -177,7 +177,7 @@ class PlantBridge:
     """The plant process: :class:`PlantCore` + a UDP link + the lockstep loop."""
 
     def __init__(self, core: PlantCore, instance: int = 0, bind: str = "127.0.0.1", speed: float = 1.0,
-                 duration: float | None = None, quiet: bool = False, out=None, err=None):
+                 duration: float | None = None, quiet: bool = False, out=None, err=None, busy_poll: bool = False):
         if not speed > 0.0:
             raise ValueError(f"speed must be > 0 or max, got {speed}")
         self.core = core
@@ -189,6 +189,8 @@ class PlantBridge:
         self.err = err or sys.stderr
         self.link = UdpLink((bind, self.ports.plant), None, self.ports.system_id, PLANT_COMPONENT_ID,
                             remember_peers=False)
+        self._peer_wait = PeerWait([self.link.sock], spin_max=math.inf if busy_poll else PeerWait.SPIN_MAX,
+                                   adaptive=not busy_poll)
         self.peer = None  # the autopilot's address
         self.lockstep = False  # answers are being waited for
         self.silent = False  # lockstep was lost to a silent autopilot
@@ -198,6 +200,7 @@ class PlantBridge:
         self.unknown_messages = 0
         self._stop = False
         self._anchor = (0.0, 0, 1.0)  # (wall, step, speed) the pacing counts from
+        self.lockstep_from: tuple[float, int] | None = None  # (monotonic wall, step) when lockstep began
 
     # ----------------------------------------------------------- messages in
     def _handle(self, msg, addr) -> None:
@@ -245,13 +248,14 @@ class PlantBridge:
 
     # ----------------------------------------------------------------- waits
     def _await_answer(self) -> int:
-        """Lockstep: wait for the answer to the HIL_SENSOR just sent, at most SILENCE_S of wall time."""
+        """Lockstep: wait for the answer to the HIL_SENSOR just sent, at most SILENCE_S of wall time.
+        At max speed a short adaptive spin, then a blocking wait (:class:`PeerWait`); paced, blocking."""
         deadline = time.monotonic() + SILENCE_S
-        poll, handle, mono, wait = self.link.poll, self._handle, time.monotonic, self.link.wait
-        spin = self.speed == math.inf  # at max speed never block: a blocking wake-up costs 3x the whole round trip
+        poll, handle, mono = self.link.poll, self._handle, time.monotonic
+        wait = self._peer_wait.wait if self.speed == math.inf else self.link.wait
         while True:
             rest = deadline - mono()
-            if spin or wait(min(rest, 0.02)):
+            if wait(min(rest, 0.02)):
                 for msg, addr in poll():
                     handle(msg, addr)
             if self.answered:
@@ -334,6 +338,8 @@ class PlantBridge:
                         else:
                             self._say(f"plant: lockstep with {self.peer[0]}:{self.peer[1]} "
                                       f"from t={core.sim_seconds:.3f} s")
+                        if not self.lockstep:
+                            self.lockstep_from = (time.monotonic(), core.step_index)
                         self.lockstep, self.silent = True, False
                         self._reanchor(self.speed)
                 if self._stop:
@@ -341,12 +347,25 @@ class PlantBridge:
                 core.advance()
         finally:
             link.close()
-        wall = time.monotonic() - wall0
+        end = time.monotonic()
+        wall = end - wall0
         sim = core.sim_seconds
-        self._say(f"plant: {sim:.3f} s simulated in {wall:.3f} s wall ({sim / wall if wall > 0 else 0.0:.2f}x), "
+        lock = ""
+        if self.lockstep_from is not None:
+            lw, ls = end - self.lockstep_from[0], (core.step_index - self.lockstep_from[1]) * core.dt
+            lock = f" (in lockstep {ls:.3f} s in {lw:.3f} s, {ls / lw if lw > 0 else 0.0:.2f}x)"
+        self._say(f"plant: {sim:.3f} s simulated in {wall:.3f} s wall ({sim / wall if wall > 0 else 0.0:.2f}x){lock}, "
                   f"{link.bad_datagrams} datagrams dropped, {self.unknown_messages} unknown messages ignored, "
-                  f"{self.stale_answers} stale answers")
+                  f"{self.stale_answers} stale answers; waits spun {self._peer_wait.spun}, "
+                  f"blocked {self._peer_wait.blocked}")
         return 0
+
+    def progress(self, *_args) -> None:
+        """One line: the step count, the simulated time and the monotonic wall clock (SIGUSR1; the fleet
+        benchmark reads the plant's own count from it, benchmarks/fleet_speed.py)."""
+        core = self.core
+        self._say(f"plant: progress step {core.step_index} sim {core.sim_seconds:.6f} "
+                  f"wall {time.monotonic():.6f} lockstep {int(self.lockstep)}", err=True)
 
 
 # ------------------------------------------------------------------ command line
@@ -419,6 +438,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=_non_negative, default=None, metavar="S",
                    help="stop after S simulated seconds (default: run until SIGINT/SIGTERM)")
     p.add_argument("--quiet", action="store_true", help="no start-up and summary lines")
+    p.add_argument("--busy-poll", action="store_true",
+                   help="at max speed, spin on the socket while waiting for the autopilot, never block (by default "
+                   "a short adaptive spin, then a blocking wait: pairs sharing the cores do not starve each other)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -428,7 +450,8 @@ def run(args: argparse.Namespace) -> int:
         noise = noise_config(getattr(args, "sensor_noise", None))
         core = PlantCore(airframe, args.home, args.rate, args.gps_rate, args.ideal_actuators,
                          seed=getattr(args, "seed", 0), noise=noise)
-        bridge = PlantBridge(core, args.instance, args.bind, args.speed, args.duration, args.quiet)
+        bridge = PlantBridge(core, args.instance, args.bind, args.speed, args.duration, args.quiet,
+                             busy_poll=getattr(args, "busy_poll", False))
     except (ValueError, OSError) as exc:
         print(f"plant: error: {exc}", file=sys.stderr)
         return 2 if isinstance(exc, ValueError) else 1
@@ -439,6 +462,11 @@ def run(args: argparse.Namespace) -> int:
         try:
             previous[sig] = signal.signal(sig, bridge.request_stop)
         except ValueError:  # not the main thread: the caller stops it with request_stop()
+            pass
+    if hasattr(signal, "SIGUSR1"):
+        try:
+            previous[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, bridge.progress)
+        except ValueError:
             pass
     try:
         return bridge.run()

@@ -140,8 +140,8 @@ def test_two_pairs_at_once(pytester):
             other = sitl_factory(params={"MIS_TAKEOFF_ALT": 3})
             assert other.instance != sitl.instance and other.system_id != sitl.system_id
             a, b = ports_for(sitl.instance), ports_for(other.instance)
-            ports_a = {a.plant, a.gcs_remote, a.api_remote, a.gcs_local, a.api_local}
-            ports_b = {b.plant, b.gcs_remote, b.api_remote, b.gcs_local, b.api_local}
+            ports_a = {a.plant, a.gcs_own, a.api_remote, a.gcs_local, a.api_local}
+            ports_b = {b.plant, b.gcs_own, b.api_remote, b.gcs_local, b.api_local}
             assert not ports_a & ports_b
             assert other.gcs.param_get("MIS_TAKEOFF_ALT") == 3 and sitl.gcs.param_get("MIS_TAKEOFF_ALT") != 3
             flights, errors = {}, []

@@ -1,24 +1,42 @@
-"""``trisitl run``: start the plant and the autopilot as two processes.
+"""``trisitl run``: start the plant and the autopilot as two processes, or a fleet of such pairs.
 
-Prints where to connect, stops both on Ctrl-C or SIGTERM, and exits non-zero
-with a message when either dies.
+Prints where to connect, stops every process on Ctrl-C or SIGTERM, and exits
+non-zero with a message when any one dies (stopping the rest). With
+``--count N`` vehicle i is instance ``--instance`` + i (PX4's port layout,
+system id instance + 1), its home ``i * --spacing`` metres east of
+``--home`` or line i of ``--homes FILE``; every vehicle's GCS link also
+reaches the shared ground-station port (14550), where one ground station sees
+the whole fleet.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
 import sys
 import time
 
-from trisitl.foundation.hil import parse_home, ports_for
+from trisitl.foundation.hil import DEFAULT_HOME, GCS_REMOTE_PORT, MAX_INSTANCE, parse_home, ports_for
 from trisitl.foundation.presets import preset
+
+DEFAULT_SPACING = 5.0  # m between the homes of a fleet (east)
 
 
 def add_arguments(p) -> None:
     p.add_argument("--speed", default="1", metavar="F|max", help="simulation speed: 1 = real time (default), max = as fast as possible")
-    p.add_argument("--instance", type=int, default=0, metavar="N", help="vehicle instance: ports + N, system id 1 + N")
+    p.add_argument("--instance", type=int, default=0, metavar="N",
+                   help="vehicle instance: ports + N, system id 1 + N (of the first vehicle with --count)")
+    p.add_argument("--count", type=int, default=1, metavar="N",
+                   help="start N vehicles (instances --instance .. --instance+N-1), each a plant and an autopilot")
+    p.add_argument("--spacing", type=float, default=DEFAULT_SPACING, metavar="M",
+                   help=f"with --count: vehicle i's home is i*M metres east of --home (default {DEFAULT_SPACING:g})")
+    p.add_argument("--homes", metavar="FILE", default=None,
+                   help="with --count: the homes, one LAT,LON,ALT line per vehicle (# comments allowed)")
+    p.add_argument("--gcs-port", type=int, default=GCS_REMOTE_PORT, metavar="PORT",
+                   help="the shared ground-station port every vehicle's GCS link reaches (default 14550, as PX4's "
+                   "SITL; each also sends to its own 14550+N; 0: the own ports only)")
     p.add_argument("--airframe", metavar="FILE", default=None, help="airframe description (TOML)")
     p.add_argument("--preset", default="default", help="default (a real flight) or paper (Table 2); docs/sitl.md")
     p.add_argument("--home", default=None, metavar="LAT,LON,ALT", help="home location (default PX4's Zurich)")
@@ -41,29 +59,32 @@ def add_arguments(p) -> None:
                    "test run leaves no vehicle behind)")
 
 
-def commands(args) -> tuple[list[str], list[str]]:
+def commands(args, instance: int | None = None, home: str | None = None,
+             state_dir: str | None = None) -> tuple[list[str], list[str]]:
+    """The plant's and the autopilot's command lines of one vehicle (default: ``args.instance``, ``--home``)."""
     pre = preset(args.preset)
+    instance = args.instance if instance is None else instance
+    home = args.home if home is None else home
+    state_dir = args.state_dir if state_dir is None else state_dir
     base = [sys.executable, "-m", "trisitl.cli"]
-    plant = base + ["plant", "--instance", str(args.instance), "--speed", str(args.speed),
+    plant = base + ["plant", "--instance", str(instance), "--speed", str(args.speed),
                     "--rate", str(pre["plant"]["rate"])]
     if pre["plant"]["ideal_actuators"]:
         plant.append("--ideal-actuators")
-    auto = base + ["autopilot", "--instance", str(args.instance), "--preset", args.preset]
-    for opt in ("airframe", "state_dir"):
-        v = getattr(args, opt)
-        if v is not None:
-            flag = "--" + opt.replace("_", "-")
-            if opt == "airframe":
-                plant += [flag, v]
-            if opt in ("airframe", "state_dir"):
-                auto += [flag, v]
-    if args.home is not None:
-        plant.append(f"--home={args.home}")  # "=": a southern latitude starts with "-"
+    auto = base + ["autopilot", "--instance", str(instance), "--preset", args.preset]
+    if args.airframe is not None:
+        plant += ["--airframe", args.airframe]
+        auto += ["--airframe", args.airframe]
+    if state_dir is not None:
+        auto += ["--state-dir", state_dir]
+    if home is not None:
+        plant.append(f"--home={home}")  # "=": a southern latitude starts with "-"
     if args.duration is not None:
         plant += ["--duration", str(args.duration)]
     plant += [f"--sensor-noise={sensor_noise(args)}", "--seed", str(getattr(args, "seed", 0))]
-    if str(args.speed) == "max":
-        auto.append("--busy-poll")
+    gcs_port = getattr(args, "gcs_port", GCS_REMOTE_PORT)
+    if gcs_port != GCS_REMOTE_PORT:
+        auto += ["--gcs-port", str(gcs_port)]
     auto += ["--no-log"] if args.no_log else ["--log", args.log]
     if args.estimator is not None:
         auto += ["--estimator", args.estimator]
@@ -75,35 +96,94 @@ def commands(args) -> tuple[list[str], list[str]]:
     return plant, auto
 
 
+def fleet_homes(args) -> list[str | None]:
+    """The home of each vehicle (None: the plant's default) as ``LAT,LON,ALT`` text; ValueError when bad."""
+    count = getattr(args, "count", 1)
+    if count < 1:
+        raise ValueError(f"--count must be >= 1, got {count}")
+    if args.instance < 0 or args.instance + count - 1 > MAX_INSTANCE:
+        raise ValueError(f"instances {args.instance}..{args.instance + count - 1} are not all within 0..{MAX_INSTANCE}")
+    homes_file = getattr(args, "homes", None)
+    if homes_file is not None:
+        try:
+            lines = [ln.split("#", 1)[0].strip() for ln in open(homes_file, encoding="utf-8")]
+        except OSError as exc:
+            raise ValueError(f"--homes {homes_file}: {exc.strerror}") from None
+        lines = [ln for ln in lines if ln]
+        if len(lines) < count:
+            raise ValueError(f"--homes {homes_file}: {len(lines)} homes for {count} vehicles")
+        for ln in lines[:count]:
+            parse_home(ln)
+        return lines[:count]
+    if count == 1:
+        return [args.home]
+    spacing = getattr(args, "spacing", DEFAULT_SPACING)
+    if not math.isfinite(spacing) or spacing < 0.0:
+        raise ValueError(f"--spacing must be >= 0 m, got {spacing}")
+    from trisitl.foundation.geodesy import ned_to_geodetic
+
+    origin = parse_home(args.home) if args.home is not None else DEFAULT_HOME
+    return ["{:.7f},{:.7f},{:.2f}".format(*ned_to_geodetic(origin, 0.0, i * spacing, 0.0)) if i else
+            (args.home if args.home is not None else None) for i in range(count)]
+
+
 def sensor_noise(args) -> str:
     """``--sensor-noise`` as given, else the preset's."""
     given = getattr(args, "sensor_noise", None)
     return given if given is not None else preset(args.preset)["plant"]["sensor_noise"]
 
 
-def connect_help(instance: int) -> str:
-    p = ports_for(instance)
-    return "\n".join([
-        f"trisitl: vehicle {p.system_id} (instance {instance}) is up. Connect with:",
-        f"  QGroundControl  listens on UDP {p.gcs_remote} by default: just start it",
-        f"  MAVProxy        mavproxy.py --master=udpin:127.0.0.1:{p.gcs_remote}",
-        f"  MAVSDK          connection url udpin://0.0.0.0:{p.api_remote} (mavsdk 4: Mavsdk(...).add_any_connection(url);"
-        f" mavsdk-grpc: System().connect(system_address=url))",
-        f"  pymavlink       mavutil.mavlink_connection(\"udpin:127.0.0.1:{p.gcs_remote}\")",
-        "  MAVProxy cannot name PX4 modes: 'long DO_SET_MODE 29 4 2' is takeoff, '29 4 3' hold, '29 4 6' land",
-        "Ctrl-C stops both processes.",
-    ])
+def connect_help(instance: int, count: int = 1, gcs_port: int = GCS_REMOTE_PORT, homes=None) -> str:
+    if count == 1:
+        p = ports_for(instance, gcs_port)
+        shared = "" if p.gcs_remote in (0, p.gcs_own) else f" (and the shared {p.gcs_remote})"
+        return "\n".join([
+            f"trisitl: vehicle {p.system_id} (instance {instance}) is up. Connect with:",
+            f"  QGroundControl  listens on UDP {p.gcs_own}{shared} by default: just start it",
+            f"  MAVProxy        mavproxy.py --master=udpin:127.0.0.1:{p.gcs_own}",
+            f"  MAVSDK          connection url udpin://0.0.0.0:{p.api_remote} (mavsdk 4: Mavsdk(...).add_any_connection(url);"
+            f" mavsdk-grpc: System().connect(system_address=url))",
+            f"  pymavlink       mavutil.mavlink_connection(\"udpin:127.0.0.1:{p.gcs_own}\")",
+            "  MAVProxy cannot name PX4 modes: 'long DO_SET_MODE 29 4 2' is takeoff, '29 4 3' hold, '29 4 6' land",
+            "Ctrl-C stops both processes.",
+        ])
+    first = ports_for(instance, gcs_port)
+    lines = [f"trisitl: {count} vehicles are up (instances {instance}..{instance + count - 1}).",
+             f"  The whole fleet: UDP {first.gcs_remote}" if first.gcs_remote else "  (no shared ground-station port)",
+             f"    QGroundControl  listens on {first.gcs_remote}: every vehicle appears" if first.gcs_remote else "",
+             f"    MAVProxy        mavproxy.py --master=udpin:127.0.0.1:{first.gcs_remote}  ('vehicle N' picks system N)"
+             if first.gcs_remote else "",
+             f"    MAVSDK          udpin://0.0.0.0:{first.gcs_remote}: one System per vehicle (system id = instance + 1)"
+             if first.gcs_remote else "",
+             "  Each vehicle:  system id  instance  GCS own port  MAVSDK/API port  simulator  home"]
+    for i in range(count):
+        p = ports_for(instance + i, gcs_port)
+        home = homes[i] if homes and homes[i] is not None else ",".join(f"{v:g}" for v in DEFAULT_HOME)
+        lines.append(f"                 {p.system_id:9d}  {p.instance:8d}  {p.gcs_own:12d}  {p.api_remote:15d}  "
+                     f"{p.plant:9d}  {home}")
+    lines.append("  MAVProxy cannot name PX4 modes: 'long DO_SET_MODE 29 4 2' is takeoff, '29 4 3' hold, '29 4 6' land")
+    lines.append("Ctrl-C stops every vehicle; any one that dies stops the rest.")
+    return "\n".join(ln for ln in lines if ln)
 
 
 def run(args) -> int:
+    count = getattr(args, "count", 1)
     try:
         if args.home is not None:
             parse_home(args.home)
         from sitl_plant.sensors import noise_config  # a bad noise file is refused here, before any process starts
 
         noise_config(sensor_noise(args))
-        plant_cmd, auto_cmd = commands(args)
-        ports_for(args.instance)
+        homes = fleet_homes(args)
+        gcs_port = getattr(args, "gcs_port", GCS_REMOTE_PORT)
+        vehicles = []  # (instance, plant command, autopilot command)
+        for i in range(count):
+            n = args.instance + i
+            ports_for(n, gcs_port)
+            state = args.state_dir
+            if state is not None and count > 1:
+                state = os.path.join(state, f"instance-{n}")  # parameters and missions kept apart
+            vehicles.append((n, *commands(args, n, homes[i], state)))
     except ValueError as exc:
         print(f"trisitl run: error: {exc}", file=sys.stderr)
         return 2
@@ -114,29 +194,41 @@ def run(args) -> int:
         stopping = True
 
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    procs = {}
+    procs: dict[tuple[int, str], subprocess.Popen] = {}
+    done: set[int] = set()  # instances whose plant ended its --duration
     try:
-        procs["plant"] = subprocess.Popen(plant_cmd)
-        procs["autopilot"] = subprocess.Popen(auto_cmd)
+        for n, plant_cmd, auto_cmd in vehicles:
+            procs[(n, "plant")] = subprocess.Popen(plant_cmd)
+            procs[(n, "autopilot")] = subprocess.Popen(auto_cmd)
         if not args.quiet:
-            print(connect_help(args.instance), flush=True)
+            print(connect_help(args.instance, count, gcs_port, homes), flush=True)
         while not stopping:
             if args.exit_with is not None and not process_alive(args.exit_with):
                 print(f"trisitl run: process {args.exit_with} is gone (--exit-with); stopping", file=sys.stderr)
                 return 1
-            for name, proc in procs.items():
+            for (n, name), proc in list(procs.items()):
+                if n in done:
+                    continue
                 rc = proc.poll()
-                if rc is not None:
-                    other = "autopilot" if name == "plant" else "plant"
-                    if rc == 0 and name == "plant" and args.duration is not None:
-                        _stop(procs[other])
+                if rc is None:
+                    continue
+                other = "autopilot" if name == "plant" else "plant"
+                if rc == 0 and name == "plant" and args.duration is not None:
+                    _stop(procs[(n, other)])
+                    done.add(n)
+                    if len(done) == count:
                         return 0
-                    print(f"trisitl run: the {name} exited with code {rc}; stopping the {other}", file=sys.stderr)
-                    _stop(procs[other])
-                    return rc or 1
+                    continue
+                who = f"the {name}" if count == 1 else f"the {name} of vehicle {n + 1} (instance {n})"
+                rest = f"the {other}" if count == 1 else "every other process"
+                print(f"trisitl run: {who} exited with code {rc}; stopping {rest}", file=sys.stderr)
+                return rc or 1
             time.sleep(0.1)
         return 0
     finally:
+        for proc in procs.values():  # all at once, then wait for each
+            if proc.poll() is None:
+                proc.terminate()
         for proc in procs.values():
             _stop(proc)
         for s, h in old.items():

@@ -13,7 +13,10 @@ Fixtures
     after the test; the flight log of a failed test is kept and named in the
     report.
     ``sitl_factory``: ``sitl_factory(**options)`` starts another pair (several
-    at once in one test); all are stopped after the test.
+    at once in one test), or with ``count=N`` a fleet of N pairs on consecutive
+    instances (``trisitl run --count N``: ``.vehicles``, each with its own
+    ground station; ``.gcs_url`` is where every vehicle's GCS link meets, as
+    14550 for PX4's SITL); all are stopped after the test.
 
 Options (keyword arguments of the ``sitl`` marker, of ``sitl_factory``, or a
 dict given to ``sitl`` by indirect parametrisation; the nearest wins, and
@@ -21,7 +24,8 @@ dict given to ``sitl`` by indirect parametrisation; the nearest wins, and
 
     @pytest.mark.sitl(params={"RTL_RETURN_ALT": 8}, preset="default", airframe="my.toml",
                       home=(47.3977, 8.5456, 488.0) | "LAT,LON,ALT" | "missions/x.plan",
-                      speed="max", sensor_noise="off" | "default" | "noise.toml", seed=0, startup_timeout=60)
+                      speed="max", sensor_noise="off" | "default" | "noise.toml", seed=0, startup_timeout=60,
+                      count=1, spacing=5.0)
     @pytest.mark.parametrize("sitl", [{"preset": "paper"}], indirect=True)
 
 Command-line options: ``--trisitl-speed`` (default ``max``), ``--trisitl-log-dir
@@ -39,7 +43,7 @@ from pathlib import Path
 import pytest
 
 OPTION_NAMES = ("speed", "preset", "airframe", "home", "params", "sensor_noise", "seed", "startup_timeout",
-                "instance")
+                "instance", "count", "spacing")
 _STARTED = "_trisitl_started"  # item attribute: the Sitl objects of the running test
 _REPORT = "_trisitl_report_"  # item attribute prefix: the setup / call reports
 

@@ -39,8 +39,10 @@ LOCK_DIR_ENV = "TRISITL_LOCK_DIR"
 
 
 def instance_ports(n: int) -> tuple[int, ...]:
+    """The UDP ports a test's instance ``n`` needs to itself: the shared ground-station port (14550) is not
+    one of them: the harness starts its vehicles with ``--gcs-port 0`` (a fleet: its first vehicle's own port)."""
     p = ports_for(n)
-    return (p.plant, p.gcs_local, p.api_local, p.gcs_remote, p.api_remote)
+    return (p.plant, p.gcs_local, p.api_local, p.gcs_own, p.api_remote)
 
 
 def ports_free(n: int) -> bool:
@@ -182,6 +184,59 @@ def reserve_instance(lo: int = 20, hi: int = 199, avoid: set[int] | None = None)
     raise RuntimeError(f"no free trisitl instance in {lo}..{hi} (every one is locked or has a port in use)")
 
 
+class BlockLease:
+    """Consecutive instances ``first .. first + count - 1`` leased together (a fleet for one test)."""
+
+    def __init__(self, leases: list[InstanceLease]):
+        self.leases = leases
+        self.instance = leases[0].instance
+        self.count = len(leases)
+
+    def release(self) -> None:
+        for lease in self.leases:
+            lease.release()
+        self.leases = []
+
+    def __enter__(self) -> "BlockLease":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def reserve_instances(count: int, lo: int = 20, hi: int = 199, avoid: set[int] | None = None) -> BlockLease:
+    """Lease ``count`` consecutive instances (:func:`reserve_instance` for each, the same stripes under
+    pytest-xdist); their ports must not overlap (count <= 10: instance N's own GCS port is N+10's API port)."""
+    if not 1 <= count <= 10:
+        raise ValueError(f"a leased fleet has 1..10 vehicles, got {count}")
+    avoid = set(avoid or ())
+    index, workers = _worker_index()
+    rng = random.Random(os.getpid() ^ time.monotonic_ns())
+    firsts = list(range(lo, hi - count + 2))
+    size = max(1, len(firsts) // workers)
+    mine = firsts[index * size:(index + 1) * size]
+    rest = [n for n in firsts if n not in mine]
+    rng.shuffle(mine)
+    rng.shuffle(rest)
+    for first in mine + rest:
+        block = range(first, first + count)
+        if any(n in avoid or n in _taken for n in block):
+            continue
+        leases: list[InstanceLease] = []
+        for n in block:
+            lease = _try_lease(n)
+            if lease is None or not ports_free(n):
+                if lease is not None:
+                    lease.release()
+                break
+            leases.append(lease)
+        if len(leases) == count:
+            return BlockLease(leases)
+        for lease in leases:
+            lease.release()
+    raise RuntimeError(f"no {count} consecutive free trisitl instances in {lo}..{hi}")
+
+
 def stop_process_group(proc: subprocess.Popen, timeout: float = 15.0) -> int | None:
     """SIGTERM (``trisitl run`` then stops both children and closes its log), wait, then SIGKILL
     whatever is left of the process group (``start_new_session=True``). Returns the exit code."""
@@ -208,8 +263,9 @@ class SitlPair:
     def __init__(self, tmp: Path, speed: str = "max", preset: str = "default", instance: int | None = None,
                  params: dict | None = None, state_dir: Path | None = None, link: str = "gcs",
                  airframe: str | None = None, home: str | None = None, extra_args: list[str] | tuple = (),
-                 output: Path | None = None):
+                 output: Path | None = None, count: int = 1):
         self.instance = free_instance() if instance is None else instance
+        self.count = count
         self.tmp = Path(tmp)
         self.state_dir = state_dir or self.tmp / f"state{self.instance}"
         self.log_dir = self.tmp / f"logs{self.instance}"
@@ -218,14 +274,19 @@ class SitlPair:
         self.airframe, self.home, self.extra_args = airframe, home, list(extra_args)
         self.output = Path(output) if output is not None else None  # the pair's stdout/stderr go here (else a pipe)
         p = ports_for(self.instance)
-        self.url = f"udpin:127.0.0.1:{p.gcs_remote if link == 'gcs' else p.api_remote}"
+        self.url = f"udpin:127.0.0.1:{p.gcs_own if link == 'gcs' else p.api_remote}"
+        # where the vehicles' GCS links meet: nowhere for one vehicle (its own port only: 14550 is yours),
+        # the first vehicle's own port for a fleet (a ground station there sees every vehicle)
+        self.gcs_port = 0 if count == 1 else p.gcs_own
         self.proc: subprocess.Popen | None = None
         self.vehicle = None
 
     def command(self) -> list[str]:
         cmd = [sys.executable, "-m", "trisitl.cli", "run", "--speed", str(self.speed), "--instance",
                str(self.instance), "--preset", self.preset, "--state-dir", str(self.state_dir), "--log",
-               str(self.log_dir), "--quiet"]
+               str(self.log_dir), "--quiet", "--gcs-port", str(self.gcs_port)]
+        if self.count != 1:
+            cmd += ["--count", str(self.count)]
         if self.airframe is not None:
             cmd += ["--airframe", str(self.airframe)]
         if self.home is not None:
@@ -283,8 +344,17 @@ class SitlPair:
                 out = ""
         return out or ""
 
+    def tlog_of(self, instance: int) -> Path:
+        """The .tlog of one vehicle of the fleet."""
+        logs = sorted(glob.glob(str(self.log_dir / f"*_instance{instance}.tlog")))
+        if not logs:
+            raise FileNotFoundError(f"no .tlog of instance {instance} in {self.log_dir}")
+        return Path(logs[-1])
+
     @property
     def tlog(self) -> Path:
+        if self.count != 1:
+            return self.tlog_of(self.instance)
         logs = sorted(glob.glob(str(self.log_dir / "*.tlog")))
         if not logs:
             raise FileNotFoundError(f"no .tlog in {self.log_dir}")
@@ -529,20 +599,56 @@ class _FlightMonitor:
                 self.tilted_since = None
 
 
+class FleetVehicle:
+    """One vehicle of a fleet started by ``Sitl(count=N)``: ``instance``, ``system_id``, ``gcs`` (a
+    :class:`GroundStation` on its own link), ``gcs_url`` (its own ground-station port, 14550+N),
+    ``mavsdk_url`` (its API port, 14540+N), ``log_path``, ``flight()``."""
+
+    def __init__(self, sitl: "Sitl", instance: int, gcs: GroundStation):
+        self.sitl = sitl
+        self.instance = instance
+        self.gcs = gcs
+        p = ports_for(instance)
+        self.system_id = p.system_id
+        self.gcs_url = f"udpin:127.0.0.1:{p.gcs_own}"
+        self.mavsdk_url = f"udpin://0.0.0.0:{p.api_remote}"
+
+    @property
+    def log_path(self) -> Path | None:
+        try:
+            return self.sitl.pair.tlog_of(self.instance)
+        except FileNotFoundError:
+            return None
+
+    def flight(self, t_from: float | None = None, t_to: float | None = None):
+        """This vehicle's flight so far from its .tlog (ground truth), as :meth:`Sitl.flight`."""
+        from trisitl.flight_checks import read_tlog
+
+        self.sitl.wait_log_flushed(self.log_path)
+        return read_tlog(self.log_path, system_id=self.system_id, t_from=t_from, t_to=t_to)
+
+
 class Sitl:
-    """A plant + autopilot pair started for a test (what the ``sitl`` fixture yields).
+    """A plant + autopilot pair started for a test (what the ``sitl`` fixture yields), or with ``count=N``
+    a fleet of N pairs on consecutive instances (``trisitl run --count N``).
 
     Attributes: ``instance``, ``system_id``, ``gcs_url`` (pymavlink connection string of the ground-station
-    port, ``udpin:127.0.0.1:14550+N``), ``mavsdk_url`` (``udpin://0.0.0.0:14540+N``), ``log_path`` (the
-    flight's .tlog), ``log_dir``, ``state_dir``, ``output_path`` (what ``trisitl run`` printed), ``gcs`` (a
-    :class:`GroundStation` on its own link), ``home`` (lat, lon, alt). See docs/mission-testing.md.
+    port, ``udpin:127.0.0.1:14550+N``; of a fleet: the port where every vehicle's GCS link meets),
+    ``mavsdk_url`` (``udpin://0.0.0.0:14540+N``), ``log_path`` (the flight's .tlog), ``log_dir``,
+    ``state_dir``, ``output_path`` (what ``trisitl run`` printed), ``gcs`` (a :class:`GroundStation` on its
+    own link), ``home`` (lat, lon, alt), ``vehicles`` (a :class:`FleetVehicle` each; one for a single pair).
+    See docs/mission-testing.md.
     """
 
     def __init__(self, workdir, speed="max", preset: str = "default", airframe=None, home=None,
                  params: dict | None = None, sensor_noise=None, seed: int | None = None,
                  instance: int | None = None, startup_timeout: float = DEFAULT_STARTUP_TIMEOUT,
-                 instance_range: tuple[int, int] = (20, 199), retries: int = 4):
+                 instance_range: tuple[int, int] = (20, 199), retries: int = 4, count: int = 1,
+                 spacing: float | None = None):
         self.workdir = Path(workdir)
+        self.count = int(count)
+        if not 1 <= self.count <= 10:
+            raise SitlOptionError(f"count must be 1..10, got {count!r}")
         self.speed = str(speed)
         self.preset = preset
         self.airframe = None if airframe is None else str(airframe)
@@ -566,7 +672,10 @@ class Sitl:
         self.instance: int | None = None
         self.pair: SitlPair | None = None
         self.gcs: GroundStation | None = None
-        self.lease: InstanceLease | None = None
+        self.lease: InstanceLease | BlockLease | None = None
+        self.vehicles: list[FleetVehicle] = []
+        if spacing is not None:
+            self.extra_args.append(f"--spacing={float(spacing)!r}")
         self.output = ""
         self.attempts: list[str] = []  # why earlier start attempts were given up
 
@@ -581,7 +690,7 @@ class Sitl:
 
     @property
     def gcs_url(self) -> str:
-        return f"udpin:127.0.0.1:{self.ports.gcs_remote}"
+        return f"udpin:127.0.0.1:{self.ports.gcs_own}"
 
     @property
     def mavsdk_url(self) -> str:
@@ -630,25 +739,29 @@ class Sitl:
         lo, hi = self.instance_range
         for attempt in range(self.retries):
             if self.fixed_instance is None:
-                self.lease = reserve_instance(lo, hi, avoid=tried)
+                self.lease = (reserve_instance(lo, hi, avoid=tried) if self.count == 1 else
+                              reserve_instances(self.count, lo, hi, avoid=tried))
                 n = self.lease.instance
             else:
                 n = self.fixed_instance
-            tried.add(n)
+            tried.update(range(n, n + self.count))
             self.instance = n
             run_dir = self.workdir / f"instance{n}-{attempt}" if attempt else self.workdir / f"instance{n}"
             self.pair = SitlPair(run_dir, speed=self.speed, preset=self.preset, instance=n, params=self.params,
                                  state_dir=run_dir / "state", airframe=self.airframe, home=self.home_arg,
-                                 extra_args=self.extra_args, output=run_dir / "trisitl-run.log")
+                                 extra_args=self.extra_args, output=run_dir / "trisitl-run.log", count=self.count)
             self.pair.log_dir = run_dir / "logs"
             try:
-                self.gcs = GroundStation(f"udpout:127.0.0.1:{ports_for(n).gcs_local}")
-                self.pair.vehicle = self.gcs  # SitlPair.stop() closes it
+                self.vehicles = [FleetVehicle(self, m, GroundStation(f"udpout:127.0.0.1:{ports_for(m).gcs_local}"))
+                                 for m in range(n, n + self.count)]
+                self.gcs = self.vehicles[0].gcs
+                self.pair.vehicle = self.gcs  # SitlPair.stop() closes it (the others: _stop_pair)
                 self.pair.launch()
-                left = max(1.0, deadline - time.monotonic())
                 try:
-                    self.gcs.connect(left, alive=self.alive)
-                    self.gcs.wait_healthy(max(1.0, deadline - time.monotonic()), alive=self.alive)
+                    for v in self.vehicles:
+                        v.gcs.connect(max(1.0, deadline - time.monotonic()), alive=self.alive)
+                    for v in self.vehicles:
+                        v.gcs.wait_healthy(max(1.0, deadline - time.monotonic()), alive=self.alive)
                 except GcsError as exc:
                     dead = not self.alive()
                     out = self._stop_pair()
@@ -669,6 +782,8 @@ class Sitl:
         raise SitlStartError("could not start the SITL: " + "; ".join(self.attempts))
 
     def _stop_pair(self) -> str:
+        for v in self.vehicles[1:]:
+            v.gcs.close()
         if self.pair is None:
             return ""
         out = self.pair.stop()
@@ -694,10 +809,11 @@ class Sitl:
         self.stop()
 
     # ------------------------------------------------------------ flights
-    def wait_log_flushed(self, timeout: float = 10.0) -> None:
-        """Until what the autopilot logged so far is on disk: its .tlog has grown by more than its write
-        buffer since now (the simulation keeps logging while the vehicle sits on the ground)."""
-        path = self.log_path
+    def wait_log_flushed(self, path: Path | None = None, timeout: float = 10.0) -> None:
+        """Until what the autopilot logged so far is on disk: its .tlog (``path``, default the first
+        vehicle's) has grown by more than its write buffer since now (the simulation keeps logging while
+        the vehicle sits on the ground)."""
+        path = self.log_path if path is None else path
         if path is None or not self.alive():
             return
         try:

@@ -1,6 +1,8 @@
 """The ground-station links: GCS and API, polled and routed to one handler per message type.
 
-- GCS: local ``18570 + instance``, sends to ``14550 + instance`` (QGroundControl, MAVProxy);
+- GCS: local ``18570 + instance``, sends to the shared ``14550`` (as every PX4 SITL instance; a fleet's
+  ground station sees every vehicle there) and to the instance's own ``14550 + instance``
+  (QGroundControl, MAVProxy);
 - API: local ``14580 + instance``, sends to ``14540 + instance`` (MAVSDK).
 
 Both answer whoever talks to them. A handler gets the message and the
@@ -63,10 +65,12 @@ class GcsLinks:
         tc = getattr(msg, "target_component", 0)
         return ts in (0, self.system_id) and tc in (0, AUTOPILOT_COMPONENT_ID)
 
-    def service(self) -> None:
+    def service(self, force: bool = False) -> None:
+        """Read both links; ``force``: now (a wait said one is readable), else at most every
+        GCS_POLL_PERIOD of wall time (in lockstep this runs every step: two empty recvfrom calls add up)."""
         now = time.monotonic()
-        if now - self._last_poll < GCS_POLL_PERIOD:
-            return  # in lockstep this runs every step: two empty recvfrom calls per step add up
+        if not force and now - self._last_poll < GCS_POLL_PERIOD:
+            return
         self._last_poll = now
         for name, link in self.links.items():
             for msg, addr in link.poll():

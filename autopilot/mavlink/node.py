@@ -13,16 +13,16 @@ wire plus the controller's internals.
 
 from __future__ import annotations
 
+import math
 import os
-import select
 import signal
 import sys
 import time
 from pathlib import Path
 
 from trisitl.foundation.airframe import Airframe
-from trisitl.foundation.hil import AUTOPILOT_COMPONENT_ID, LOOPBACK, ports_for
-from trisitl.foundation.mavlink_io import UdpLink, mavlink
+from trisitl.foundation.hil import AUTOPILOT_COMPONENT_ID, GCS_REMOTE_PORT, LOOPBACK, ports_for
+from trisitl.foundation.mavlink_io import PeerWait, UdpLink, mavlink
 
 from autopilot.ekf import Ekf
 from autopilot.estimator import GroundTruthEstimator
@@ -50,9 +50,9 @@ def default_state_dir(instance: int) -> Path:
 class AutopilotNode:
     def __init__(self, airframe: Airframe, instance: int = 0, state_dir: Path | None = None,
                  param_overrides: dict | None = None, log_path: Path | None = None, busy_poll: bool = False,
-                 bind: str = LOOPBACK, quiet: bool = False):
+                 bind: str = LOOPBACK, quiet: bool = False, gcs_port: int = GCS_REMOTE_PORT):
         self.af = airframe
-        self.ports = ports_for(instance)
+        self.ports = ports_for(instance, gcs_port)
         self.sysid = self.ports.system_id
         self.quiet = quiet
         self.busy_poll = busy_poll
@@ -76,8 +76,9 @@ class AutopilotNode:
         traffic = self._traffic if self.tlog is not None else None
         self.plant = UdpLink((bind, 0), (LOOPBACK if bind == "0.0.0.0" else bind, self.ports.plant), self.sysid,
                              AUTOPILOT_COMPONENT_ID, on_traffic=traffic, remember_peers=False)
-        self.gcs = UdpLink((bind, self.ports.gcs_local), (LOOPBACK, self.ports.gcs_remote), self.sysid,
-                           AUTOPILOT_COMPONENT_ID, on_traffic=traffic)
+        gcs_remotes = tuple((LOOPBACK, port) for port in self.ports.gcs_remotes)
+        self.gcs = UdpLink((bind, self.ports.gcs_local), gcs_remotes[0], self.sysid, AUTOPILOT_COMPONENT_ID,
+                           on_traffic=traffic, also=gcs_remotes[1:])
         self.api = UdpLink((bind, self.ports.api_local), (LOOPBACK, self.ports.api_remote), self.sysid,
                            AUTOPILOT_COMPONENT_ID, on_traffic=self._traffic_in_only if traffic else None)
         if isinstance(self.estimator, Ekf):  # the truth is not read, only logged: leave it undecoded
@@ -128,25 +129,34 @@ class AutopilotNode:
 
     # =================================================================== loop
     def run(self, duration: float | None = None) -> int:
-        """Serve until stopped (SIGINT/SIGTERM) or ``duration`` s of simulated time."""
-        self._log(f"plant 127.0.0.1:{self.ports.plant}, GCS -> {self.ports.gcs_remote}, API -> {self.ports.api_remote}")
+        """Serve until stopped (SIGINT/SIGTERM) or ``duration`` s of simulated time.
+
+        Between samples the node waits on all its sockets (:class:`PeerWait`: a short adaptive spin, then a
+        blocking wait; ``busy_poll``: spin only); the ground-station sockets are read when the wait says
+        they are readable, and at least every GCS_POLL_PERIOD of wall time while samples keep coming."""
+        gcs = ", ".join(str(p) for p in self.ports.gcs_remotes)
+        self._log(f"plant 127.0.0.1:{self.ports.plant}, GCS -> {gcs}, API -> {self.ports.api_remote}")
         service_plant, service_gcs, fc = self.hil.service, self.links.service, self.fc
+        waiter = PeerWait([self.plant.sock, *self.links.sockets()],
+                          spin_max=math.inf if self.busy_poll else PeerWait.SPIN_MAX, adaptive=not self.busy_poll)
+        self.waiter = waiter
+        plant_fd = self.plant.sock.fileno()
         try:
             while self.running:
                 got = service_plant()
-                service_gcs()
                 if duration is not None and fc.time >= duration:
                     break
-                if not got:
-                    self.hil.silent()
-                    if not self.busy_poll:
-                        self._wait(0.01)
+                if got:
+                    service_gcs()  # rate-limited by wall time inside
+                    continue
+                self.hil.silent()
+                if waiter.wait(0.01) and any(fd != plant_fd for fd, _ in waiter.ready):
+                    service_gcs(force=True)
+                else:
+                    service_gcs()
         finally:
             self.close()
         return 0
-
-    def _wait(self, timeout: float) -> None:
-        select.select([self.plant.sock, *self.links.sockets()], [], [], timeout)
 
     def stop(self, *_args) -> None:
         self.running = False
@@ -232,7 +242,12 @@ def add_arguments(p) -> None:
     p.add_argument("--log", metavar="DIR", default="logs", help="write a .tlog flight log here (default ./logs)")
     p.add_argument("--no-log", action="store_true", help="write no flight log")
     p.add_argument("--bind", default=LOOPBACK, help="address to bind (default 127.0.0.1)")
-    p.add_argument("--busy-poll", action="store_true", help="poll the plant socket without sleeping (for --speed max)")
+    p.add_argument("--busy-poll", action="store_true",
+                   help="spin on the sockets between samples, never block (default: a short adaptive spin, then a "
+                   "blocking wait, so that pairs sharing the cores do not starve each other)")
+    p.add_argument("--gcs-port", type=int, default=GCS_REMOTE_PORT, metavar="PORT",
+                   help="the shared ground-station port the GCS link sends to, besides the instance's own 14550+N "
+                   "(default 14550, as every PX4 SITL instance; 0: the own port only)")
     p.add_argument("--estimator", choices=("groundtruth", "ekf"), default=None,
                    help="state estimator (sets TRI_ESTIMATOR for this run; default: the parameter, the EKF)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -260,7 +275,8 @@ def run(args) -> int:
     log_path = None if args.no_log else Path(args.log) / log_file_name(args.instance)
     try:
         node = AutopilotNode(airframe, args.instance, Path(args.state_dir) if args.state_dir else None, overrides,
-                             log_path, busy_poll=args.busy_poll, bind=args.bind, quiet=args.quiet)
+                             log_path, busy_poll=args.busy_poll, bind=args.bind, quiet=args.quiet,
+                             gcs_port=args.gcs_port)
     except ParamError as exc:
         print(f"trisitl autopilot: error: {exc}", file=sys.stderr)
         return 2

@@ -29,12 +29,19 @@ from dataclasses import dataclass
 from trisitl.foundation.airframe import Airframe
 
 # ---------------------------------------------------------------- ports, ids
+# PX4's SITL layout (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink) for instance N, system id N + 1:
+#   simulator 4560 + N; GCS link local 18570 + N -> 14550 (every instance: one ground station sees the
+#   fleet); API/offboard link local 14580 + N -> 14540 + N. trisitl's GCS link also sends to a port of the
+#   instance's own, 14550 + N (the same port for instance 0), for a ground station that wants one vehicle
+#   only (what `trisitl run --instance N` offered before fleets; the test harness listens there).
 PLANT_PORT_BASE = 4560  # plant listens here (+ instance), UDP, loopback
-GCS_REMOTE_PORT_BASE = 14550  # QGroundControl / MAVProxy listen here (+ instance)
+GCS_REMOTE_PORT = 14550  # QGroundControl / MAVProxy listen here: the shared ground-station port of a fleet
+GCS_OWN_PORT_BASE = 14550  # + instance: this vehicle's own ground-station port
 API_REMOTE_PORT_BASE = 14540  # MAVSDK / offboard APIs listen here (+ instance)
 GCS_LOCAL_PORT_BASE = 18570  # autopilot's own end of the GCS link (PX4's)
 API_LOCAL_PORT_BASE = 14580  # autopilot's own end of the API link (PX4's)
 LOOPBACK = "127.0.0.1"
+MAX_INSTANCE = 200
 
 AUTOPILOT_COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1: MAVSDK wants heartbeats from component 1
 PLANT_COMPONENT_ID = 51  # the simulator's messages; not a component GCSs look for
@@ -42,24 +49,37 @@ PLANT_COMPONENT_ID = 51  # the simulator's messages; not a component GCSs look f
 
 @dataclass(frozen=True)
 class InstancePorts:
+    """UDP ports of one instance. ``gcs_remote`` is the shared ground-station port (14550 unless a
+    fleet is pointed elsewhere with ``--gcs-port``), ``gcs_own`` this instance's own one."""
+
     instance: int
     plant: int
     gcs_remote: int
     api_remote: int
     gcs_local: int
     api_local: int
+    gcs_own: int
 
     @property
     def system_id(self) -> int:
         return 1 + self.instance
 
+    @property
+    def gcs_remotes(self) -> tuple[int, ...]:
+        """Where the GCS link sends: the shared port and the instance's own (once when they are one);
+        a ``gcs_remote`` of 0 sends to the own port only."""
+        if self.gcs_remote in (0, self.gcs_own):
+            return (self.gcs_own,)
+        return (self.gcs_remote, self.gcs_own)
 
-def ports_for(instance: int) -> InstancePorts:
-    if not (0 <= instance <= 200):
-        raise ValueError(f"instance must be 0..200, got {instance}")
-    return InstancePorts(instance, PLANT_PORT_BASE + instance, GCS_REMOTE_PORT_BASE + instance,
-                         API_REMOTE_PORT_BASE + instance, GCS_LOCAL_PORT_BASE + instance,
-                         API_LOCAL_PORT_BASE + instance)
+
+def ports_for(instance: int, gcs_remote: int = GCS_REMOTE_PORT) -> InstancePorts:
+    if not (0 <= instance <= MAX_INSTANCE):
+        raise ValueError(f"instance must be 0..{MAX_INSTANCE}, got {instance}")
+    if not (0 <= gcs_remote <= 65535):
+        raise ValueError(f"ground-station port must be 1..65535 (0: none), got {gcs_remote}")
+    return InstancePorts(instance, PLANT_PORT_BASE + instance, gcs_remote, API_REMOTE_PORT_BASE + instance,
+                         GCS_LOCAL_PORT_BASE + instance, API_LOCAL_PORT_BASE + instance, GCS_OWN_PORT_BASE + instance)
 
 
 # ------------------------------------------------------------ HIL_SENSOR bits

@@ -11,6 +11,7 @@ cannot corrupt the parse of the next one.
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import socket
@@ -75,7 +76,8 @@ class UdpLink:
     """One UDP socket; sends to a default remote and answers any peer that talks to it."""
 
     def __init__(self, bind: Address, remote: Address | None = None, system_id: int = 1, component_id: int = 1,
-                 on_traffic: Callable[[bytes, bool], None] | None = None, remember_peers: bool = True):
+                 on_traffic: Callable[[bytes, bool], None] | None = None, remember_peers: bool = True,
+                 also: tuple[Address, ...] = ()):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(bind)
@@ -84,8 +86,10 @@ class UdpLink:
             raise OSError(exc.errno, f"cannot bind UDP {bind[0]}:{bind[1]}: {exc.strerror}") from exc
         self.sock.setblocking(False)
         self.local = self.sock.getsockname()
-        self.remote = remote
+        self.remote = remote  # the default destination; ``also``: more of them (a fleet's shared GCS port)
+        self.also = tuple(a for a in also if a != remote)
         self.peers: dict[Address, float] = {}
+        self._dests: tuple[Address, ...] | None = None  # destinations(), kept until a new peer appears
         self.remember_peers = remember_peers
         self.mav = mavlink.MAVLink(None, system_id, component_id)
         self.mav.robust_parsing = True
@@ -110,7 +114,7 @@ class UdpLink:
         return buf
 
     def send_bytes(self, buf: bytes, addr: Address | None = None) -> None:
-        targets = [addr] if addr is not None else self.destinations()
+        targets = (addr,) if addr is not None else (self._dests or self.destinations())
         for a in targets:
             try:
                 self.sock.sendto(buf, a)
@@ -121,11 +125,13 @@ class UdpLink:
             if self.on_traffic is not None:
                 self.on_traffic(buf, False)
 
-    def destinations(self) -> list[Address]:
+    def destinations(self) -> tuple[Address, ...]:
         out = list(self.peers)
-        if self.remote is not None and self.remote not in self.peers:
-            out.append(self.remote)
-        return out
+        for a in (self.remote, *self.also):
+            if a is not None and a not in out:
+                out.append(a)
+        self._dests = tuple(out)
+        return self._dests
 
     # --------------------------------------------------------------- receive
     def parse_datagram(self, data: bytes) -> list[MAVLinkMessage]:
@@ -236,6 +242,8 @@ class UdpLink:
                 self._raw.clear()
             if msgs:
                 if self.remember_peers:
+                    if addr not in self.peers:
+                        self._dests = None
                     self.peers[addr] = time.monotonic() if now is None else now
                 if self.on_traffic is not None:
                     for m in msgs:  # one record per message: a datagram may carry several
@@ -248,6 +256,75 @@ class UdpLink:
         r, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
         return bool(r)
 
+    def readable(self) -> bool:
+        """A datagram is queued (a non-blocking peek: no syscall beyond one recv)."""
+        try:
+            self.sock.recvfrom(1, socket.MSG_PEEK)
+            return True
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError:
+            return True  # an error is queued: poll() clears it
+
     def close(self) -> None:
         self.sock.close()
 
+
+
+class PeerWait:
+    """Wait for a lockstep peer's datagram without keeping a core busy when other work wants it.
+
+    ``wait(timeout)`` first spins (a zero-timeout ``poll``) for up to ``spin`` seconds, then blocks in
+    ``poll``. A wake-up from a blocking wait costs tens of microseconds here, a third of a round trip, so
+    when the peer answers quickly spinning is faster; when the machine is oversubscribed (more busy
+    processes than cores, e.g. several pairs at ``--speed max``) the peer cannot answer while we spin, and
+    the spin only takes its core away. The spin therefore adapts, like an adaptive mutex: it doubles
+    (up to ``spin_max``) when an answer came within the spin or soon after blocking, and halves (down to
+    nothing: a plain blocking wait) when the wait took longer than ``spin_max``. Which of the two happened
+    changes only wall time, never what is received: pacing and lockstep stay as deterministic as before.
+
+    ``sockets``: the first is the peer's; any others (ground-station links) end the wait too."""
+
+    SPIN_MAX = 300e-6  # s: about two round trips of one uncontended pair
+    SPIN_MIN = 10e-6  # below this the spin is switched off (blocking only) until waits get short again
+
+    def __init__(self, sockets, spin_max: float = SPIN_MAX, adaptive: bool = True):
+        self._poll = select.poll()
+        for s in sockets:
+            self._poll.register(s.fileno(), select.POLLIN)
+        self.spin_max = spin_max
+        self.spin = spin_max
+        self.adaptive = adaptive
+        self.spun = 0  # waits ended while spinning
+        self.blocked = 0  # waits that blocked
+        self.ready: list = []  # (fd, events) of the last wait
+
+    def wait(self, timeout: float) -> bool:
+        """Until a socket is readable (True, ``ready`` says which) or ``timeout`` s pass (False)."""
+        poll, mono = self._poll.poll, time.perf_counter
+        t0 = mono()
+        spin = self.spin
+        if spin > 0.0:
+            end = t0 + min(spin, timeout)
+            while True:
+                ready = poll(0)
+                if ready:
+                    self.ready = ready
+                    self.spun += 1
+                    if self.adaptive and spin < self.spin_max:
+                        self.spin = min(self.spin_max, spin * 2.0)
+                    return True
+                if mono() >= end:
+                    break
+        rest = timeout - (mono() - t0)
+        ready = poll(max(0, math.ceil(rest * 1000.0))) if rest > 0.0 else poll(0)
+        self.ready = ready
+        self.blocked += 1
+        if self.adaptive and ready:
+            waited = mono() - t0
+            if waited < self.spin_max:  # a longer spin would have caught it
+                self.spin = min(self.spin_max, max(spin * 2.0, self.SPIN_MIN * 2.0))
+            else:
+                half = spin * 0.5
+                self.spin = half if half >= self.SPIN_MIN else 0.0
+        return bool(ready)
