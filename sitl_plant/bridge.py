@@ -189,8 +189,7 @@ class PlantBridge:
         self.err = err or sys.stderr
         self.link = UdpLink((bind, self.ports.plant), None, self.ports.system_id, PLANT_COMPONENT_ID,
                             remember_peers=False)
-        self._peer_wait = PeerWait([self.link.sock], spin_max=math.inf if busy_poll else PeerWait.SPIN_MAX,
-                                   adaptive=not busy_poll)
+        self._peer_wait = PeerWait([self.link.sock], busy=busy_poll)
         self.peer = None  # the autopilot's address
         self.lockstep = False  # answers are being waited for
         self.silent = False  # lockstep was lost to a silent autopilot
@@ -347,6 +346,7 @@ class PlantBridge:
                 core.advance()
         finally:
             link.close()
+            self._peer_wait.close()
         end = time.monotonic()
         wall = end - wall0
         sim = core.sim_seconds
@@ -356,8 +356,8 @@ class PlantBridge:
             lock = f" (in lockstep {ls:.3f} s in {lw:.3f} s, {ls / lw if lw > 0 else 0.0:.2f}x)"
         self._say(f"plant: {sim:.3f} s simulated in {wall:.3f} s wall ({sim / wall if wall > 0 else 0.0:.2f}x){lock}, "
                   f"{link.bad_datagrams} datagrams dropped, {self.unknown_messages} unknown messages ignored, "
-                  f"{self.stale_answers} stale answers; waits spun {self._peer_wait.spun}, "
-                  f"blocked {self._peer_wait.blocked}")
+                  f"{self.stale_answers} stale answers; waits {self._peer_wait.spun} spun, {self._peer_wait.blocked} blocked, "
+                  f"contended {self._peer_wait.contended} of {self._peer_wait.looks} looks")
         return 0
 
     def progress(self, *_args) -> None:

@@ -59,6 +59,15 @@ def add_arguments(p) -> None:
                    "test run leaves no vehicle behind)")
 
 
+def build_args(argv: list[str]):
+    """``trisitl run``'s options parsed from ``argv`` (for harnesses that start the processes themselves)."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="trisitl run")
+    add_arguments(p)
+    return p.parse_args(argv)
+
+
 def commands(args, instance: int | None = None, home: str | None = None,
              state_dir: str | None = None) -> tuple[list[str], list[str]]:
     """The plant's and the autopilot's command lines of one vehicle (default: ``args.instance``, ``--home``)."""

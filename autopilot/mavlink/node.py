@@ -13,7 +13,6 @@ wire plus the controller's internals.
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import sys
@@ -137,8 +136,7 @@ class AutopilotNode:
         gcs = ", ".join(str(p) for p in self.ports.gcs_remotes)
         self._log(f"plant 127.0.0.1:{self.ports.plant}, GCS -> {gcs}, API -> {self.ports.api_remote}")
         service_plant, service_gcs, fc = self.hil.service, self.links.service, self.fc
-        waiter = PeerWait([self.plant.sock, *self.links.sockets()],
-                          spin_max=math.inf if self.busy_poll else PeerWait.SPIN_MAX, adaptive=not self.busy_poll)
+        waiter = PeerWait([self.plant.sock, *self.links.sockets()], busy=self.busy_poll)
         self.waiter = waiter
         plant_fd = self.plant.sock.fileno()
         try:
@@ -155,6 +153,7 @@ class AutopilotNode:
                 else:
                     service_gcs()
         finally:
+            waiter.close()
             self.close()
         return 0
 

@@ -274,57 +274,91 @@ class UdpLink:
 class PeerWait:
     """Wait for a lockstep peer's datagram without keeping a core busy when other work wants it.
 
-    ``wait(timeout)`` first spins (a zero-timeout ``poll``) for up to ``spin`` seconds, then blocks in
-    ``poll``. A wake-up from a blocking wait costs tens of microseconds here, a third of a round trip, so
-    when the peer answers quickly spinning is faster; when the machine is oversubscribed (more busy
-    processes than cores, e.g. several pairs at ``--speed max``) the peer cannot answer while we spin, and
-    the spin only takes its core away. The spin therefore adapts, like an adaptive mutex: it doubles
-    (up to ``spin_max``) when an answer came within the spin or soon after blocking, and halves (down to
-    nothing: a plain blocking wait) when the wait took longer than ``spin_max``. Which of the two happened
-    changes only wall time, never what is received: pacing and lockstep stay as deterministic as before.
+    ``wait(timeout)`` spins (a zero-timeout ``poll``) for up to ``spin`` seconds, then blocks in ``poll``.
+    A wake-up from a blocking wait costs tens to hundreds of microseconds here, as much as a whole round
+    trip, and once one side of a pair blocks the other's waits grow by that wake-up and it blocks too: so
+    a pair with a core each spins long (SPIN_LONG, longer than the peer's slowest usual step). When the
+    machine has more runnable tasks than cores (several pairs at ``--speed max``, other work) a spinning
+    process only takes the core its peer, or another pair, needs: then the spin is short (SPIN_SHORT,
+    for an answer already on its way) and the wait blocks. Which it is comes from the kernel's count of
+    runnable tasks (``/proc/loadavg``, read every SAMPLE_EVERY waits, ~2 us): while we wait our peer is
+    running (computing our answer), so more than ``cores`` runnable tasks means someone else wants a core.
+    Where it cannot be read the spin stays short. Only wall time changes with the choice, never what is
+    received: lockstep and pacing stay deterministic.
 
-    ``sockets``: the first is the peer's; any others (ground-station links) end the wait too."""
+    ``sockets``: the first is the peer's; any others (ground-station links) end the wait too; ``ready``
+    lists the (fd, events) of the last wait. ``busy``: spin only, never block (``--busy-poll``)."""
 
-    SPIN_MAX = 300e-6  # s: about two round trips of one uncontended pair
-    SPIN_MIN = 10e-6  # below this the spin is switched off (blocking only) until waits get short again
+    SPIN_LONG = 2e-3  # s: uncontended, longer than the peer's slow steps (GPS fusion, a garbage collection)
+    SPIN_SHORT = 20e-6  # s: contended: only an answer already in flight
+    SAMPLE_EVERY = 32  # waits between two looks at the runnable count
 
-    def __init__(self, sockets, spin_max: float = SPIN_MAX, adaptive: bool = True):
+    def __init__(self, sockets, busy: bool = False):
         self._poll = select.poll()
         for s in sockets:
             self._poll.register(s.fileno(), select.POLLIN)
-        self.spin_max = spin_max
-        self.spin = spin_max
-        self.adaptive = adaptive
+        self.busy = busy
+        self.spin = math.inf if busy else self.SPIN_SHORT
+        try:
+            self.cores = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            self.cores = os.cpu_count() or 1
+        try:
+            self._loadavg = None if busy else os.open("/proc/loadavg", os.O_RDONLY)
+        except OSError:
+            self._loadavg = None
+        self._count = self.SAMPLE_EVERY  # look at the first wait
         self.spun = 0  # waits ended while spinning
         self.blocked = 0  # waits that blocked
-        self.ready: list = []  # (fd, events) of the last wait
+        self.contended = 0  # looks that found more runnable tasks than cores
+        self.looks = 0
+        self.ready: list = []
+
+    def runnable(self) -> int | None:
+        """The kernel's count of runnable tasks now (this one included), or None."""
+        if self._loadavg is None:
+            return None
+        try:
+            return int(os.pread(self._loadavg, 64, 0).split()[3].split(b"/")[0])
+        except (OSError, ValueError, IndexError):
+            return None
+
+    def _look(self) -> None:
+        self._count = 0
+        n = self.runnable()
+        if n is None:
+            return
+        self.looks += 1
+        if n <= self.cores:
+            self.spin = self.SPIN_LONG
+        else:
+            self.spin = self.SPIN_SHORT
+            self.contended += 1
 
     def wait(self, timeout: float) -> bool:
         """Until a socket is readable (True, ``ready`` says which) or ``timeout`` s pass (False)."""
+        if self._loadavg is not None:
+            self._count += 1
+            if self._count >= self.SAMPLE_EVERY:
+                self._look()
         poll, mono = self._poll.poll, time.perf_counter
         t0 = mono()
-        spin = self.spin
-        if spin > 0.0:
-            end = t0 + min(spin, timeout)
-            while True:
-                ready = poll(0)
-                if ready:
-                    self.ready = ready
-                    self.spun += 1
-                    if self.adaptive and spin < self.spin_max:
-                        self.spin = min(self.spin_max, spin * 2.0)
-                    return True
-                if mono() >= end:
-                    break
+        end = t0 + min(self.spin, timeout)
+        while True:
+            ready = poll(0)
+            if ready:
+                self.ready = ready
+                self.spun += 1
+                return True
+            if mono() >= end:
+                break
         rest = timeout - (mono() - t0)
-        ready = poll(max(0, math.ceil(rest * 1000.0))) if rest > 0.0 else poll(0)
+        ready = poll(max(0, math.ceil(rest * 1000.0))) if rest > 0.0 else []
         self.ready = ready
         self.blocked += 1
-        if self.adaptive and ready:
-            waited = mono() - t0
-            if waited < self.spin_max:  # a longer spin would have caught it
-                self.spin = min(self.spin_max, max(spin * 2.0, self.SPIN_MIN * 2.0))
-            else:
-                half = spin * 0.5
-                self.spin = half if half >= self.SPIN_MIN else 0.0
         return bool(ready)
+
+    def close(self) -> None:
+        if self._loadavg is not None:
+            os.close(self._loadavg)
+            self._loadavg = None
