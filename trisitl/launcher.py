@@ -167,7 +167,7 @@ def connect_help(instance: int, count: int = 1, gcs_port: int = GCS_REMOTE_PORT,
              "  Each vehicle:  system id  instance  GCS own port  MAVSDK/API port  simulator  home"]
     for i in range(count):
         p = ports_for(instance + i, gcs_port)
-        home = homes[i] if homes and homes[i] is not None else ",".join(f"{v:g}" for v in DEFAULT_HOME)
+        home = homes[i] if homes and homes[i] is not None else "{:.7f},{:.7f},{:.2f}".format(*DEFAULT_HOME)
         lines.append(f"                 {p.system_id:9d}  {p.instance:8d}  {p.gcs_own:12d}  {p.api_remote:15d}  "
                      f"{p.plant:9d}  {home}")
     lines.append("  MAVProxy cannot name PX4 modes: 'long DO_SET_MODE 29 4 2' is takeoff, '29 4 3' hold, '29 4 6' land")
