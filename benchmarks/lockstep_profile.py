@@ -75,7 +75,14 @@ class Stages:
 
         setattr(obj, attr, w)
 
+    def as_dict(self, steps, wall_s) -> dict:
+        """us per step of each stage (and the whole step), for ``trisitl bench``'s details."""
+        return {"steps": steps, "us_per_step": round(wall_s / steps * 1e6, 1),
+                "factor": round(steps * 0.004 / wall_s, 2),
+                "stages_us": {k: round(self.ns[k] / steps / 1000, 1) for k in sorted(self.ns, key=lambda k: -self.ns[k])}}
+
     def report(self, title, steps, wall_s):
+        self.last = self.as_dict(steps, wall_s)
         lines = [f"{title}: {steps} steps in {wall_s:.3f} s wall = {wall_s / steps * 1e6:.1f} us per step "
                  f"({steps * 0.004 / wall_s:.1f}x)"]
         for k in sorted(self.ns, key=lambda k: -self.ns[k]):
@@ -116,6 +123,7 @@ def _plant(args, q):
                 st.on = False
                 q.put(st.report("plant", core.step_index - state["s0"], (t - pc()) * 1e-9 + time.perf_counter()
                                 - state["t0"]))
+                q.put(("plant", st.last))
                 br.request_stop()
             else:
                 st.ns["wait"] += pc() - t
@@ -167,6 +175,7 @@ def _autopilot(args, q):
             st.on = False
             q.put(st.report("autopilot", node.hil.steps - state["n0"], time.perf_counter() - state["w0"])
                   + f"\n  (hovering at {-fc.estimate.position[2]:.2f} m, mode {fc.mode.name})")
+            q.put(("autopilot", st.last))
             q.put(("t_on", state["t_on"]))
             node.stop()
 
@@ -174,12 +183,9 @@ def _autopilot(args, q):
     node.run()
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--estimator", choices=("groundtruth", "ekf"), default="groundtruth")
-    ap.add_argument("--sensor-noise", default="off")
-    a = ap.parse_args()
+def measure(seconds: float = 10.0, estimator: str = "ekf", sensor_noise: str = "default", echo=None) -> dict:
+    """Both processes' stages over ``seconds`` of hover: {"plant": {...}, "autopilot": {...}} (us per step)."""
+    a = argparse.Namespace(seconds=seconds, estimator=estimator, sensor_noise=sensor_noise)
     q = mp.Queue()
     # the autopilot decides when the hover starts; the plant times the same stretch by starting late enough
     # (the takeoff takes ~8 s of simulated time) and printing its own window
@@ -189,14 +195,31 @@ def main() -> None:
     time.sleep(0.5)
     pp = mp.Process(target=_plant, args=(a, q), daemon=True)
     pp.start()
-    got = []
-    while len(got) < 3:
-        got.append(q.get(timeout=120))
-    for g in got:
-        if isinstance(g, str):
-            print(g)
-    pp.join(10)
-    pa.join(10)
+    out = {"estimator": estimator, "sensor_noise": sensor_noise, "seconds": seconds}
+    try:
+        for _ in range(5):
+            g = q.get(timeout=180)
+            if isinstance(g, str):
+                if echo is not None:
+                    echo(g)
+            elif g[0] in ("plant", "autopilot"):
+                out[g[0]] = g[1]
+    finally:
+        pp.join(10)
+        pa.join(10)
+        for p in (pp, pa):
+            if p.is_alive():
+                p.terminate()
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--estimator", choices=("groundtruth", "ekf"), default="groundtruth")
+    ap.add_argument("--sensor-noise", default="off")
+    a = ap.parse_args()
+    measure(a.seconds, a.estimator, a.sensor_noise, echo=print)
 
 
 if __name__ == "__main__":

@@ -78,6 +78,9 @@ EXTRA_KEYS = (
     "autopilot_answer_p50_us",
     "autopilot_answer_p99_us",
     "lockstep_speed_factor_ekf",
+    "fleet_speed_total_1",
+    "fleet_speed_total_2",
+    "fleet_speed_total_4",
 )
 UNITS = {
     "control_step_us": "us", "control_step_p99_us": "us", "control_step_newton_us": "us",
@@ -85,17 +88,18 @@ UNITS = {
     "closed_form_allocation_us": "us", "newton_mean_iterations": "it", "plant_realtime_factor": "x",
     "plant_step_us": "us", "rotorpy_realtime_factor": "x", "lockstep_speed_factor": "x",
     "autopilot_step_p50_us": "us", "autopilot_step_p99_us": "us", "autopilot_answer_p50_us": "us",
-    "autopilot_answer_p99_us": "us", "lockstep_speed_factor_ekf": "x",
+    "autopilot_answer_p99_us": "us", "lockstep_speed_factor_ekf": "x", "fleet_speed_total_1": "x",
+    "fleet_speed_total_2": "x", "fleet_speed_total_4": "x",
 }
 
 # calls and run lengths: the quick suite (CI smoke test) keeps the keys and shortens everything
 SIZES = {
     "full": {"calls": 20000, "plant_sim_s": 20.0, "plant_blocks": 5, "rotorpy_record_s": 10.0,
              "rotorpy_plant_s": 4.0, "rotorpy_blocks": 3, "autopilot_steps": 10000, "lockstep_s": 20.0,
-             "lockstep_runs": 3},
+             "lockstep_runs": 3, "fleet_window_s": 8.0, "profile_s": 10.0},
     "quick": {"calls": 5000, "plant_sim_s": 5.0, "plant_blocks": 3, "rotorpy_record_s": 4.0,
               "rotorpy_plant_s": 1.0, "rotorpy_blocks": 3, "autopilot_steps": 2000, "lockstep_s": 5.0,
-              "lockstep_runs": 1},
+              "lockstep_runs": 1, "fleet_window_s": 3.0, "profile_s": 3.0},
 }
 PLANT_DT_S = 0.004  # PlantConfig's default step (250 Hz)
 # SITL instances: the tests take 20..99 and 150..199; these (and their local ports 14580 + N, 18570 + N)
@@ -524,6 +528,26 @@ def bench_lockstep_ekf(seconds: float, instance: int = LOCKSTEP_INSTANCE, runs: 
                      sensor_noise="default")
 
 
+def bench_fleet(window: float, pairs=(1, 2, 4)) -> dict:
+    """``fleet_speed_total_N``: N pairs at --speed max hovering side by side on the EKF default, the sum of
+    each plant's own simulated seconds per wall second (:mod:`benchmarks.fleet_speed`)."""
+    from benchmarks.fleet_speed import measure
+
+    out: dict = {"details": {"fleet_speed": {}}}
+    for n in pairs:
+        r = measure(n, window)
+        out[f"fleet_speed_total_{n}"] = r["total"]
+        out["details"]["fleet_speed"][str(n)] = r
+    return out
+
+
+def bench_lockstep_profile(seconds: float) -> dict:
+    """Where one lockstep step goes, per stage in both processes (:mod:`benchmarks.lockstep_profile`)."""
+    from benchmarks.lockstep_profile import measure
+
+    return {"details": {"lockstep_profile": measure(seconds)}}
+
+
 # ======================================================================= suite
 def goals(result: dict) -> dict:
     """The goals of the benchmarks issue (ratios in one run), met / not met / None (unknown)."""
@@ -538,11 +562,16 @@ def goals(result: dict) -> dict:
     r2 = ratio("plant_realtime_factor", "rotorpy_realtime_factor")
     lk = result.get("lockstep_speed_factor")
     p99 = result.get("autopilot_step_p99_us")
+    f1 = result.get("fleet_speed_total_1")
+    shares = {n: ratio(f"fleet_speed_total_{n}", "fleet_speed_total_1") for n in (2, 4)}
     return {
         "control_step_vs_rotorpy_se3": {"value": r1, "goal": "<= 0.25", "met": None if r1 is None else r1 <= 0.25},
         "plant_vs_rotorpy_realtime": {"value": r2, "goal": ">= 20", "met": None if r2 is None else r2 >= 20.0},
         "lockstep_speed_factor": {"value": lk, "goal": ">= 20", "met": None if lk is None else lk >= 20.0},
         "autopilot_step_p99_us": {"value": p99, "goal": "< 1000", "met": None if p99 is None else p99 < 1000.0},
+        "fleet_1_pair_ekf": {"value": f1, "goal": ">= 40", "met": None if f1 is None else f1 >= 40.0},
+        **{f"fleet_{n}_pairs_vs_1": {"value": v, "goal": ">= 0.8", "met": None if v is None else v >= 0.8}
+           for n, v in shares.items()},
     }
 
 
@@ -583,6 +612,9 @@ def run_suite(quick: bool = False, lockstep_instance: int = LOCKSTEP_INSTANCE, p
                                                                                 sizes["lockstep_runs"])),
         ("lockstep over UDP with the EKF", ("lockstep_speed_factor_ekf",),
          lambda: bench_lockstep_ekf(sizes["lockstep_s"], lockstep_instance, sizes["lockstep_runs"])),
+        ("lockstep stages (the critical path)", (), lambda: bench_lockstep_profile(sizes["profile_s"])),
+        ("pairs side by side", ("fleet_speed_total_1", "fleet_speed_total_2", "fleet_speed_total_4"),
+         lambda: bench_fleet(sizes["fleet_window_s"])),
     ]
     for name, keys, fn in steps:
         say(f"measuring {name} ...")
@@ -623,6 +655,14 @@ def format_table(result: dict) -> str:
         text = "null" if v is None else (f"{v:12.2f}" if abs(v) < 1e6 else f"{v:12.4g}")
         note = f"   ({result['null_reasons'][k]})" if v is None and k in result.get("null_reasons", {}) else ""
         lines.append(f"{k:30s} {text:>12s}  {UNITS.get(k, '')}{note}")
+    prof = result.get("details", {}).get("lockstep_profile")
+    if prof:
+        lines += ["", "lockstep step by stage (us per step, hovering, EKF; benchmarks/lockstep_profile.py):"]
+        for side in ("plant", "autopilot"):
+            d = prof.get(side)
+            if d:
+                stages = ", ".join(f"{k} {v:g}" for k, v in d["stages_us"].items())
+                lines.append(f"  {side:9s} {d['us_per_step']:7.1f} us/step ({d['factor']}x): {stages}")
     lines += ["", "goals (ratios in this run):"]
     for name, g in result.get("goals", {}).items():
         state = "unknown" if g["met"] is None else ("met" if g["met"] else "NOT met")
