@@ -255,7 +255,7 @@ class PlantBridge:
         while True:
             rest = deadline - mono()
             if wait(min(rest, 0.02)):
-                for msg, addr in poll():
+                for msg, addr in poll(None, 1):  # one datagram at a time: the answer comes alone
                     handle(msg, addr)
             if self.answered:
                 return _ANSWERED

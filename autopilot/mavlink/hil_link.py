@@ -60,8 +60,9 @@ class HilLink:
                                                                      HIL_FLAG_LOCKSTEP)
 
     def service(self) -> bool:
-        """Handle what the plant sent; False when it sent nothing."""
-        msgs = self.link.poll()
+        """Handle the plant's next datagram (one step: [HIL_GPS], HIL_STATE_QUATERNION, HIL_SENSOR); False
+        when none is queued. One at a time: a drain would end in a failing ``recvfrom`` before the answer."""
+        msgs = self.link.poll(None, 1)
         gps = None
         for msg, _ in msgs:
             t = msg.get_type()

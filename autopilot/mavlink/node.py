@@ -130,9 +130,10 @@ class AutopilotNode:
     def run(self, duration: float | None = None) -> int:
         """Serve until stopped (SIGINT/SIGTERM) or ``duration`` s of simulated time.
 
-        Between samples the node waits on all its sockets (:class:`PeerWait`: a short adaptive spin, then a
-        blocking wait; ``busy_poll``: spin only); the ground-station sockets are read when the wait says
-        they are readable, and at least every GCS_POLL_PERIOD of wall time while samples keep coming."""
+        Between samples the node waits on all its sockets (:class:`PeerWait`: a spin while the machine has a
+        core for it, else a blocking wait; ``busy_poll``: spin only), then reads the plant's datagram, and the
+        ground-station sockets when the wait found them readable, else at most every GCS_POLL_PERIOD of wall
+        time (a lockstep stream of samples need not leave the wait a moment to notice them)."""
         gcs = ", ".join(str(p) for p in self.ports.gcs_remotes)
         self._log(f"plant 127.0.0.1:{self.ports.plant}, GCS -> {gcs}, API -> {self.ports.api_remote}")
         service_plant, service_gcs, fc = self.hil.service, self.links.service, self.fc
@@ -141,17 +142,19 @@ class AutopilotNode:
         plant_fd = self.plant.sock.fileno()
         try:
             while self.running:
-                got = service_plant()
+                plant_ready = gcs_ready = False
+                if waiter.wait(0.01):
+                    for fd, _ in waiter.ready:
+                        if fd == plant_fd:
+                            plant_ready = True
+                        else:
+                            gcs_ready = True
+                got = plant_ready and service_plant()
                 if duration is not None and fc.time >= duration:
                     break
-                if got:
-                    service_gcs()  # rate-limited by wall time inside
-                    continue
-                self.hil.silent()
-                if waiter.wait(0.01) and any(fd != plant_fd for fd, _ in waiter.ready):
-                    service_gcs(force=True)
-                else:
-                    service_gcs()
+                service_gcs(force=gcs_ready)  # not forced: rate-limited by wall time inside
+                if not got:
+                    self.hil.silent()
         finally:
             waiter.close()
             self.close()

@@ -224,9 +224,12 @@ class UdpLink:
             self.bad_datagrams += 1
         return good
 
-    def poll(self, now: float | None = None) -> list[tuple[MAVLinkMessage, Address]]:
-        """Everything queued on the socket right now (non-blocking)."""
+    def poll(self, now: float | None = None, limit: int = 0) -> list[tuple[MAVLinkMessage, Address]]:
+        """Everything queued on the socket right now (non-blocking); ``limit`` > 0: at most that many
+        datagrams (a lockstep peer sends one per step: reading it alone spares the failing ``recvfrom``
+        that ends a drain, 3 us, on the critical path)."""
         out = []
+        left = limit
         while True:
             try:
                 data, addr = self.sock.recvfrom(65535)
@@ -249,6 +252,10 @@ class UdpLink:
                     for m in msgs:  # one record per message: a datagram may carry several
                         self.on_traffic(m.get_msgbuf(), True)
                 out.extend((m, addr) for m in msgs)
+            if left:
+                left -= 1
+                if not left:
+                    break
         return out
 
     def wait(self, timeout: float) -> bool:
