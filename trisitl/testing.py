@@ -157,6 +157,19 @@ def _worker_index() -> tuple[int, int]:
     return index, max(count, index + 1)
 
 
+def _worker_order(numbers: list[int]) -> list[int]:
+    """``numbers`` in the order this process tries them: its pytest-xdist worker's stripe first (gwK of W:
+    the K-th of W equal slices), then the rest, each in random order."""
+    index, count = _worker_index()
+    rng = random.Random(os.getpid() ^ time.monotonic_ns())
+    size = max(1, len(numbers) // count)
+    mine = numbers[index * size:(index + 1) * size]
+    rest = [n for n in numbers if n not in mine]
+    rng.shuffle(mine)
+    rng.shuffle(rest)
+    return mine + rest
+
+
 def reserve_instance(lo: int = 20, hi: int = 199, avoid: set[int] | None = None) -> InstanceLease:
     """Lease an instance in ``lo..hi``: its port lock files taken and its ports free right now.
 
@@ -164,15 +177,7 @@ def reserve_instance(lo: int = 20, hi: int = 199, avoid: set[int] | None = None)
     (worker gwK of W: the K-th of W equal slices, in random order), then the
     rest; the locks make the choice exclusive whatever the order."""
     avoid = set(avoid or ())
-    index, count = _worker_index()
-    rng = random.Random(os.getpid() ^ time.monotonic_ns())
-    numbers = list(range(lo, hi + 1))
-    size = max(1, len(numbers) // count)
-    mine = numbers[index * size:(index + 1) * size]
-    rest = [n for n in numbers if n not in mine]
-    rng.shuffle(mine)
-    rng.shuffle(rest)
-    for n in mine + rest:
+    for n in _worker_order(list(range(lo, hi + 1))):
         if n in avoid or n in _taken:
             continue
         lease = _try_lease(n)
@@ -210,15 +215,7 @@ def reserve_instances(count: int, lo: int = 20, hi: int = 199, avoid: set[int] |
     if not 1 <= count <= 10:
         raise ValueError(f"a leased fleet has 1..10 vehicles, got {count}")
     avoid = set(avoid or ())
-    index, workers = _worker_index()
-    rng = random.Random(os.getpid() ^ time.monotonic_ns())
-    firsts = list(range(lo, hi - count + 2))
-    size = max(1, len(firsts) // workers)
-    mine = firsts[index * size:(index + 1) * size]
-    rest = [n for n in firsts if n not in mine]
-    rng.shuffle(mine)
-    rng.shuffle(rest)
-    for first in mine + rest:
+    for first in _worker_order(list(range(lo, hi - count + 2))):
         block = range(first, first + count)
         if any(n in avoid or n in _taken for n in block):
             continue
