@@ -99,7 +99,7 @@ SIZES = {
              "lockstep_runs": 3, "fleet_window_s": 8.0, "profile_s": 10.0},
     "quick": {"calls": 5000, "plant_sim_s": 5.0, "plant_blocks": 3, "rotorpy_record_s": 4.0,
               "rotorpy_plant_s": 1.0, "rotorpy_blocks": 3, "autopilot_steps": 2000, "lockstep_s": 5.0,
-              "lockstep_runs": 1, "fleet_window_s": 3.0, "profile_s": 3.0},
+              "lockstep_runs": 1, "fleet_window_s": 2.0, "profile_s": 0.0},
 }
 PLANT_DT_S = 0.004  # PlantConfig's default step (250 Hz)
 # SITL instances: the tests take 20..99 and 150..199; these (and their local ports 14580 + N, 18570 + N)
@@ -528,14 +528,15 @@ def bench_lockstep_ekf(seconds: float, instance: int = LOCKSTEP_INSTANCE, runs: 
                      sensor_noise="default")
 
 
-def bench_fleet(window: float, pairs=(1, 2, 4)) -> dict:
-    """``fleet_speed_total_N``: N pairs at --speed max hovering side by side on the EKF default, the sum of
-    each plant's own simulated seconds per wall second (:mod:`benchmarks.fleet_speed`)."""
+def bench_fleet(window: float, pairs=(1, 2, 4), hover: bool = True) -> dict:
+    """``fleet_speed_total_N``: N pairs at --speed max hovering side by side (``hover`` False: on the
+    ground, disarmed) on the EKF default, the sum of each plant's own simulated seconds per wall second
+    (:mod:`benchmarks.fleet_speed`)."""
     from benchmarks.fleet_speed import measure
 
     out: dict = {"details": {"fleet_speed": {}}}
     for n in pairs:
-        r = measure(n, window)
+        r = measure(n, window, hover=hover)
         out[f"fleet_speed_total_{n}"] = r["total"]
         out["details"]["fleet_speed"][str(n)] = r
     return out
@@ -612,10 +613,11 @@ def run_suite(quick: bool = False, lockstep_instance: int = LOCKSTEP_INSTANCE, p
                                                                                 sizes["lockstep_runs"])),
         ("lockstep over UDP with the EKF", ("lockstep_speed_factor_ekf",),
          lambda: bench_lockstep_ekf(sizes["lockstep_s"], lockstep_instance, sizes["lockstep_runs"])),
-        ("lockstep stages (the critical path)", (), lambda: bench_lockstep_profile(sizes["profile_s"])),
         ("pairs side by side", ("fleet_speed_total_1", "fleet_speed_total_2", "fleet_speed_total_4"),
-         lambda: bench_fleet(sizes["fleet_window_s"])),
+         lambda: bench_fleet(sizes["fleet_window_s"], hover=not quick)),
     ]
+    if sizes["profile_s"] > 0:  # --quick: no stage profile (a takeoff to 20 simulated s first)
+        steps.append(("lockstep stages (the critical path)", (), lambda: bench_lockstep_profile(sizes["profile_s"])))
     for name, keys, fn in steps:
         say(f"measuring {name} ...")
         t0 = time.perf_counter()
