@@ -28,6 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
+STARTUP_S = 180.0  # s of wall time for a vehicle to come up (a loaded machine starts N pairs slowly)
 _PROGRESS = re.compile(r"plant: progress step (\d+) sim ([0-9.]+) wall ([0-9.]+) lockstep (\d)")
 
 
@@ -82,8 +83,8 @@ def measure(pairs: int, window: float = 8.0, estimator: str = "ekf", sensor_nois
         for n in instances:
             g = GroundStation(f"udpout:127.0.0.1:{ports_for(n).gcs_local}")
             stations.append(g)
-            g.connect(60.0)
-            g.wait_healthy(60.0)
+            g.connect(STARTUP_S)
+            g.wait_healthy(STARTUP_S)
         if hover:
             for g in stations:
                 g.vehicle.arm()

@@ -133,8 +133,8 @@ def test_two_pairs_at_once(pytester):
                     MissionItem(1, 3, 16, 0, 1, 0, 0.3, 0, math.nan, *there, 2.5),
                     MissionItem(2, 3, 21, 0, 1, 0, 0, 0, math.nan, *there, 0.0)]
 
-        # a paced speed: two pairs at --speed max busy-poll four processes on this 2-core machine and
-        # run below real time (docs/mission-testing.md, "Several pairs at once")
+        # a paced speed: bounds what each of the two pairs takes of this 2-core machine
+        # (docs/mission-testing.md, "Several pairs at once")
         @pytest.mark.sitl(speed=8)
         def test_two(sitl, sitl_factory):
             other = sitl_factory(params={"MIS_TAKEOFF_ALT": 3})
