@@ -82,7 +82,7 @@ def test_quick_suite_records_machine_and_goals(quick_result):
     for k in ("cpu_model", "cores", "python", "numpy", "pymavlink"):
         assert m.get(k), k
     assert set(r["goals"]) == {"control_step_vs_rotorpy_se3", "plant_vs_rotorpy_realtime", "lockstep_speed_factor",
-                               "autopilot_step_p99_us"}
+                               "autopilot_step_p99_us", "fleet_1_pair_ekf", "fleet_2_pairs_vs_1", "fleet_4_pairs_vs_1"}
     for name, g in r["goals"].items():
         assert g["met"] in (True, False, None), name
         assert (g["met"] is None) == (g["value"] is None), name
