@@ -133,15 +133,15 @@ def test_two_pairs_at_once(pytester):
                     MissionItem(1, 3, 16, 0, 1, 0, 0.3, 0, math.nan, *there, 2.5),
                     MissionItem(2, 3, 21, 0, 1, 0, 0, 0, math.nan, *there, 0.0)]
 
-        # a paced speed: two pairs at --speed max busy-poll four processes on this 2-core machine and
-        # run below real time (docs/mission-testing.md, "Several pairs at once")
+        # a paced speed: bounds what each of the two pairs takes of this 2-core machine
+        # (docs/mission-testing.md, "Several pairs at once")
         @pytest.mark.sitl(speed=8)
         def test_two(sitl, sitl_factory):
             other = sitl_factory(params={"MIS_TAKEOFF_ALT": 3})
             assert other.instance != sitl.instance and other.system_id != sitl.system_id
             a, b = ports_for(sitl.instance), ports_for(other.instance)
-            ports_a = {a.plant, a.gcs_remote, a.api_remote, a.gcs_local, a.api_local}
-            ports_b = {b.plant, b.gcs_remote, b.api_remote, b.gcs_local, b.api_local}
+            ports_a = {a.plant, a.gcs_own, a.api_remote, a.gcs_local, a.api_local}
+            ports_b = {b.plant, b.gcs_own, b.api_remote, b.gcs_local, b.api_local}
             assert not ports_a & ports_b
             assert other.gcs.param_get("MIS_TAKEOFF_ALT") == 3 and sitl.gcs.param_get("MIS_TAKEOFF_ALT") != 3
             flights, errors = {}, []

@@ -11,6 +11,7 @@ cannot corrupt the parse of the next one.
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import socket
@@ -75,7 +76,8 @@ class UdpLink:
     """One UDP socket; sends to a default remote and answers any peer that talks to it."""
 
     def __init__(self, bind: Address, remote: Address | None = None, system_id: int = 1, component_id: int = 1,
-                 on_traffic: Callable[[bytes, bool], None] | None = None, remember_peers: bool = True):
+                 on_traffic: Callable[[bytes, bool], None] | None = None, remember_peers: bool = True,
+                 also: tuple[Address, ...] = ()):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(bind)
@@ -84,8 +86,10 @@ class UdpLink:
             raise OSError(exc.errno, f"cannot bind UDP {bind[0]}:{bind[1]}: {exc.strerror}") from exc
         self.sock.setblocking(False)
         self.local = self.sock.getsockname()
-        self.remote = remote
+        self.remote = remote  # the default destination; ``also``: more of them (a fleet's shared GCS port)
+        self.also = tuple(a for a in also if a != remote)
         self.peers: dict[Address, float] = {}
+        self._dests: tuple[Address, ...] | None = None  # destinations(), kept until a new peer appears
         self.remember_peers = remember_peers
         self.mav = mavlink.MAVLink(None, system_id, component_id)
         self.mav.robust_parsing = True
@@ -110,7 +114,7 @@ class UdpLink:
         return buf
 
     def send_bytes(self, buf: bytes, addr: Address | None = None) -> None:
-        targets = [addr] if addr is not None else self.destinations()
+        targets = (addr,) if addr is not None else (self._dests or self.destinations())
         for a in targets:
             try:
                 self.sock.sendto(buf, a)
@@ -121,11 +125,13 @@ class UdpLink:
             if self.on_traffic is not None:
                 self.on_traffic(buf, False)
 
-    def destinations(self) -> list[Address]:
+    def destinations(self) -> tuple[Address, ...]:
         out = list(self.peers)
-        if self.remote is not None and self.remote not in self.peers:
-            out.append(self.remote)
-        return out
+        for a in (self.remote, *self.also):
+            if a is not None and a not in out:
+                out.append(a)
+        self._dests = tuple(out)
+        return self._dests
 
     # --------------------------------------------------------------- receive
     def parse_datagram(self, data: bytes) -> list[MAVLinkMessage]:
@@ -218,9 +224,12 @@ class UdpLink:
             self.bad_datagrams += 1
         return good
 
-    def poll(self, now: float | None = None) -> list[tuple[MAVLinkMessage, Address]]:
-        """Everything queued on the socket right now (non-blocking)."""
+    def poll(self, now: float | None = None, limit: int = 0) -> list[tuple[MAVLinkMessage, Address]]:
+        """Everything queued on the socket right now (non-blocking); ``limit`` > 0: at most that many
+        datagrams (a lockstep peer sends one per step: reading it alone spares the failing ``recvfrom``
+        that ends a drain, 3 us, on the critical path)."""
         out = []
+        left = limit
         while True:
             try:
                 data, addr = self.sock.recvfrom(65535)
@@ -236,11 +245,17 @@ class UdpLink:
                 self._raw.clear()
             if msgs:
                 if self.remember_peers:
+                    if addr not in self.peers:
+                        self._dests = None
                     self.peers[addr] = time.monotonic() if now is None else now
                 if self.on_traffic is not None:
                     for m in msgs:  # one record per message: a datagram may carry several
                         self.on_traffic(m.get_msgbuf(), True)
                 out.extend((m, addr) for m in msgs)
+            if left:
+                left -= 1
+                if not left:
+                    break
         return out
 
     def wait(self, timeout: float) -> bool:
@@ -248,6 +263,109 @@ class UdpLink:
         r, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
         return bool(r)
 
+    def readable(self) -> bool:
+        """A datagram is queued (a non-blocking peek: no syscall beyond one recv)."""
+        try:
+            self.sock.recvfrom(1, socket.MSG_PEEK)
+            return True
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError:
+            return True  # an error is queued: poll() clears it
+
     def close(self) -> None:
         self.sock.close()
 
+
+
+class PeerWait:
+    """Wait for a lockstep peer's datagram without keeping a core busy when other work wants it.
+
+    ``wait(timeout)`` spins (a zero-timeout ``poll``) for up to ``spin`` seconds, then blocks in ``poll``.
+    A wake-up from a blocking wait costs tens to hundreds of microseconds here, as much as a whole round
+    trip, and once one side of a pair blocks the other's waits grow by that wake-up and it blocks too: so
+    a pair with a core each spins long (SPIN_LONG, longer than the peer's slowest usual step). When the
+    machine has more runnable tasks than cores (several pairs at ``--speed max``, other work) a spinning
+    process only takes the core its peer, or another pair, needs: then the spin is short (SPIN_SHORT,
+    for an answer already on its way) and the wait blocks. Which it is comes from the kernel's count of
+    runnable tasks (``/proc/loadavg``, read every SAMPLE_EVERY waits, ~2 us): while we wait our peer is
+    running (computing our answer), so more than ``cores`` runnable tasks means someone else wants a core.
+    Where it cannot be read the spin stays short. Only wall time changes with the choice, never what is
+    received: lockstep and pacing stay deterministic.
+
+    ``sockets``: the first is the peer's; any others (ground-station links) end the wait too; ``ready``
+    lists the (fd, events) of the last wait. ``busy``: spin only, never block (``--busy-poll``)."""
+
+    SPIN_LONG = 2e-3  # s: uncontended, longer than the peer's slow steps (GPS fusion, a garbage collection)
+    SPIN_SHORT = 20e-6  # s: contended: only an answer already in flight
+    SAMPLE_EVERY = 32  # waits between two looks at the runnable count
+
+    def __init__(self, sockets, busy: bool = False):
+        self._poll = select.poll()
+        for s in sockets:
+            self._poll.register(s.fileno(), select.POLLIN)
+        self.busy = busy
+        self.spin = math.inf if busy else self.SPIN_SHORT
+        try:
+            self.cores = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            self.cores = os.cpu_count() or 1
+        try:
+            self._loadavg = None if busy else os.open("/proc/loadavg", os.O_RDONLY)
+        except OSError:
+            self._loadavg = None
+        self._count = self.SAMPLE_EVERY  # look at the first wait
+        self.spun = 0  # waits ended while spinning
+        self.blocked = 0  # waits that blocked
+        self.contended = 0  # looks that found more runnable tasks than cores
+        self.looks = 0
+        self.ready: list = []
+
+    def runnable(self) -> int | None:
+        """The kernel's count of runnable tasks now (this one included), or None."""
+        if self._loadavg is None:
+            return None
+        try:
+            return int(os.pread(self._loadavg, 64, 0).split()[3].split(b"/")[0])
+        except (OSError, ValueError, IndexError):
+            return None
+
+    def _look(self) -> None:
+        self._count = 0
+        n = self.runnable()
+        if n is None:
+            return
+        self.looks += 1
+        if n <= self.cores:
+            self.spin = self.SPIN_LONG
+        else:
+            self.spin = self.SPIN_SHORT
+            self.contended += 1
+
+    def wait(self, timeout: float) -> bool:
+        """Until a socket is readable (True, ``ready`` says which) or ``timeout`` s pass (False)."""
+        if self._loadavg is not None:
+            self._count += 1
+            if self._count >= self.SAMPLE_EVERY:
+                self._look()
+        poll, mono = self._poll.poll, time.perf_counter
+        t0 = mono()
+        end = t0 + min(self.spin, timeout)
+        while True:
+            ready = poll(0)
+            if ready:
+                self.ready = ready
+                self.spun += 1
+                return True
+            if mono() >= end:
+                break
+        rest = timeout - (mono() - t0)
+        ready = poll(max(0, math.ceil(rest * 1000.0))) if rest > 0.0 else []
+        self.ready = ready
+        self.blocked += 1
+        return bool(ready)
+
+    def close(self) -> None:
+        if self._loadavg is not None:
+            os.close(self._loadavg)
+            self._loadavg = None
