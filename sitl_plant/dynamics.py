@@ -109,6 +109,10 @@ class Plant:
         J = airframe.J
         self._J = J
         self._Jinv = _inverse3(J)
+        # mass, g, J and J^-1 as flat scalars for _deriv (the airframe does not change in flight)
+        self._consts = (airframe.mass, airframe.g) + tuple(J[0]) + tuple(J[1]) + tuple(J[2]) + \
+            tuple(self._Jinv[0]) + tuple(self._Jinv[1]) + tuple(self._Jinv[2])
+        self._held = (0.0,) * 9
         self.time = 0.0
         self.reset(state or RigidBodyState())
 
@@ -166,6 +170,8 @@ class Plant:
         dtq = self.cfg.disturbance_torque
         self._tau = (tau[0] + dtq[0], tau[1] + dtq[1], tau[2] + dtq[2])
         self._Fb = Fb
+        # what _deriv needs that is constant over the step, in one tuple (one unpack per evaluation)
+        self._held = Fb + tuple(self.cfg.disturbance_force) + self._tau
         dt = self.cfg.dt
 
         if self.on_ground and self._net_down_force() >= 0.0:
@@ -243,8 +249,8 @@ class Plant:
     def _deriv(self, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz):
         """Time derivatives of (v, q, Omega) at the given state; p_dot = v."""
         af = self.af
-        m = af.mass
-        Fb = self._Fb
+        m, g, j00, j01, j02, j10, j11, j12, j20, j21, j22, i00, i01, i02, i10, i11, i12, i20, i21, i22 = self._consts
+        Fb0, Fb1, Fb2, dF0, dF1, dF2, t0, t1, t2 = self._held  # rotor force, disturbance force, torque
         # R from q (unit up to integration error; RK4 stages are not renormalised)
         r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
         r01 = 2.0 * (qx * qy - qw * qz)
@@ -255,10 +261,9 @@ class Plant:
         r20 = 2.0 * (qx * qz - qw * qy)
         r21 = 2.0 * (qy * qz + qw * qx)
         r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-        dF = self.cfg.disturbance_force
-        Fx = r00 * Fb[0] + r01 * Fb[1] + r02 * Fb[2] + dF[0]
-        Fy = r10 * Fb[0] + r11 * Fb[1] + r12 * Fb[2] + dF[1]
-        Fz = r20 * Fb[0] + r21 * Fb[1] + r22 * Fb[2] + dF[2]
+        Fx = r00 * Fb0 + r01 * Fb1 + r02 * Fb2 + dF0
+        Fy = r10 * Fb0 + r11 * Fb1 + r12 * Fb2 + dF1
+        Fz = r20 * Fb0 + r21 * Fb1 + r22 * Fb2 + dF2
         cd = af.drag_coefficient
         if cd:
             wind = self.cfg.wind
@@ -267,28 +272,17 @@ class Plant:
             Fx += s * ux
             Fy += s * uy
             Fz += s * uz
-        ax = Fx / m
-        ay = Fy / m
-        az = Fz / m + af.g
-        # q_dot = 1/2 q (x) (0, Omega)
-        dqw = 0.5 * (-qx * wx - qy * wy - qz * wz)
-        dqx = 0.5 * (qw * wx + qy * wz - qz * wy)
-        dqy = 0.5 * (qw * wy - qx * wz + qz * wx)
-        dqz = 0.5 * (qw * wz + qx * wy - qy * wx)
         # J Omega_dot = tau - Omega x J Omega   (eq 5)
-        J = self._J
-        hx = J[0][0] * wx + J[0][1] * wy + J[0][2] * wz
-        hy = J[1][0] * wx + J[1][1] * wy + J[1][2] * wz
-        hz = J[2][0] * wx + J[2][1] * wy + J[2][2] * wz
-        tau = self._tau
-        mx = tau[0] - (wy * hz - wz * hy)
-        my = tau[1] - (wz * hx - wx * hz)
-        mz = tau[2] - (wx * hy - wy * hx)
-        Ji = self._Jinv
-        dwx = Ji[0][0] * mx + Ji[0][1] * my + Ji[0][2] * mz
-        dwy = Ji[1][0] * mx + Ji[1][1] * my + Ji[1][2] * mz
-        dwz = Ji[2][0] * mx + Ji[2][1] * my + Ji[2][2] * mz
-        return ax, ay, az, dqw, dqx, dqy, dqz, dwx, dwy, dwz
+        hx = j00 * wx + j01 * wy + j02 * wz
+        hy = j10 * wx + j11 * wy + j12 * wz
+        hz = j20 * wx + j21 * wy + j22 * wz
+        mx = t0 - (wy * hz - wz * hy)
+        my = t1 - (wz * hx - wx * hz)
+        mz = t2 - (wx * hy - wy * hx)
+        return (Fx / m, Fy / m, Fz / m + g,  # q_dot = 1/2 q (x) (0, Omega), then Omega_dot
+                0.5 * (-qx * wx - qy * wy - qz * wz), 0.5 * (qw * wx + qy * wz - qz * wy),
+                0.5 * (qw * wy - qx * wz + qz * wx), 0.5 * (qw * wz + qx * wy - qy * wx),
+                i00 * mx + i01 * my + i02 * mz, i10 * mx + i11 * my + i12 * mz, i20 * mx + i21 * my + i22 * mz)
 
     def _rk4(self, h: float) -> None:
         px, py, pz = self.px, self.py, self.pz
@@ -297,37 +291,38 @@ class Plant:
         wx, wy, wz = self.wx, self.wy, self.wz
         d = self._deriv
         h2 = 0.5 * h
-        k1 = d(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz)
-        v1 = (vx, vy, vz)
-        s = k1
-        k2 = d(vx + h2 * s[0], vy + h2 * s[1], vz + h2 * s[2], qw + h2 * s[3], qx + h2 * s[4], qy + h2 * s[5],
-               qz + h2 * s[6], wx + h2 * s[7], wy + h2 * s[8], wz + h2 * s[9])
-        v2 = (vx + h2 * k1[0], vy + h2 * k1[1], vz + h2 * k1[2])
-        s = k2
-        k3 = d(vx + h2 * s[0], vy + h2 * s[1], vz + h2 * s[2], qw + h2 * s[3], qx + h2 * s[4], qy + h2 * s[5],
-               qz + h2 * s[6], wx + h2 * s[7], wy + h2 * s[8], wz + h2 * s[9])
-        v3 = (vx + h2 * k2[0], vy + h2 * k2[1], vz + h2 * k2[2])
-        s = k3
-        k4 = d(vx + h * s[0], vy + h * s[1], vz + h * s[2], qw + h * s[3], qx + h * s[4], qy + h * s[5],
-               qz + h * s[6], wx + h * s[7], wy + h * s[8], wz + h * s[9])
-        v4 = (vx + h * k3[0], vy + h * k3[1], vz + h * k3[2])
+        # stage k: velocity derivative a_k, quaternion derivative q_k, angular acceleration w_k;
+        # the stage's velocity (the position's derivative) is its first three arguments
+        a1x, a1y, a1z, q1w, q1x, q1y, q1z, w1x, w1y, w1z = d(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz)
+        v2x, v2y, v2z = vx + h2 * a1x, vy + h2 * a1y, vz + h2 * a1z
+        a2x, a2y, a2z, q2w, q2x, q2y, q2z, w2x, w2y, w2z = d(
+            v2x, v2y, v2z, qw + h2 * q1w, qx + h2 * q1x, qy + h2 * q1y, qz + h2 * q1z,
+            wx + h2 * w1x, wy + h2 * w1y, wz + h2 * w1z)
+        v3x, v3y, v3z = vx + h2 * a2x, vy + h2 * a2y, vz + h2 * a2z
+        a3x, a3y, a3z, q3w, q3x, q3y, q3z, w3x, w3y, w3z = d(
+            v3x, v3y, v3z, qw + h2 * q2w, qx + h2 * q2x, qy + h2 * q2y, qz + h2 * q2z,
+            wx + h2 * w2x, wy + h2 * w2y, wz + h2 * w2z)
+        v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
+        a4x, a4y, a4z, q4w, q4x, q4y, q4z, w4x, w4y, w4z = d(
+            v4x, v4y, v4z, qw + h * q3w, qx + h * q3x, qy + h * q3y, qz + h * q3z,
+            wx + h * w3x, wy + h * w3y, wz + h * w3z)
         h6 = h / 6.0
-        self.px = px + h6 * (v1[0] + 2.0 * (v2[0] + v3[0]) + v4[0])
-        self.py = py + h6 * (v1[1] + 2.0 * (v2[1] + v3[1]) + v4[1])
-        self.pz = pz + h6 * (v1[2] + 2.0 * (v2[2] + v3[2]) + v4[2])
-        self.vx = vx + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
-        self.vy = vy + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])
-        self.vz = vz + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
-        qw = qw + h6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3])
-        qx = qx + h6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4])
-        qy = qy + h6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5])
-        qz = qz + h6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6])
+        self.px = px + h6 * (vx + 2.0 * (v2x + v3x) + v4x)
+        self.py = py + h6 * (vy + 2.0 * (v2y + v3y) + v4y)
+        self.pz = pz + h6 * (vz + 2.0 * (v2z + v3z) + v4z)
+        self.vx = vx = vx + h6 * (a1x + 2.0 * (a2x + a3x) + a4x)
+        self.vy = vy = vy + h6 * (a1y + 2.0 * (a2y + a3y) + a4y)
+        self.vz = vz = vz + h6 * (a1z + 2.0 * (a2z + a3z) + a4z)
+        qw = qw + h6 * (q1w + 2.0 * (q2w + q3w) + q4w)
+        qx = qx + h6 * (q1x + 2.0 * (q2x + q3x) + q4x)
+        qy = qy + h6 * (q1y + 2.0 * (q2y + q3y) + q4y)
+        qz = qz + h6 * (q1z + 2.0 * (q2z + q3z) + q4z)
         n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        self.qw, self.qx, self.qy, self.qz = qw * n, qx * n, qy * n, qz * n
-        self.wx = wx + h6 * (k1[7] + 2.0 * (k2[7] + k3[7]) + k4[7])
-        self.wy = wy + h6 * (k1[8] + 2.0 * (k2[8] + k3[8]) + k4[8])
-        self.wz = wz + h6 * (k1[9] + 2.0 * (k2[9] + k3[9]) + k4[9])
-        e = d(self.vx, self.vy, self.vz, self.qw, self.qx, self.qy, self.qz, self.wx, self.wy, self.wz)
+        self.qw, self.qx, self.qy, self.qz = qw, qx, qy, qz = qw * n, qx * n, qy * n, qz * n
+        self.wx = wx = wx + h6 * (w1x + 2.0 * (w2x + w3x) + w4x)
+        self.wy = wy = wy + h6 * (w1y + 2.0 * (w2y + w3y) + w4y)
+        self.wz = wz = wz + h6 * (w1z + 2.0 * (w2z + w3z) + w4z)
+        e = d(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz)
         self._accel = (e[0], e[1], e[2])
 
 
