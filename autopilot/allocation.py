@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from trisitl.foundation.airframe import Airframe
 
@@ -75,9 +76,9 @@ class ActuatorLimits:
         return cls(a.rotor_speed_min, a.rotor_speed_max, a.servo_angle_max)
 
 
-@dataclass(frozen=True)
-class Allocation:
-    """The resolver's answer for one control step."""
+class Allocation(NamedTuple):
+    """The resolver's answer for one control step (a NamedTuple: made every step, it is cheaper
+    to build than a frozen dataclass)."""
 
     thrusts: tuple[float, float, float]  # N
     servo_angle: float  # rad

@@ -6,6 +6,7 @@ supplies the state estimate, the reference sample and the step ``dt``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.rotations import Mat3, Vec3
@@ -48,8 +49,10 @@ class ReferenceSample:
     yaw: float = 0.0
 
 
-@dataclass(frozen=True)
-class ControlOutput:
+class ControlOutput(NamedTuple):
+    """One control step's command and errors. A NamedTuple, not a frozen dataclass: one is made
+    every step, and a frozen dataclass's __init__ costs 3 us for these twelve fields."""
+
     thrust: float  # N, eq (16)
     torque: Vec3  # N m, eq (10)
     R_d: Mat3

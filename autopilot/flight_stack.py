@@ -20,7 +20,7 @@ fixes have HIL_GPS's (:class:`GpsSample`). No sockets, files or clocks.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.hil import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG
@@ -36,8 +36,7 @@ from autopilot.modes import LandedState
 from autopilot.params import ParamStore
 
 
-@dataclass(frozen=True)
-class ActuatorOutputs:
+class ActuatorOutputs(NamedTuple):  # made every control step: cheaper to build than a frozen dataclass
     rotor_speeds: tuple[float, float, float]  # rpm
     servo_angle: float  # rad
     armed: bool

@@ -14,7 +14,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from trisitl.foundation.rotations import (
     E3,
@@ -34,8 +34,7 @@ from trisitl.foundation.rotations import (
 from autopilot.envelope import Envelope
 
 
-@dataclass(frozen=True)
-class PositionOutput:
+class PositionOutput(NamedTuple):  # made every control step: a NamedTuple is cheaper to build than a frozen dataclass
     thrust_vector: Vec3  # A = m g e3 + m k_x e_x + m k_v e_v + m k_i chi - m a_d (N, NED)
     thrust: float  # eq (16): f = A . R e3, N (clamped at 0)
     e_x: Vec3

@@ -249,26 +249,30 @@ class SimulatedVehicle:
         from trisitl.foundation.hil import SENSOR_FIELDS
 
         p, stack, est, frame = self.plant, self.stack, self.estimator, self.frame
+        use_ekf, read = self.use_ekf, self.sensors.read
+        sensor_sample, after_answer, plant_step = stack.sensor_sample, stack.after_answer, p.step
         for _ in range(int(round(seconds / p.cfg.dt))):
             if each_step is not None:
                 each_step(self)
-            s = p.state
-            t = self.time
+            t = self.epoch + p.time  # self.time
             t_us = int(round(t * 1e6))
             gps = None
-            if self.use_ekf:  # the plant's sensor models, through the flight stack as the node feeds it
-                r = self.sensors.read(p.outputs(), self.step_index)
-                sample = SensorSample(t_us, SENSOR_FIELDS, r.accel, r.gyro, r.mag, r.baro[0], r.baro[2], r.baro[1])
+            if use_ekf:  # the plant's sensor models, through the flight stack as the node feeds it
+                r = read(p.outputs(), self.step_index)
+                baro = r.baro
+                sample = SensorSample(t_us, SENSOR_FIELDS, r.accel, r.gyro, r.mag, baro[0], baro[2], baro[1])
                 if r.gps is not None:
                     gps = GpsSample(t_us, r.gps)
             else:
+                s = p.state
                 lat, lon, alt = frame.to_geodetic(*s.position)
                 est.update_ground_truth(t, s.quaternion, s.angular_velocity, lat, lon, alt, s.velocity)
                 sample = SensorSample(t_us, 0, _ZERO, _ZERO, _ZERO, 0.0, 0.0, 0.0)
             self.step_index += 1
-            out = stack.sensor_sample(sample)
-            stack.after_answer(gps)
-            p.step(ActuatorCommand(out.rotor_speeds, out.servo_angle) if out.armed else ActuatorCommand.stopped())
+            out = sensor_sample(sample)
+            after_answer(gps)
+            # the outputs have the command's two fields (rotor_speeds, servo_angle): no copy into one
+            plant_step(out if out.armed else _STOP)
             if stack.events:
                 self.events.extend((t, ev) for ev in stack.events.drain())
 
@@ -283,3 +287,4 @@ class SimulatedVehicle:
 
 
 _ZERO = (0.0, 0.0, 0.0)
+_STOP = ActuatorCommand.stopped()
