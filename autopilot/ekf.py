@@ -128,6 +128,7 @@ class Ekf(Estimator):
         self._p = [0.0, 0.0, 0.0]
         self._v = [0.0, 0.0, 0.0]
         self.q = (1.0, 0.0, 0.0, 0.0)
+        self._Rq, self._R = None, None  # the attitude _rot() last converted, and its R
         self._bg = [0.0, 0.0, 0.0]
         self._ba = [0.0, 0.0, 0.0]
         self.b_baro = 0.0  # m, down: baro height = p_z + b_baro
@@ -171,6 +172,14 @@ class Ekf(Estimator):
         any update does it anyway."""
         if self._pending is not None:
             self._propagate()
+
+    def _rot(self):
+        """R of the attitude ``q``, converted once per attitude: the prediction, the estimate and
+        the magnetometer each need it, mostly for the same q."""
+        q = self.q
+        if q is not self._Rq:
+            self._Rq, self._R = q, quat_to_rot(q)
+        return self._R
 
     # nominal state, read as arrays (tests, tools); the filter keeps floats
     p = property(lambda self: np.array(self._p), lambda self, x: setattr(self, "_p", [float(c) for c in x]))
@@ -263,7 +272,7 @@ class Ekf(Estimator):
         bg, ba, p, v = self._bg, self._ba, self._p, self._v
         ox, oy, oz = w[0] - bg[0], w[1] - bg[1], w[2] - bg[2]
         fx, fy, fz = a[0] - ba[0], a[1] - ba[1], a[2] - ba[2]
-        R = quat_to_rot(self.q)
+        R = self._rot()
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
         ax = r00 * fx + r01 * fy + r02 * fz
         ay = r10 * fx + r11 * fy + r12 * fz
@@ -275,7 +284,21 @@ class Ekf(Estimator):
         v[0] += ax * dt
         v[1] += ay * dt
         v[2] += az * dt
-        self.q = _normalised(_quat_mul(self.q, _quat_exp((ox * dt, oy * dt, oz * dt))))
+        # q <- normalised(q (x) Exp(w dt)): _normalised(_quat_mul(q, _quat_exp(w dt))) written out
+        rx, ry, rz = ox * dt, oy * dt, oz * dt
+        an = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if an < 1e-12:
+            bw, bx, by, bz = 1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz
+        else:
+            s = math.sin(0.5 * an) / an
+            bw, bx, by, bz = math.cos(0.5 * an), rx * s, ry * s, rz * s
+        sw, sx, sy, sz = self.q
+        qw = sw * bw - sx * bx - sy * by - sz * bz
+        qx = sw * bx + sx * bw + sy * bz - sz * by
+        qy = sw * by - sx * bz + sy * bw + sz * bx
+        qz = sw * bz + sx * by - sy * bx + sz * bw
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        self.q = (qw / n, qx / n, qy / n, qz / n)
         self.omega = (ox, oy, oz)
         self._pending = (R, ox, oy, oz, fx, fy, fz, dt)  # F at the attitude this step started from
 
@@ -302,7 +325,9 @@ class Ekf(Estimator):
             oz * dt, -oy * dt, -oz * dt, ox * dt, oy * dt, -ox * dt)
         P = np.dot(np.dot(F, self._P), F.T)
         P.ravel()[::N + 1] += self._Q
-        self._P = 0.5 * (P + P.T)
+        P = P + P.T
+        P *= 0.5  # 0.5 * (P + P^T) without a third array
+        self._P = P
 
     # --------------------------------------------------------------- updates
     def _fuse(self, kind: str, innovation, PHt: np.ndarray, S) -> bool:
@@ -439,7 +464,7 @@ class Ekf(Estimator):
             self._mag_sum += mag
             return
         m = self.field
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = quat_to_rot(self.q)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._rot()
         hx = r00 * m[0] + r10 * m[1] + r20 * m[2]  # h = R^T m
         hy = r01 * m[0] + r11 * m[1] + r21 * m[2]
         hz = r02 * m[0] + r12 * m[1] + r22 * m[2]
@@ -474,8 +499,7 @@ class Ekf(Estimator):
             return None
         if t - self.t_sensor["imu"] > 0.5:
             return None
-        q = self.q
-        return Estimate(t, tuple(self._p), tuple(self._v), quat_to_rot(q), q, self.omega,
+        return Estimate(t, tuple(self._p), tuple(self._v), self._rot(), self.q, self.omega,
                         horizontal_valid=self.position_valid(t), to_geodetic=self._frame.to_geodetic)
 
     def health(self, t):
