@@ -109,19 +109,26 @@ def desired_attitude(A: Vec3, yaw: float, R: Mat3, previous: Mat3 | None = None)
     a heading parallel to the thrust uses the previous ``b1d``, then the
     current body x axis, projected on the plane normal to ``b3d``.
     """
-    nA = norm(A)
+    A0, A1, A2 = A
+    nA = math.sqrt(A0 * A0 + A1 * A1 + A2 * A2)  # norm(A)
     if nA > 1e-6 and math.isfinite(nA):
-        b3 = scale(1.0 / nA, A)
+        s = 1.0 / nA
+        b3 = (s * A0, s * A1, s * A2)
     else:
         b3 = column(previous, 2) if previous is not None else E3
     if math.isfinite(yaw):  # the usual case, tried first without building the list of fall-backs
-        pdv = (math.cos(yaw), math.sin(yaw), 0.0)
-        d = pdv[0] * b3[0] + pdv[1] * b3[1] + pdv[2] * b3[2]  # dot(pdv, b3), the same operations
-        ddv = (pdv[0] - d * b3[0], pdv[1] - d * b3[1], pdv[2] - d * b3[2])
-        n = norm(ddv)
+        # the fall-back loop's dot, norm, scale, cross and columns written out, the same operations
+        p0, p1, p2 = math.cos(yaw), math.sin(yaw), 0.0
+        t0, t1, t2 = b3
+        d = p0 * t0 + p1 * t1 + p2 * t2
+        x0, x1, x2 = p0 - d * t0, p1 - d * t1, p2 - d * t2
+        n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
         if n > 1e-3:
-            b1 = scale(1.0 / n, ddv)
-            return columns(b1, cross(b3, b1), b3)
+            s = 1.0 / n
+            x0, x1, x2 = s * x0, s * x1, s * x2  # b1
+            return ((x0, t1 * x2 - t2 * x1, t0),
+                    (x1, t2 * x0 - t0 * x2, t1),
+                    (x2, t0 * x1 - t1 * x0, t2))
     candidates = []
     if previous is not None:
         candidates.append(column(previous, 0))
