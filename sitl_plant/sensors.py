@@ -503,7 +503,8 @@ class SensorModel:
 
     def _read_noisy(self, out: PlantOutputs, step: int, first: bool) -> Readings:
         st = out.state
-        geo = self.geodetic(out)
+        pos = st.position
+        geo = self.frame.to_geodetic(pos[0], pos[1], pos[2])  # self.geodetic(out)
         z = _normals18(self._rnd)
         gb, ab = self._gb, self._ab
         if not first:  # the biases walk one step before each sample after the first
@@ -521,9 +522,13 @@ class SensorModel:
         gyro = (s[0] + gb[0] + w * z[6], s[1] + gb[1] + w * z[7], s[2] + gb[2] + w * z[8])
         w, s = self._aw, out.specific_force
         acc = (s[0] + ab[0] + w * z[9], s[1] + ab[1] + w * z[10], s[2] + ab[2] + w * z[11])
-        # magnetometer: field + constant offset + white noise
-        m, o, w = self.mag(out), self._moff, self._mw
-        mag = (m[0] + o[0] + w * z[12], m[1] + o[1] + w * z[13], m[2] + o[2] + w * z[14])
+        # magnetometer: field (self.mag(out), written out) + constant offset + white noise
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = out.R
+        bn, be, bd = self.mag_field_ned
+        o, w = self._moff, self._mw
+        mag = (r00 * bn + r10 * be + r20 * bd + o[0] + w * z[12],
+               r01 * bn + r11 * be + r21 * bd + o[1] + w * z[13],
+               r02 * bn + r12 * be + r22 * bd + o[2] + w * z[14])
         # barometer: ISA pressure + walking bias + white noise; the pressure altitude is that pressure's
         alt = geo[2]
         p = isa_pressure(alt) + self._pb + self._pw * z[15]
@@ -536,10 +541,12 @@ class SensorModel:
             for k in range(step, step + L):
                 if due(k):
                     pending[k] = self._noisy_fix(out)
-        if due(step + L):
-            pending[step + L] = self._noisy_fix(out)
+        dt, P = self.dt_us, self.gps_period_us  # due(k), written out for the two steps of every call
+        k = step + L
+        if k == 0 or (k * dt) // P != ((k - 1) * dt) // P:
+            pending[k] = self._noisy_fix(out)
         fix = None
-        if due(step):
+        if step == 0 or (step * dt) // P != ((step - 1) * dt) // P:
             fix, self._sent_error = pending.pop(step)
         r = Readings(geo, acc, gyro, mag, baro, fix)
         self.last_step, self._cache = step, r
