@@ -244,9 +244,12 @@ class Ekf(Estimator):
 
     # ------------------------------------------------------------ prediction
     def update_imu(self, t, accel, gyro):
-        if not math.isfinite(accel[0] + accel[1] + accel[2] + gyro[0] + gyro[1] + gyro[2]) or \
-                max(abs(accel[0]), abs(accel[1]), abs(accel[2])) > 240.0 or \
-                max(abs(gyro[0]), abs(gyro[1]), abs(gyro[2])) > 35.0:
+        a0, a1, a2 = accel
+        g0, g1, g2 = gyro
+        # (finite, so max(abs(...)) > limit is "one outside [-limit, limit]", without six calls)
+        if not math.isfinite(a0 + a1 + a2 + g0 + g1 + g2) or \
+                not (-240.0 <= a0 <= 240.0 and -240.0 <= a1 <= 240.0 and -240.0 <= a2 <= 240.0) or \
+                not (-35.0 <= g0 <= 35.0 and -35.0 <= g1 <= 35.0 and -35.0 <= g2 <= 35.0):
             self.rejected["imu"] += 1  # beyond any real IMU's range (BMI088: 24 g, 2000 deg/s): a bad sample, skip it
             return
         self.t_sensor["imu"] = t
@@ -457,7 +460,8 @@ class Ekf(Estimator):
         """The field vector against ``h = R^T m_NED``. Each sample's innovation ``mag - h``
         (h at that sample's attitude, so a turning vehicle adds no lag) is averaged over
         ``mag_period`` and fused at that rate with variance sigma^2 / n, H at the newest h."""
-        if not math.isfinite(mag[0] + mag[1] + mag[2]) or max(abs(mag[0]), abs(mag[1]), abs(mag[2])) > 4.0:
+        m0, m1, m2 = mag
+        if not math.isfinite(m0 + m1 + m2) or not (-4.0 <= m0 <= 4.0 and -4.0 <= m1 <= 4.0 and -4.0 <= m2 <= 4.0):
             return
         self.t_sensor["mag"] = t
         if not self.aligned:

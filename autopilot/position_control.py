@@ -174,7 +174,17 @@ class DesiredRates:
         self._prev = R_d
         if self.mode == "zero" or prev is None or dt <= 0.0:
             return self.omega_d, self.omega_d_dot
-        raw = scale(1.0 / dt, log_so3(mat_t_mul(prev, R_d)))
+        M = mat_t_mul(prev, R_d)
+        # log_so3(M)'s usual case written out (the same operations); near 0 or pi it is called
+        s0, s1, s2 = 0.5 * (M[2][1] - M[1][2]), 0.5 * (M[0][2] - M[2][0]), 0.5 * (M[1][0] - M[0][1])
+        s = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+        if s < 1e-9:
+            r0, r1, r2 = log_so3(M)
+        else:
+            k = math.atan2(s, 0.5 * (M[0][0] + M[1][1] + M[2][2] - 1.0)) / s
+            r0, r1, r2 = k * s0, k * s1, k * s2
+        k = 1.0 / dt
+        raw = (k * r0, k * r1, k * r2)
         if self.rate_max is not None:
             n = norm(raw)
             if n > self.rate_max:  # a step of R_d (an envelope corner) must not kick the attitude loop
