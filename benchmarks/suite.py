@@ -38,6 +38,13 @@ What each figure is (docs/performance.md has the numbers and the command):
   step (estimator, flight controller, answer, telemetry, GCS poll).
   ``autopilot_answer_p50_us`` / ``_p99_us``: from parsing to the
   HIL_ACTUATOR_CONTROLS answer being packed.
+- ``headless_speed_factor``: one whole flight stack on the pure plant in one
+  process (``trisitl.headless.SimulatedVehicle``, plant and controller at
+  250 Hz), armed and flying a takeoff: simulated seconds per wall second of
+  20 s of flight (4 s with ``--quick``), the median of three runs (one with
+  ``--quick``); ground truth, sensor noise off. ``headless_speed_factor_ekf``:
+  the same with ``estimator="ekf", sensor_noise="default"`` (what a campaign
+  flies).
 """
 
 from __future__ import annotations
@@ -78,6 +85,8 @@ EXTRA_KEYS = (
     "autopilot_answer_p50_us",
     "autopilot_answer_p99_us",
     "lockstep_speed_factor_ekf",
+    "headless_speed_factor",
+    "headless_speed_factor_ekf",
 )
 UNITS = {
     "control_step_us": "us", "control_step_p99_us": "us", "control_step_newton_us": "us",
@@ -85,17 +94,18 @@ UNITS = {
     "closed_form_allocation_us": "us", "newton_mean_iterations": "it", "plant_realtime_factor": "x",
     "plant_step_us": "us", "rotorpy_realtime_factor": "x", "lockstep_speed_factor": "x",
     "autopilot_step_p50_us": "us", "autopilot_step_p99_us": "us", "autopilot_answer_p50_us": "us",
-    "autopilot_answer_p99_us": "us", "lockstep_speed_factor_ekf": "x",
+    "autopilot_answer_p99_us": "us", "lockstep_speed_factor_ekf": "x", "headless_speed_factor": "x",
+    "headless_speed_factor_ekf": "x",
 }
 
 # calls and run lengths: the quick suite (CI smoke test) keeps the keys and shortens everything
 SIZES = {
     "full": {"calls": 20000, "plant_sim_s": 20.0, "plant_blocks": 5, "rotorpy_record_s": 10.0,
              "rotorpy_plant_s": 4.0, "rotorpy_blocks": 3, "autopilot_steps": 10000, "lockstep_s": 20.0,
-             "lockstep_runs": 3},
+             "lockstep_runs": 3, "headless_s": 20.0, "headless_runs": 3},
     "quick": {"calls": 5000, "plant_sim_s": 5.0, "plant_blocks": 3, "rotorpy_record_s": 4.0,
               "rotorpy_plant_s": 1.0, "rotorpy_blocks": 3, "autopilot_steps": 2000, "lockstep_s": 5.0,
-              "lockstep_runs": 1},
+              "lockstep_runs": 1, "headless_s": 4.0, "headless_runs": 1},
 }
 PLANT_DT_S = 0.004  # PlantConfig's default step (250 Hz)
 # SITL instances: the tests take 20..99 and 150..199; these (and their local ports 14580 + N, 18570 + N)
@@ -524,6 +534,30 @@ def bench_lockstep_ekf(seconds: float, instance: int = LOCKSTEP_INSTANCE, runs: 
                      sensor_noise="default")
 
 
+def bench_headless(airframe, seconds: float, runs: int = 1) -> dict:
+    """SimulatedVehicle flying (2 s on the ground, arm, takeoff, then ``seconds`` timed), ground truth and
+    the EKF on the default sensors: simulated s per wall s, the median of ``runs``."""
+    from trisitl.headless import SimulatedVehicle
+
+    out: dict = {"details": {}}
+    for key, est, noise in (("headless_speed_factor", "groundtruth", "off"),
+                            ("headless_speed_factor_ekf", "ekf", "default")):
+        factors = []
+        for _ in range(runs):
+            v = SimulatedVehicle(airframe, estimator=est, sensor_noise=noise, seed=1)
+            v.run(2.0)
+            v.commander.arm()
+            v.commander.takeoff(None)
+            t0 = time.perf_counter()
+            v.run(seconds)
+            factors.append(seconds / (time.perf_counter() - t0))
+        factors.sort()
+        out[key] = factors[len(factors) // 2]
+        out["details"][key] = {"estimator": est, "sensor_noise": noise, "flown_s": seconds, "factors": factors,
+                               "plant_dt_s": PLANT_DT_S}
+    return out
+
+
 # ======================================================================= suite
 def goals(result: dict) -> dict:
     """The goals of the benchmarks issue (ratios in one run), met / not met / None (unknown)."""
@@ -578,6 +612,8 @@ def run_suite(quick: bool = False, lockstep_instance: int = LOCKSTEP_INSTANCE, p
         ("autopilot step", ("autopilot_step_p50_us", "autopilot_step_p99_us", "autopilot_answer_p50_us",
                             "autopilot_answer_p99_us"),
          lambda: bench_autopilot_step(airframe, sizes["autopilot_steps"])),
+        ("headless flight", ("headless_speed_factor", "headless_speed_factor_ekf"),
+         lambda: bench_headless(airframe, sizes["headless_s"], sizes["headless_runs"])),
         ("lockstep over UDP", ("lockstep_speed_factor",), lambda: bench_lockstep(sizes["lockstep_s"],
                                                                                 lockstep_instance,
                                                                                 sizes["lockstep_runs"])),
