@@ -329,7 +329,9 @@ def apply_limits(model: AllocationModel, limits: ActuatorLimits, torque, thrust:
     f1, f2, f3, a = x
     isfinite = math.isfinite
     t0, t1, t2 = torque
-    if not (isfinite(f1) and isfinite(f2) and isfinite(f3) and isfinite(a) and isfinite(t0) and isfinite(t1)
+    # a finite sum means every term is finite (an inf or NaN makes the sum one): one call in the usual case
+    if not isfinite(f1 + f2 + f3 + a + t0 + t1 + t2 + thrust) and not (
+            isfinite(f1) and isfinite(f2) and isfinite(f3) and isfinite(a) and isfinite(t0) and isfinite(t1)
             and isfinite(t2) and isfinite(thrust)):
         # nothing sensible was solved: idle rotors, centred tail, all flagged
         f1 = f2 = f3 = model.c_T * limits.rotor_speed_min ** 2

@@ -41,8 +41,7 @@ class VehicleState:
     angular_velocity: Vec3
 
 
-@dataclass(frozen=True)
-class ReferenceSample:
+class ReferenceSample(NamedTuple):  # made by the navigator most control steps: cheaper than a frozen dataclass
     position: Vec3
     velocity: Vec3 = (0.0, 0.0, 0.0)
     acceleration: Vec3 = (0.0, 0.0, 0.0)
