@@ -111,9 +111,11 @@ def _inv3(S: np.ndarray):
 
 # The entries of the transition matrix F that change from step to step (the rest is I, or dt-only):
 # dv/dtheta = -R [f]x dt (rows 3-5, cols 6-8), dv/db_a = -R dt (rows 3-5, cols 12-14), and the
-# off-diagonal of dtheta/dtheta = I - [w]x dt (rows 6-8, cols 6-8).
-_F_ROWS = np.array([3, 3, 3, 4, 4, 4, 5, 5, 5] * 2 + [6, 6, 7, 7, 8, 8])
-_F_COLS = np.array([6, 7, 8] * 3 + [12, 13, 14] * 3 + [7, 8, 6, 8, 6, 7])
+# off-diagonal of dtheta/dtheta = I - [w]x dt (rows 6-8, cols 6-8); then the dt-only entries dp/dv = dt
+# (rows 0-2, cols 3-5) and dtheta/db_g = -dt (rows 6-8, cols 9-11): the step's dt differs from the last one's
+# in its last bits nearly every step (a difference of float times), so they are written every step too.
+_F_ROWS = np.array([3, 3, 3, 4, 4, 4, 5, 5, 5] * 2 + [6, 6, 7, 7, 8, 8] + [0, 1, 2, 6, 7, 8])
+_F_COLS = np.array([6, 7, 8] * 3 + [12, 13, 14] * 3 + [7, 8, 6, 8, 6, 7] + [3, 4, 5, 9, 10, 11])
 _F_FLAT = _F_ROWS * 16 + _F_COLS  # the same entries in F.ravel() (a view: F is C-contiguous)
 
 
@@ -144,8 +146,10 @@ class Ekf(Estimator):
         self._mag_acc, self._mag_n, self._t_mag_fused = [0.0, 0.0, 0.0], 0, -math.inf
         self._F = np.eye(N)
         self._F_flat = self._F.ravel()
-        self._F_dt = None  # the dt the dt-only blocks of F and the process noise were built for
-        self._Q = np.zeros(N)
+        c = self.cfg
+        # process noise per second (the diagonal of Q is this times dt), from the configuration given
+        self._Q_rate = np.array([0.0] * 3 + [c.accel_noise ** 2] * 3 + [c.gyro_noise ** 2] * 3
+                                + [c.gyro_bias_rw ** 2] * 3 + [c.accel_bias_rw ** 2] * 3 + [c.baro_bias_rw ** 2])
         self.t_gps_fused = -math.inf
         self.t_gps_rejected_since: float | None = None
         self.t_sensor = {"imu": -math.inf, "mag": -math.inf, "baro": -math.inf, "gps": -math.inf}
@@ -309,15 +313,6 @@ class Ekf(Estimator):
         ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)), ox, oy, oz, fx, fy, fz, dt = self._pending
         self._pending = None
         F = self._F
-        if dt != self._F_dt:
-            self._F_dt = dt
-            for i in range(3):
-                F[i, 3 + i] = dt  # dp/dv
-                F[6 + i, 9 + i] = -dt  # dtheta/db_g
-            c = self.cfg
-            self._Q = np.array([0.0] * 3 + [c.accel_noise ** 2 * dt] * 3 + [c.gyro_noise ** 2 * dt] * 3
-                               + [c.gyro_bias_rw ** 2 * dt] * 3 + [c.accel_bias_rw ** 2 * dt] * 3
-                               + [c.baro_bias_rw ** 2 * dt])
         # -R [f]x dt, column by column: [f]x e_j gives (0, fz, -fy), (-fz, 0, fx), (fy, -fx, 0)
         m = -dt
         self._F_flat[_F_FLAT] = (
@@ -325,9 +320,9 @@ class Ekf(Estimator):
             m * (r11 * fz - r12 * fy), m * (r12 * fx - r10 * fz), m * (r10 * fy - r11 * fx),
             m * (r21 * fz - r22 * fy), m * (r22 * fx - r20 * fz), m * (r20 * fy - r21 * fx),
             m * r00, m * r01, m * r02, m * r10, m * r11, m * r12, m * r20, m * r21, m * r22,
-            oz * dt, -oy * dt, -oz * dt, ox * dt, oy * dt, -ox * dt)
+            oz * dt, -oy * dt, -oz * dt, ox * dt, oy * dt, -ox * dt, dt, dt, dt, m, m, m)
         P = np.dot(np.dot(F, self._P), F.T)
-        P.ravel()[::N + 1] += self._Q
+        P.ravel()[::N + 1] += self._Q_rate * dt
         P = P + P.T
         P *= 0.5  # 0.5 * (P + P^T) without a third array
         self._P = P
