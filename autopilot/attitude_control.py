@@ -57,7 +57,7 @@ def attitude_control(J: Mat3, k_R: float, k_Omega: float, R: Mat3, omega: Vec3,
     m20 = d02 * r00 + d12 * r10 + d22 * r20
     m21 = d02 * r01 + d12 * r11 + d22 * r21
     e0, e1, e2 = 0.5 * (m21 - m12), 0.5 * (m02 - m20), 0.5 * (m10 - m01)
-    # R^T R_d Omega_d and R^T R_d Omega_d_dot (desired_rate_in_body)
+    # R^T R_d Omega_d (desired_rate_in_body)
     w0, w1, w2 = omega_d
     u0 = d00 * w0 + d01 * w1 + d02 * w2
     u1 = d10 * w0 + d11 * w1 + d12 * w2
@@ -65,13 +65,7 @@ def attitude_control(J: Mat3, k_R: float, k_Omega: float, R: Mat3, omega: Vec3,
     b0 = r00 * u0 + r10 * u1 + r20 * u2
     b1 = r01 * u0 + r11 * u1 + r21 * u2
     b2 = r02 * u0 + r12 * u1 + r22 * u2
-    w0, w1, w2 = omega_d_dot
-    u0 = d00 * w0 + d01 * w1 + d02 * w2
-    u1 = d10 * w0 + d11 * w1 + d12 * w2
-    u2 = d20 * w0 + d21 * w1 + d22 * w2
-    bb0 = r00 * u0 + r10 * u1 + r20 * u2
-    bb1 = r01 * u0 + r11 * u1 + r21 * u2
-    bb2 = r02 * u0 + r12 * u1 + r22 * u2
+    bb0, bb1, bb2 = desired_rate_in_body(R, R_d, omega_d_dot)
     o0, o1, o2 = omega
     e_W = (o0 - b0, o1 - b1, o2 - b2)  # eq (12)
     ew0, ew1, ew2 = e_W
