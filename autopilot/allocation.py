@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from trisitl.foundation.airframe import Airframe
 
@@ -75,9 +76,9 @@ class ActuatorLimits:
         return cls(a.rotor_speed_min, a.rotor_speed_max, a.servo_angle_max)
 
 
-@dataclass(frozen=True)
-class Allocation:
-    """The resolver's answer for one control step."""
+class Allocation(NamedTuple):
+    """The resolver's answer for one control step (a NamedTuple: made every step, it is cheaper
+    to build than a frozen dataclass)."""
 
     thrusts: tuple[float, float, float]  # N
     servo_angle: float  # rad
@@ -328,7 +329,9 @@ def apply_limits(model: AllocationModel, limits: ActuatorLimits, torque, thrust:
     f1, f2, f3, a = x
     isfinite = math.isfinite
     t0, t1, t2 = torque
-    if not (isfinite(f1) and isfinite(f2) and isfinite(f3) and isfinite(a) and isfinite(t0) and isfinite(t1)
+    # a finite sum means every term is finite (an inf or NaN makes the sum one): one call in the usual case
+    if not isfinite(f1 + f2 + f3 + a + t0 + t1 + t2 + thrust) and not (
+            isfinite(f1) and isfinite(f2) and isfinite(f3) and isfinite(a) and isfinite(t0) and isfinite(t1)
             and isfinite(t2) and isfinite(thrust)):
         # nothing sensible was solved: idle rotors, centred tail, all flagged
         f1 = f2 = f3 = model.c_T * limits.rotor_speed_min ** 2

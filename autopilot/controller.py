@@ -6,6 +6,7 @@ supplies the state estimate, the reference sample and the step ``dt``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.rotations import Mat3, Vec3, mat_t_vec, mat_vec
@@ -40,30 +41,36 @@ class VehicleState:
     angular_velocity: Vec3
 
 
-@dataclass(frozen=True)
-class ReferenceSample:
+class ReferenceSample(NamedTuple):  # made by the navigator most control steps: cheaper than a frozen dataclass
     position: Vec3
     velocity: Vec3 = (0.0, 0.0, 0.0)
     acceleration: Vec3 = (0.0, 0.0, 0.0)
     yaw: float = 0.0
 
 
-@dataclass(frozen=True)
-class AttitudeReference(ReferenceSample):
+class AttitudeReference(NamedTuple):
     """An attitude (or body-rate) setpoint to fly as it is (offboard SET_ATTITUDE_TARGET): the
     position controller is skipped. ``R_d`` body to NED; ``omega_d`` rad/s in the desired body
     frame (feedforward); ``thrust`` the collective thrust normalised 0..1 of the maximum
     collective thrust (:func:`max_collective_thrust`), as PX4 reads SET_ATTITUDE_TARGET.thrust.
-    The inherited fields say where the vehicle is (position, velocity), the acceleration the
-    setpoint commands and its heading, for whoever reads a reference (telemetry, mode changes)."""
+    The first four fields are :class:`ReferenceSample`'s and say where the vehicle is (position,
+    velocity), the acceleration the setpoint commands and its heading, for whoever reads a
+    reference (telemetry, mode changes). A NamedTuple like ReferenceSample (which cannot be
+    extended by subclassing), told apart from it by ``isinstance``."""
 
+    position: Vec3
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+    acceleration: Vec3 = (0.0, 0.0, 0.0)
+    yaw: float = 0.0
     R_d: Mat3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     omega_d: Vec3 = (0.0, 0.0, 0.0)
     thrust: float = 0.0
 
 
-@dataclass(frozen=True)
-class ControlOutput:
+class ControlOutput(NamedTuple):
+    """One control step's command and errors. A NamedTuple, not a frozen dataclass: one is made
+    every step, and a frozen dataclass's __init__ costs 3 us for these twelve fields."""
+
     thrust: float  # N, eq (16)
     torque: Vec3  # N m, eq (10)
     R_d: Mat3

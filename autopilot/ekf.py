@@ -111,9 +111,11 @@ def _inv3(S: np.ndarray):
 
 # The entries of the transition matrix F that change from step to step (the rest is I, or dt-only):
 # dv/dtheta = -R [f]x dt (rows 3-5, cols 6-8), dv/db_a = -R dt (rows 3-5, cols 12-14), and the
-# off-diagonal of dtheta/dtheta = I - [w]x dt (rows 6-8, cols 6-8).
-_F_ROWS = np.array([3, 3, 3, 4, 4, 4, 5, 5, 5] * 2 + [6, 6, 7, 7, 8, 8])
-_F_COLS = np.array([6, 7, 8] * 3 + [12, 13, 14] * 3 + [7, 8, 6, 8, 6, 7])
+# off-diagonal of dtheta/dtheta = I - [w]x dt (rows 6-8, cols 6-8); then the dt-only entries dp/dv = dt
+# (rows 0-2, cols 3-5) and dtheta/db_g = -dt (rows 6-8, cols 9-11): the step's dt differs from the last one's
+# in its last bits nearly every step (a difference of float times), so they are written every step too.
+_F_ROWS = np.array([3, 3, 3, 4, 4, 4, 5, 5, 5] * 2 + [6, 6, 7, 7, 8, 8] + [0, 1, 2, 6, 7, 8])
+_F_COLS = np.array([6, 7, 8] * 3 + [12, 13, 14] * 3 + [7, 8, 6, 8, 6, 7] + [3, 4, 5, 9, 10, 11])
 _F_FLAT = _F_ROWS * 16 + _F_COLS  # the same entries in F.ravel() (a view: F is C-contiguous)
 
 
@@ -128,6 +130,7 @@ class Ekf(Estimator):
         self._p = [0.0, 0.0, 0.0]
         self._v = [0.0, 0.0, 0.0]
         self.q = (1.0, 0.0, 0.0, 0.0)
+        self._Rq, self._R = None, None  # the attitude _rot() last converted, and its R
         self._bg = [0.0, 0.0, 0.0]
         self._ba = [0.0, 0.0, 0.0]
         self.b_baro = 0.0  # m, down: baro height = p_z + b_baro
@@ -143,8 +146,10 @@ class Ekf(Estimator):
         self._mag_acc, self._mag_n, self._t_mag_fused = [0.0, 0.0, 0.0], 0, -math.inf
         self._F = np.eye(N)
         self._F_flat = self._F.ravel()
-        self._F_dt = None  # the dt the dt-only blocks of F and the process noise were built for
-        self._Q = np.zeros(N)
+        c = self.cfg
+        # process noise per second (the diagonal of Q is this times dt), from the configuration given
+        self._Q_rate = np.array([0.0] * 3 + [c.accel_noise ** 2] * 3 + [c.gyro_noise ** 2] * 3
+                                + [c.gyro_bias_rw ** 2] * 3 + [c.accel_bias_rw ** 2] * 3 + [c.baro_bias_rw ** 2])
         self.t_gps_fused = -math.inf
         self.t_gps_rejected_since: float | None = None
         self.t_sensor = {"imu": -math.inf, "mag": -math.inf, "baro": -math.inf, "gps": -math.inf}
@@ -171,6 +176,14 @@ class Ekf(Estimator):
         any update does it anyway."""
         if self._pending is not None:
             self._propagate()
+
+    def _rot(self):
+        """R of the attitude ``q``, converted once per attitude: the prediction, the estimate and
+        the magnetometer each need it, mostly for the same q."""
+        q = self.q
+        if q is not self._Rq:
+            self._Rq, self._R = q, quat_to_rot(q)
+        return self._R
 
     # nominal state, read as arrays (tests, tools); the filter keeps floats
     p = property(lambda self: np.array(self._p), lambda self, x: setattr(self, "_p", [float(c) for c in x]))
@@ -235,9 +248,12 @@ class Ekf(Estimator):
 
     # ------------------------------------------------------------ prediction
     def update_imu(self, t, accel, gyro):
-        if not math.isfinite(accel[0] + accel[1] + accel[2] + gyro[0] + gyro[1] + gyro[2]) or \
-                max(abs(accel[0]), abs(accel[1]), abs(accel[2])) > 240.0 or \
-                max(abs(gyro[0]), abs(gyro[1]), abs(gyro[2])) > 35.0:
+        a0, a1, a2 = accel
+        g0, g1, g2 = gyro
+        # (finite, so max(abs(...)) > limit is "one outside [-limit, limit]", without six calls)
+        if not math.isfinite(a0 + a1 + a2 + g0 + g1 + g2) or \
+                not (-240.0 <= a0 <= 240.0 and -240.0 <= a1 <= 240.0 and -240.0 <= a2 <= 240.0) or \
+                not (-35.0 <= g0 <= 35.0 and -35.0 <= g1 <= 35.0 and -35.0 <= g2 <= 35.0):
             self.rejected["imu"] += 1  # beyond any real IMU's range (BMI088: 24 g, 2000 deg/s): a bad sample, skip it
             return
         self.t_sensor["imu"] = t
@@ -263,7 +279,7 @@ class Ekf(Estimator):
         bg, ba, p, v = self._bg, self._ba, self._p, self._v
         ox, oy, oz = w[0] - bg[0], w[1] - bg[1], w[2] - bg[2]
         fx, fy, fz = a[0] - ba[0], a[1] - ba[1], a[2] - ba[2]
-        R = quat_to_rot(self.q)
+        R = self._rot()
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
         ax = r00 * fx + r01 * fy + r02 * fz
         ay = r10 * fx + r11 * fy + r12 * fz
@@ -275,7 +291,21 @@ class Ekf(Estimator):
         v[0] += ax * dt
         v[1] += ay * dt
         v[2] += az * dt
-        self.q = _normalised(_quat_mul(self.q, _quat_exp((ox * dt, oy * dt, oz * dt))))
+        # q <- normalised(q (x) Exp(w dt)): _normalised(_quat_mul(q, _quat_exp(w dt))) written out
+        rx, ry, rz = ox * dt, oy * dt, oz * dt
+        an = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if an < 1e-12:
+            bw, bx, by, bz = 1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz
+        else:
+            s = math.sin(0.5 * an) / an
+            bw, bx, by, bz = math.cos(0.5 * an), rx * s, ry * s, rz * s
+        sw, sx, sy, sz = self.q
+        qw = sw * bw - sx * bx - sy * by - sz * bz
+        qx = sw * bx + sx * bw + sy * bz - sz * by
+        qy = sw * by - sx * bz + sy * bw + sz * bx
+        qz = sw * bz + sx * by - sy * bx + sz * bw
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        self.q = (qw / n, qx / n, qy / n, qz / n)
         self.omega = (ox, oy, oz)
         self._pending = (R, ox, oy, oz, fx, fy, fz, dt)  # F at the attitude this step started from
 
@@ -283,15 +313,6 @@ class Ekf(Estimator):
         ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)), ox, oy, oz, fx, fy, fz, dt = self._pending
         self._pending = None
         F = self._F
-        if dt != self._F_dt:
-            self._F_dt = dt
-            for i in range(3):
-                F[i, 3 + i] = dt  # dp/dv
-                F[6 + i, 9 + i] = -dt  # dtheta/db_g
-            c = self.cfg
-            self._Q = np.array([0.0] * 3 + [c.accel_noise ** 2 * dt] * 3 + [c.gyro_noise ** 2 * dt] * 3
-                               + [c.gyro_bias_rw ** 2 * dt] * 3 + [c.accel_bias_rw ** 2 * dt] * 3
-                               + [c.baro_bias_rw ** 2 * dt])
         # -R [f]x dt, column by column: [f]x e_j gives (0, fz, -fy), (-fz, 0, fx), (fy, -fx, 0)
         m = -dt
         self._F_flat[_F_FLAT] = (
@@ -299,10 +320,12 @@ class Ekf(Estimator):
             m * (r11 * fz - r12 * fy), m * (r12 * fx - r10 * fz), m * (r10 * fy - r11 * fx),
             m * (r21 * fz - r22 * fy), m * (r22 * fx - r20 * fz), m * (r20 * fy - r21 * fx),
             m * r00, m * r01, m * r02, m * r10, m * r11, m * r12, m * r20, m * r21, m * r22,
-            oz * dt, -oy * dt, -oz * dt, ox * dt, oy * dt, -ox * dt)
+            oz * dt, -oy * dt, -oz * dt, ox * dt, oy * dt, -ox * dt, dt, dt, dt, m, m, m)
         P = np.dot(np.dot(F, self._P), F.T)
-        P.ravel()[::N + 1] += self._Q
-        self._P = 0.5 * (P + P.T)
+        P.ravel()[::N + 1] += self._Q_rate * dt
+        P = P + P.T
+        P *= 0.5  # 0.5 * (P + P^T) without a third array
+        self._P = P
 
     # --------------------------------------------------------------- updates
     def _fuse(self, kind: str, innovation, PHt: np.ndarray, S) -> bool:
@@ -432,14 +455,15 @@ class Ekf(Estimator):
         """The field vector against ``h = R^T m_NED``. Each sample's innovation ``mag - h``
         (h at that sample's attitude, so a turning vehicle adds no lag) is averaged over
         ``mag_period`` and fused at that rate with variance sigma^2 / n, H at the newest h."""
-        if not math.isfinite(mag[0] + mag[1] + mag[2]) or max(abs(mag[0]), abs(mag[1]), abs(mag[2])) > 4.0:
+        m0, m1, m2 = mag
+        if not math.isfinite(m0 + m1 + m2) or not (-4.0 <= m0 <= 4.0 and -4.0 <= m1 <= 4.0 and -4.0 <= m2 <= 4.0):
             return
         self.t_sensor["mag"] = t
         if not self.aligned:
             self._mag_sum += mag
             return
         m = self.field
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = quat_to_rot(self.q)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._rot()
         hx = r00 * m[0] + r10 * m[1] + r20 * m[2]  # h = R^T m
         hy = r01 * m[0] + r11 * m[1] + r21 * m[2]
         hz = r02 * m[0] + r12 * m[1] + r22 * m[2]
@@ -474,8 +498,7 @@ class Ekf(Estimator):
             return None
         if t - self.t_sensor["imu"] > 0.5:
             return None
-        q = self.q
-        return Estimate(t, tuple(self._p), tuple(self._v), quat_to_rot(q), q, self.omega,
+        return Estimate(t, tuple(self._p), tuple(self._v), self._rot(), self.q, self.omega,
                         horizontal_valid=self.position_valid(t), to_geodetic=self._frame.to_geodetic)
 
     def health(self, t):
