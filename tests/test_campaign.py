@@ -122,6 +122,7 @@ def test_belief_stays_nominal_unless_the_spec_says_so():
     assert setup(spec, sample(spec, 0)).belief.mass == 1.2
 
 
+@pytest.mark.sitl  # worker processes and a Dask scheduler on loopback TCP (tests/README.md)
 @pytest.mark.timeout(180)
 def test_a_trial_gives_the_same_numbers_in_process_in_a_pool_and_on_dask(tmp_path):
     distributed = pytest.importorskip("distributed")
