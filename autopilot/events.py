@@ -26,6 +26,16 @@ class MissionItemReached:
 
 
 @dataclass(frozen=True)
+class FailsafeEvent:
+    """A failsafe transition: ``kind`` "appeared", "acted" or "cleared"; the condition's name and
+    its action (autopilot/commander/failsafe.py's Action name)."""
+
+    kind: str
+    name: str
+    action: str
+
+
+@dataclass(frozen=True)
 class HomeChanged:
     pass
 

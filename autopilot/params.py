@@ -25,6 +25,7 @@ from autopilot.gain_check import check_gains
 from autopilot.storage import write_json_atomic
 
 FLOAT, INT32 = "float", "int32"
+LINK_LOSS_VALUES = (0, 1, 2, 3, 5, 6)  # PX4's NAV_DLL_ACT values (NAV_RCL_ACT: without 0); 4 is not one
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,7 @@ class ParamDef:
     kind: str = FLOAT
     description: str = ""
     reboot: bool = False  # takes effect at the next start
+    values: tuple | None = None  # the only values allowed (an enumeration with gaps), None: the range
 
 
 def _defs() -> list[ParamDef]:
@@ -90,7 +92,14 @@ def _defs() -> list[ParamDef]:
         ParamDef("COM_OF_LOSS_T", 1.0, 0.1, 60.0, f, "offboard setpoint loss timeout (s)"),
         ParamDef("COM_OBL_ACT", 1, 0, 2, i, "offboard loss action: 0 Land, 1 Hold, 2 Return"),
         ParamDef("COM_RC_LOSS_T", 0.5, 0.0, 35.0, f,
-                 "manual control (MANUAL_CONTROL) older than this counts as centred sticks (s)"),
+                 "manual control (MANUAL_CONTROL) loss timeout: older sticks count as centred, then NAV_RCL_ACT (s)"),
+        ParamDef("NAV_RCL_ACT", 2, 1, 6, i, "manual control loss action: 1 Hold, 2 Return, 3 Land, 5 Terminate, "
+                                            "6 Disarm (PX4's values)", values=LINK_LOSS_VALUES[1:]),
+        ParamDef("COM_RCL_EXCEPT", 0, 0, 7, i, "manual control loss ignored in (bits): 0 Mission, 1 auto modes "
+                                               "(Hold, Takeoff, Land, Return, Orbit), 2 Offboard"),
+        ParamDef("COM_DL_LOSS_T", 10.0, 5.0, 300.0, f, "data link (GCS HEARTBEAT) loss timeout (s)"),
+        ParamDef("NAV_DLL_ACT", 0, 0, 6, i, "data link loss action: 0 disabled, 1 Hold, 2 Return, 3 Land, "
+                                            "5 Terminate, 6 Disarm (PX4's values)", values=LINK_LOSS_VALUES),
         ParamDef("COM_DISARM_LAND", 2.0, -1.0, 20.0, f, "auto-disarm this long after landing (s; -1 off)"),
         ParamDef("COM_DISARM_PRFLT", 10.0, -1.0, 60.0, f, "auto-disarm this long after arming without takeoff (s; -1 off)"),
         # --- what ground stations ask for (PX4 SITL values)
@@ -171,6 +180,8 @@ class ParamStore:
             raise ParamError(f"{name}: {v} is not an integer")
         if not (d.minimum <= v <= d.maximum):
             raise ParamError(f"{name}: {v:g} out of range [{d.minimum:g}, {d.maximum:g}]")
+        if d.values is not None and v not in d.values:
+            raise ParamError(f"{name}: {v:g} is not one of {', '.join(str(x) for x in d.values)}")
         if name in GAIN_PARAMS:
             r = check_gains(mass=self.mass, **self.gains(**{GAIN_PARAMS[name]: v}))
             if not r.ok:

@@ -91,8 +91,10 @@ def test_full_roll_stick_is_capped_by_the_speed_limit_and_throttle_climbs(in_pos
 
 def test_yaw_stick_turns_and_lost_sticks_hold(in_position_mode):
     """Yaw stick full right: turns at MPC_YAWRAUTO_MAX (45 deg/s; MPC_MAN_Y_MAX 150 asks more); sticks
-    that stop coming count as centred after COM_RC_LOSS_T: it holds."""
+    that stop coming count as centred after COM_RC_LOSS_T and the manual-control-loss failsafe takes
+    NAV_RCL_ACT (here 1, Hold): it holds."""
     v = copy.deepcopy(in_position_mode)
+    v.params.set("NAV_RCL_ACT", 1)
     v.run(1.0, sticks(r=1000))
     y0 = euler_from_rot(quat_to_rot(v.plant.state.quaternion))[2]
     v.run(1.0, sticks(r=1000))
@@ -100,7 +102,8 @@ def test_yaw_stick_turns_and_lost_sticks_hold(in_position_mode):
     assert math.degrees((y1 - y0 + math.pi) % (2 * math.pi) - math.pi) == pytest.approx(45.0, abs=1.0)
     v.run(2.0, sticks(x=1000))
     v.run(6.0)  # no more input
-    assert math.hypot(*v.plant.state.velocity) < 0.05 and v.commander.mode is Mode.POSCTL
+    assert math.hypot(*v.plant.state.velocity) < 0.05 and v.commander.mode is Mode.HOLD
+    assert v.commander.failsafe == "manual control lost" and "Manual control lost" in v.texts()
 
 
 def test_throttle_up_on_the_ground_takes_off_in_position_mode(airframe):

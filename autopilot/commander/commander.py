@@ -20,12 +20,13 @@ from autopilot.command_result import ACCEPTED, CommandResult, Result, denied, re
 from autopilot.commander import arming, failure_detector
 from autopilot.commander.failsafe import Action, Condition, FailsafeArbiter
 from autopilot.commander.failure_detector import FailureDetector
+from autopilot.commander.monitors import ACTION_MODES, DataLinkLoss, ManualControlLoss, default_monitors
 from autopilot.commander.land_detector import LandDetector
 from autopilot.commander.mode_rules import entry_refusal
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
 from autopilot.fence_rally import validate_fence, validate_rally
-from autopilot.events import CRITICAL, HOME_CHANGED, INFO, NOTICE, WARNING, EventQueue
+from autopilot.events import CRITICAL, HOME_CHANGED, INFO, NOTICE, WARNING, EventQueue, FailsafeEvent
 from autopilot.mission import MissionProgress, MissionStore
 from autopilot.modes import LandedState, Mode
 from autopilot.navigator.navigator import Navigator
@@ -33,16 +34,12 @@ from autopilot.navigator.offboard import OffboardInput, SetpointFrame
 from autopilot.navigator.orbit import OrbitRequest
 from autopilot.params import ParamStore
 
-POSITION_LOST = Condition("position lost", Action.LAND, "Failsafe: position lost (no GPS), landing on dead reckoning",
-                          CRITICAL, user_can_override=False)
 ESTIMATE_LOST = Condition("estimate lost", Action.LAND, "Failsafe: state estimate lost, landing", CRITICAL,
                           user_can_override=False)
 ATTITUDE_LOST = Condition("attitude failure", Action.TERMINATE, failure_detector.MESSAGE, CRITICAL,
                           user_can_override=False)
-OFFBOARD_LOST = "offboard setpoints lost"
-OFFBOARD_LOST_ACTIONS = {0: Action.LAND, 1: Action.HOLD, 2: Action.RTL}  # COM_OBL_ACT
-ACTION_MODES = {Action.HOLD: Mode.HOLD, Action.RTL: Mode.RTL, Action.LAND: Mode.LAND}
 NO_CONDITIONS: tuple = ()
+MODE_SEVERITY = {Mode.HOLD: Action.HOLD, Mode.RTL: Action.RTL, Mode.LAND: Action.LAND}
 
 
 class Commander:
@@ -59,6 +56,10 @@ class Commander:
         self.land_detector = LandDetector(weight)
         self.failure_detector = FailureDetector()
         self.failsafes = FailsafeArbiter()
+        self.monitors = default_monitors()  # autopilot/commander/monitors.py: one per condition
+        self.data_link = next(m for m in self.monitors if isinstance(m, DataLinkLoss))
+        self.manual_link = next(m for m in self.monitors if isinstance(m, ManualControlLoss))
+        self._deadline = math.inf  # the earliest plant time a timed monitor could see its condition
         self.armed = False
         self.mode = Mode.HOLD
         self.home: Vec3 | None = None  # local NED of home
@@ -233,7 +234,18 @@ class Commander:
 
     def manual_control(self, x: float, y: float, z: float, r: float) -> CommandResult:
         """One MANUAL_CONTROL in PX4's scaling (:class:`autopilot.manual_input.ManualInput`)."""
-        return self.navigator.manual.accept(self.time, x, y, z, r)
+        r = self.navigator.manual.accept(self.time, x, y, z, r)
+        if r.ok:
+            self._heard(self.manual_link)
+        return r
+
+    def gcs_heartbeat(self) -> None:
+        """A ground station's HEARTBEAT (MAV_TYPE_GCS, on any link) arrived now (plant time)."""
+        self._heard(self.data_link)
+
+    def _heard(self, link) -> None:
+        link.heard(self.time, self.params)
+        self._deadline = min(m.deadline for m in self.monitors)
 
     # ---------------------------------------------------------------- mission
     def mission_replaced(self) -> None:
@@ -290,7 +302,7 @@ class Commander:
             self._apply_failsafe([ATTITUDE_LOST])
             return None
         # the failsafe conditions, looked at only when one could hold (the per-sample path)
-        if not e.horizontal_valid or self.mode is Mode.OFFBOARD or self.failsafes.active:
+        if t > self._deadline or not e.horizontal_valid or self.mode is Mode.OFFBOARD or self.failsafes.active:
             self._apply_failsafe(self._conditions(e))
         if self.mission.unsaved:
             self.mission.flush(t)
@@ -310,31 +322,40 @@ class Commander:
 
     def _conditions(self, e: Estimate) -> list[Condition]:
         """The failsafe conditions that hold now (an empty tuple, not a new list, when none do)."""
-        position_lost = not e.horizontal_valid and self.landed is not LandedState.ON_GROUND
-        offboard_lost = self.mode is Mode.OFFBOARD and not self.offboard.fresh(self.time, self.params["COM_OF_LOSS_T"])
-        if not (position_lost or offboard_lost):
-            return NO_CONDITIONS
-        conditions = [POSITION_LOST] if position_lost else []
-        if offboard_lost:
-            action = OFFBOARD_LOST_ACTIONS.get(self.params.get_int("COM_OBL_ACT"), Action.HOLD)
-            if action is Action.RTL and self.home is None:
-                action = Action.LAND
-            conditions.append(Condition(OFFBOARD_LOST, action,
-                                        f"Failsafe: offboard lost, switching to {ACTION_MODES[action].value}", WARNING))
+        t = self.time
+        conditions = NO_CONDITIONS
+        for m in self.monitors:
+            c = m.check(self, e, t)
+            if c is not None:
+                conditions = [c] if conditions is NO_CONDITIONS else conditions + [c]
+        self._deadline = min(m.deadline for m in self.monitors)
         return conditions
 
     def _apply_failsafe(self, conditions: list[Condition]) -> None:
-        c = self.failsafes.update(conditions, lambda action: self.mode is ACTION_MODES.get(action))
+        arbiter = self.failsafes
+        c = arbiter.update(conditions, lambda action: self.mode is ACTION_MODES.get(action))
+        for gone in arbiter.cleared:  # the mode a failsafe chose stays until the user picks another (PX4)
+            self._failsafe_event("cleared", gone)
+            if gone.cleared_message:
+                self.say(INFO, gone.cleared_message)
+        for new in arbiter.appeared:
+            self._failsafe_event("appeared", new)
+            if new.appeared_message:
+                self.say(new.severity, new.appeared_message)
         if c is None:
             return
+        self._failsafe_event("acted", c)
         self.say(c.severity, c.message)
         if c.action is Action.WARN:
             return
         if c.action is Action.TERMINATE:  # motors stopped: the flight is over
             self.disarm(force=True, reason=c.name)
-        else:
-            self._enter(ACTION_MODES[c.action])
+        elif not (c.user_can_override and MODE_SEVERITY.get(self.mode, Action.NONE) >= c.action):
+            self._enter(ACTION_MODES[c.action])  # a mode already as safe (Land for a Return) is kept
         self.failsafe = c.name
+
+    def _failsafe_event(self, kind: str, c: Condition) -> None:
+        self.events.put(FailsafeEvent(kind, c.name, c.action.name))
 
     def _auto_disarm(self, t: float) -> None:
         p = self.params

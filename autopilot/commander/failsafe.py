@@ -33,23 +33,34 @@ class Condition:
     message: str  # STATUSTEXT when acted on
     severity: int  # MAV_SEVERITY of the message
     user_can_override: bool = True
+    appeared_message: str = ""  # STATUSTEXT when it appears ("Data link lost"), acted on or not
+    cleared_message: str = ""  # STATUSTEXT when it clears ("Data link regained")
 
 
 class FailsafeArbiter:
     def __init__(self):
         self.active: dict[str, Condition] = {}
+        self.appeared: list[Condition] = []  # of the last update: what is new, what went away
+        self.cleared: list[Condition] = []
 
     def reset(self) -> None:
         self.active = {}
+        self.appeared = self.cleared = []
 
     def update(self, conditions: list[Condition], in_effect) -> Condition | None:
         """The condition to act on now, or None. ``in_effect(action)`` says whether the
         vehicle already does what ``action`` calls for."""
         if not conditions:  # the usual case, every control step: nothing to build
             if self.active:
+                self.appeared, self.cleared = [], list(self.active.values())
                 self.active = {}
+            elif self.appeared or self.cleared:
+                self.appeared = self.cleared = []
             return None
         appeared = [c for c in conditions if c.name not in self.active]
+        names = {c.name for c in conditions}
+        self.appeared = appeared
+        self.cleared = [c for name, c in self.active.items() if name not in names]
         self.active = {c.name: c for c in conditions}
         worst = max(conditions, key=lambda c: c.action)
         if worst.action is Action.NONE:

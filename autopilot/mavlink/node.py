@@ -225,7 +225,8 @@ class AutopilotNode:
 
     # ============================================== small ground-station messages
     def _on_heartbeat(self, msg, peer: Peer) -> None:
-        pass  # the link already remembers the peer
+        if msg.type == mavlink.MAV_TYPE_GCS:  # the data link is alive (the link already remembers the peer)
+            self.fc.gcs_heartbeat()
 
     def _on_timesync(self, msg, peer: Peer) -> None:
         if msg.tc1 == 0:
