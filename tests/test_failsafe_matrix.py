@@ -97,18 +97,24 @@ def assert_outcome(v, action: str, start):
         raise ValueError(action)
 
 
-DLL = [(1, "hold"), (2, "return"), (3, "land"), (5, "terminate"), (6, "terminate")]
+ACTIONS = [(1, "hold"), (2, "return"), (3, "land"), (5, "terminate"), (6, "terminate")]  # NAV_DLL_ACT, NAV_RCL_ACT
+LINKS = {  # condition: (its action parameter, what keeps it alive, its timeout, what it says)
+    "data link lost": ("NAV_DLL_ACT", lambda v: heartbeats(v, 1), 10.0, "Data link lost"),  # COM_DL_LOSS_T
+    "manual control lost": ("NAV_RCL_ACT", lambda v: sticks(v, 0.5), 0.5, "Manual control lost"),  # COM_RC_LOSS_T
+}
 
 
-@pytest.mark.parametrize("value,action", DLL)
-def test_data_link_lost_takes_nav_dll_act(hovering, value, action):
-    v = fly(hovering, NAV_DLL_ACT=value)
-    last = heartbeats(v, 1)
+@pytest.mark.parametrize("value,action", ACTIONS)
+@pytest.mark.parametrize("name", LINKS)
+def test_a_link_lost_takes_its_action(hovering, name, value, action):
+    param, alive, timeout, text = LINKS[name]
+    v = fly(hovering, **{param: value})
+    last = alive(v)
     start = v.plant.state.position
-    acted = until_failsafe(v, "data link lost", 12.0)
-    assert 10.0 < acted - last <= 10.0 + DT  # COM_DL_LOSS_T, on the plant clock
-    assert "Data link lost" in v.texts()
-    assert kinds(v, "data link lost")[:2] == ["appeared", "acted"]
+    acted = until_failsafe(v, name, timeout + 2.0)
+    assert timeout < acted - last <= timeout + DT  # on the plant clock
+    assert text in v.texts()
+    assert kinds(v, name)[:2] == ["appeared", "acted"]
     assert_outcome(v, action, start)
 
 
@@ -146,20 +152,6 @@ def test_nav_dll_act_refuses_what_it_cannot_mean(hovering):
             v.params.set("NAV_DLL_ACT", bad)
     with pytest.raises(ParamError):
         v.params.set("NAV_RCL_ACT", 0)  # PX4's NAV_RCL_ACT has no "disabled"
-
-
-RCL = [(1, "hold"), (2, "return"), (3, "land"), (5, "terminate"), (6, "terminate")]
-
-
-@pytest.mark.parametrize("value,action", RCL)
-def test_manual_control_lost_takes_nav_rcl_act(hovering, value, action):
-    v = fly(hovering, NAV_RCL_ACT=value)
-    last = sticks(v, 0.5)
-    start = v.plant.state.position
-    acted = until_failsafe(v, "manual control lost", 1.0)
-    assert 0.5 < acted - last <= 0.5 + DT  # COM_RC_LOSS_T
-    assert "Manual control lost" in v.texts()
-    assert_outcome(v, action, start)
 
 
 def test_manual_control_regained_clears(hovering):
