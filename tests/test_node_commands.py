@@ -80,3 +80,21 @@ def test_int32_bytewise_round_trip():
     d = ParamStore(1.0).definition("TRI_ESTIMATOR")
     assert decode_param(d, int32_to_float_bytes(1), mavlink.MAV_PARAM_TYPE_INT32) == 1.0
     assert decode_param(d, 1.0, mavlink.MAV_PARAM_TYPE_INT32) == 1.0  # a client that C-casts
+
+
+def test_a_ground_station_heartbeat_reaches_the_commander_and_others_do_not():
+    """The node's HEARTBEAT hook (autopilot/mavlink/node.py): MAV_TYPE_GCS keeps the data link alive,
+    on the plant's time; a companion computer's or another vehicle's heartbeat does not."""
+    from types import SimpleNamespace
+
+    from autopilot.mavlink.node import AutopilotNode
+
+    s, _ = _services()
+    fc = s.stack.commander
+    fc.time = 12.5
+    node = SimpleNamespace(fc=fc)
+    for mav_type in (mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_QUADROTOR):
+        AutopilotNode._on_heartbeat(node, mavlink.MAVLink_heartbeat_message(mav_type, 8, 0, 0, 4, 3), None)
+    assert fc.data_link.last == -math.inf and fc.data_link.deadline == math.inf
+    AutopilotNode._on_heartbeat(node, mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 4, 3), None)
+    assert fc.data_link.last == 12.5 and fc.data_link.deadline == 12.5 + 10.0  # COM_DL_LOSS_T

@@ -87,7 +87,10 @@ class LinkLoss:
             self.deadline = self.last + c.params[self.timeout_param]
             return None
         action = self.action(c)
-        if action is None or self.exempt(c):
+        if action is None:  # disabled (NAV_DLL_ACT 0): nothing to watch until the link is heard again
+            self.deadline = math.inf
+            return None
+        if self.exempt(c):
             return None
         action = _without_home(action, c)
         return Condition(self.name, action, f"Failsafe: {self.lost_text.lower()}, {ACTION_NAMES[action]}",
