@@ -257,6 +257,16 @@ def test_two_at_once_the_most_severe_wins(hovering):
     assert_outcome(v, "land", start)
 
 
+def test_a_mode_as_safe_is_kept(hovering):
+    """Manual control lost (Return) while landing: it keeps landing, and says so."""
+    v = fly(hovering)
+    sticks(v, 0.2)
+    assert v.commander.land().ok
+    until_failsafe(v, "manual control lost", 1.0)
+    assert "Failsafe: manual control lost, staying in AUTO_LAND" in v.texts()
+    assert_outcome(v, "land", v.plant.state.position)
+
+
 def test_nothing_lost_nothing_done(hovering):
     v = fly(hovering, NAV_DLL_ACT=2)
     v.run(2.0, lambda s: s.commander.gcs_heartbeat() if s.step_index % 250 == 0 else None)

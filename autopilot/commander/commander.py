@@ -345,13 +345,18 @@ class Commander:
         if c is None:
             return
         self._failsafe_event("acted", c)
+        if c.user_can_override and c.action is not Action.TERMINATE and \
+                MODE_SEVERITY.get(self.mode, Action.NONE) >= c.action:  # already as safe (Land for a Return)
+            self.say(c.severity, f"Failsafe: {c.name}, staying in {self.mode.value}")
+            self.failsafe = c.name
+            return
         self.say(c.severity, c.message)
         if c.action is Action.WARN:
             return
         if c.action is Action.TERMINATE:  # motors stopped: the flight is over
             self.disarm(force=True, reason=c.name)
-        elif not (c.user_can_override and MODE_SEVERITY.get(self.mode, Action.NONE) >= c.action):
-            self._enter(ACTION_MODES[c.action])  # a mode already as safe (Land for a Return) is kept
+        else:
+            self._enter(ACTION_MODES[c.action])
         self.failsafe = c.name
 
     def _failsafe_event(self, kind: str, c: Condition) -> None:
