@@ -52,3 +52,17 @@ def test_warn_and_none_change_no_mode_but_warn_is_reported():
     a = FailsafeArbiter()
     assert a.update([WARN], never) is WARN
     assert a.update([Condition("x", Action.NONE, "", 6)], never) is None
+
+
+def test_appeared_and_cleared_are_reported_per_update():
+    a = FailsafeArbiter()
+    a.update([LINK], never)
+    assert a.appeared == [LINK] and a.cleared == []
+    a.update([LINK, BATTERY], never)
+    assert a.appeared == [BATTERY] and a.cleared == []
+    a.update([BATTERY], never)
+    assert a.appeared == [] and a.cleared == [LINK]
+    a.update([], never)
+    assert a.appeared == [] and a.cleared == [BATTERY]
+    a.update([], never)
+    assert a.appeared == [] and a.cleared == []

@@ -20,8 +20,8 @@ from autopilot.command_result import ACCEPTED, CommandResult, Result, denied, re
 from autopilot.commander import arming, failure_detector
 from autopilot.commander.failsafe import Action, Condition, FailsafeArbiter
 from autopilot.commander.failure_detector import FailureDetector
-from autopilot.commander.monitors import ACTION_MODES, DataLinkLoss, ManualControlLoss, default_monitors
 from autopilot.commander.land_detector import LandDetector
+from autopilot.commander.monitors import ACTION_MODES, DataLinkLoss, ManualControlLoss, default_monitors
 from autopilot.commander.mode_rules import entry_refusal
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
@@ -234,10 +234,10 @@ class Commander:
 
     def manual_control(self, x: float, y: float, z: float, r: float) -> CommandResult:
         """One MANUAL_CONTROL in PX4's scaling (:class:`autopilot.manual_input.ManualInput`)."""
-        r = self.navigator.manual.accept(self.time, x, y, z, r)
-        if r.ok:
+        result = self.navigator.manual.accept(self.time, x, y, z, r)
+        if result.ok:
             self._heard(self.manual_link)
-        return r
+        return result
 
     def gcs_heartbeat(self) -> None:
         """A ground station's HEARTBEAT (MAV_TYPE_GCS, on any link) arrived now (plant time)."""
