@@ -72,12 +72,25 @@ _x25crc = mavlink.x25crc
 _Header = mavlink.MAVLink_header
 
 
+PEER_TIMEOUT_S = 10.0  # s of wall time: a peer that has sent nothing parseable for this long is forgotten
+MAX_PEERS = 16  # peers remembered at once; a new one beyond them replaces the longest silent
+
+
 class UdpLink:
-    """One UDP socket; sends to a default remote and answers any peer that talks to it."""
+    """One UDP socket; sends to a default remote and answers any peer that talks to it.
+
+    Peers (senders of a parseable datagram) are remembered as destinations for
+    ``send``, at most ``max_peers`` of them, each until ``peer_timeout`` s of
+    wall time pass without a datagram from it: a peer that went away stops
+    costing a ``sendto`` per message, and a flood of senders cannot pin the
+    process. Wall time, not the simulation's: whether a peer is still there is
+    a matter of the network (a ground station's heartbeat is 1 Hz of its own
+    clock, 20 or more simulated seconds apart at ``--speed max``)."""
 
     def __init__(self, bind: Address, remote: Address | None = None, system_id: int = 1, component_id: int = 1,
                  on_traffic: Callable[[bytes, bool], None] | None = None, remember_peers: bool = True,
-                 also: tuple[Address, ...] = ()):
+                 also: tuple[Address, ...] = (), peer_timeout: float = PEER_TIMEOUT_S,
+                 max_peers: int = MAX_PEERS):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(bind)
@@ -91,6 +104,11 @@ class UdpLink:
         self.peers: dict[Address, float] = {}
         self._dests: tuple[Address, ...] | None = None  # destinations(), kept until a new peer appears
         self.remember_peers = remember_peers
+        self.peer_timeout = peer_timeout
+        self.max_peers = max_peers
+        self.peers_expired = 0  # forgotten after peer_timeout of silence
+        self.peers_displaced = 0  # forgotten to make room for a new one
+        self._expiry_due = 0.0
         self.mav = mavlink.MAVLink(None, system_id, component_id)
         self.mav.robust_parsing = True
         self._parser = mavlink.MAVLink(None, 0, 0)
@@ -224,12 +242,36 @@ class UdpLink:
             self.bad_datagrams += 1
         return good
 
+    def _new_peer(self, t: float) -> None:
+        self._dests = None
+        if len(self.peers) >= self.max_peers:
+            self.expire(t)
+            if len(self.peers) >= self.max_peers:  # all alive: the longest silent one makes room
+                del self.peers[min(self.peers, key=self.peers.__getitem__)]
+                self.peers_displaced += 1
+
+    def expire(self, now: float | None = None) -> int:
+        """Forget the peers silent for ``peer_timeout`` s; how many were forgotten."""
+        now = time.monotonic() if now is None else now
+        self._expiry_due = now + 1.0
+        old = [a for a, t in self.peers.items() if now - t > self.peer_timeout]
+        for a in old:
+            del self.peers[a]
+        if old:
+            self._dests = None
+            self.peers_expired += len(old)
+        return len(old)
+
     def poll(self, now: float | None = None, limit: int = 0) -> list[tuple[MAVLinkMessage, Address]]:
         """Everything queued on the socket right now (non-blocking); ``limit`` > 0: at most that many
         datagrams (a lockstep peer sends one per step: reading it alone spares the failing ``recvfrom``
         that ends a drain, 3 us, on the critical path)."""
         out = []
         left = limit
+        if self.peers:  # a look at the peers' silence at most once a second
+            t = time.monotonic() if now is None else now
+            if t >= self._expiry_due:
+                self.expire(t)
         while True:
             try:
                 data, addr = self.sock.recvfrom(65535)
@@ -245,9 +287,10 @@ class UdpLink:
                 self._raw.clear()
             if msgs:
                 if self.remember_peers:
+                    t = time.monotonic() if now is None else now
                     if addr not in self.peers:
-                        self._dests = None
-                    self.peers[addr] = time.monotonic() if now is None else now
+                        self._new_peer(t)
+                    self.peers[addr] = t
                 if self.on_traffic is not None:
                     for m in msgs:  # one record per message: a datagram may carry several
                         self.on_traffic(m.get_msgbuf(), True)

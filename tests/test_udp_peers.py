@@ -1,0 +1,86 @@
+"""UdpLink's peers: bounded, and forgotten once silent (a flood of senders cannot pin the process).
+
+Real sockets on loopback (one link, many senders), so marked ``sitl``; time is passed in, no sleeping.
+"""
+
+from __future__ import annotations
+
+import socket
+
+import pytest
+
+from trisitl.foundation.mavlink_io import MAX_PEERS, PEER_TIMEOUT_S, UdpLink, mavlink
+
+pytestmark = pytest.mark.sitl  # UDP datagrams between sockets (tests/README.md)
+
+
+def _heartbeat() -> bytes:
+    mav = mavlink.MAVLink(None, 255, 190)
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(mav)
+
+
+def _drain(link: UdpLink, now: float, expected: int) -> int:
+    got = 0
+    for _ in range(200):  # loopback delivers at once; a bounded number of non-blocking polls
+        got += len(link.poll(now))
+        if got >= expected:
+            break
+    return got
+
+
+@pytest.fixture
+def link():
+    remote = ("127.0.0.1", 9)  # the default destination (discard port): always kept
+    ln = UdpLink(("127.0.0.1", 0), remote)
+    yield ln
+    ln.close()
+
+
+@pytest.fixture
+def senders():
+    """``make(n)``: n sockets bound on loopback (their address is what the link sees)."""
+    socks = []
+
+    def make(n):
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return socks[-n:]
+
+    yield make
+    for s in socks:
+        s.close()
+
+
+def test_peers_are_bounded_the_longest_silent_making_room(link, senders):
+    socks = senders(MAX_PEERS + 24)
+    hb = _heartbeat()
+    for i, s in enumerate(socks):  # one at a time, each heard at its own time
+        s.sendto(hb, link.local)
+        assert _drain(link, 100.0 + i * 0.01, 1) == 1
+    assert len(link.peers) == MAX_PEERS
+    assert link.peers_displaced == 24
+    kept = {s.getsockname() for s in socks[-MAX_PEERS:]}  # the most recently heard
+    assert set(link.peers) == kept
+    assert link.remote in link.destinations() and len(link.destinations()) == MAX_PEERS + 1
+
+
+def test_silent_peers_expire_and_a_talking_one_stays(link, senders):
+    quiet, talker = senders(2)
+    hb = _heartbeat()
+    quiet.sendto(hb, link.local)
+    talker.sendto(hb, link.local)
+    assert _drain(link, 0.0, 2) == 2
+    assert len(link.peers) == 2
+    t = 0.0
+    while t < PEER_TIMEOUT_S + 2.0:  # the talker keeps its 1 Hz heartbeat, the other is gone
+        t += 1.0
+        talker.sendto(hb, link.local)
+        assert _drain(link, t, 1) == 1
+    assert list(link.peers) == [talker.getsockname()]
+    assert link.peers_expired == 1
+    assert link.destinations() == (talker.getsockname(), link.remote)
+    quiet.sendto(hb, link.local)  # a peer that comes back is a peer again
+    assert _drain(link, t + 0.5, 1) == 1
+    assert quiet.getsockname() in link.peers
