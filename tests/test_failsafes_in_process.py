@@ -8,17 +8,10 @@ import pytest
 from trisitl.foundation.rotations import rot_to_quat, rot_from_euler
 
 from autopilot.failure_injection import TYPE_OFF, TYPE_OK, UNIT_GPS
-from autopilot.modes import LandedState, Mode
+from autopilot.modes import Mode
 from sitl_plant.dynamics import RigidBodyState
 from trisitl.headless import SimulatedVehicle
-
-
-def take_off(v, settle=0.2):
-    v.run(settle)
-    assert v.commander.arm().ok and v.commander.takeoff().ok
-    v.run(6.0)
-    assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
-    return v
+from flight_helpers import take_off
 
 
 def test_gps_off_injected_in_process_lands_on_dead_reckoning_and_recovers(airframe):

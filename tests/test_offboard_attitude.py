@@ -19,6 +19,7 @@ import pytest
 from trisitl.foundation.mavlink_io import mavlink
 from trisitl.foundation.rotations import euler_from_rot, quat_to_rot, rot_from_euler, rot_to_quat
 from trisitl.headless import SimulatedVehicle
+from flight_helpers import take_off
 
 from autopilot.controller import AttitudeReference
 from autopilot.mavlink.offboard_input import OffboardInput
@@ -33,12 +34,7 @@ G = 9.81
 @pytest.fixture(scope="module")
 def hovering(airframe):
     """Holding at 2.5 m, settled (nose north)."""
-    v = SimulatedVehicle(airframe)
-    v.run(0.2)
-    assert v.commander.arm().ok and v.commander.takeoff().ok
-    v.run(8.0)
-    assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
-    return v
+    return take_off(SimulatedVehicle(airframe), climb=8.0)
 
 
 def euler(v: SimulatedVehicle):

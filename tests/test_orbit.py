@@ -12,13 +12,14 @@ import pytest
 from autopilot.command_result import Result
 from autopilot.mavlink.commands import CommandContext, NodeServices, run_command
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
-from autopilot.modes import LandedState, Mode, custom_mode
+from autopilot.modes import Mode, custom_mode
 from autopilot.navigator.orbit import (YAW_FRONT_TANGENT, YAW_FRONT_TO_CENTRE, YAW_INITIAL_HEADING,
                                        YAW_RC_CONTROLLED, OrbitRequest)
 from trisitl.foundation import px4_modes
 from trisitl.foundation.mavlink_io import mavlink
 from trisitl.foundation.rotations import euler_from_rot, quat_to_rot
 from trisitl.headless import SimulatedVehicle
+from flight_helpers import take_off
 from test_no_flip import Watch, assert_upright
 
 RADIUS = 10.0  # m
@@ -33,12 +34,7 @@ ORBIT_S = 12.0  # s flown on the circle and measured (24 m, 0.38 of a lap)
 
 @pytest.fixture(scope="module")
 def hovering(airframe):
-    v = SimulatedVehicle(airframe)
-    v.run(0.2)
-    assert v.commander.arm().ok and v.commander.takeoff().ok
-    v.run(6.0)
-    assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
-    return v
+    return take_off(SimulatedVehicle(airframe))
 
 
 class Track:
