@@ -21,9 +21,10 @@ MODE_ARGS = {name: px4_modes.MODES[name] for name in FLOWN}
 def test_px4_mode_numbers_are_px4s():
     """The one definition (trisitl.foundation.px4_modes) against the custom_mode values PX4 sends
     (docs/sitl.md: main << 16 | sub << 24)."""
-    assert PX4_VALUES == {"POSCTL": 196608, "OFFBOARD": 393216, "AUTO_TAKEOFF": 33816576,
+    assert PX4_VALUES == {"POSCTL": 196608, "ALTCTL": 131072, "OFFBOARD": 393216, "AUTO_TAKEOFF": 33816576,
                           "AUTO_LOITER": 50593792, "AUTO_RTL": 84148224, "AUTO_LAND": 100925440}
     assert px4_modes.custom_mode("HOLD") == PX4_VALUES["AUTO_LOITER"]
+    assert px4_modes.custom_mode("ORBIT") == 3 << 16 | 1 << 24 == 16973824  # POSCTL / POSCTL_ORBIT
     assert all(px4_modes.name(px4_modes.custom_mode(n)) == n for n in px4_modes.MODES)
 
 
