@@ -25,7 +25,7 @@ from trisitl.foundation.mavlink_io import PeerWait, UdpLink, mavlink
 
 from autopilot.ekf import Ekf
 from autopilot.estimator import GroundTruthEstimator
-from autopilot.events import HOME_CHANGED, NOTICE, WARNING, MissionItemReached, StatusText
+from autopilot.events import HOME_CHANGED, NOTICE, WARNING, FailsafeEvent, MissionItemReached, StatusText
 from autopilot.fence_rally import validate_fence, validate_rally
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.commands import CommandHandlers, NodeServices
@@ -234,6 +234,8 @@ class AutopilotNode:
                 broadcast(mavlink.MAVLink_mission_item_reached_message(ev.seq))
             elif ev is HOME_CHANGED:
                 broadcast(self.telemetry.home_position())
+            elif isinstance(ev, FailsafeEvent):  # every failsafe transition in the console log, on the plant clock
+                self._log(f"failsafe {ev.kind}: {ev.name} (action {ev.action}) at t={self.fc.time:.3f} s")
 
     # ============================================== small ground-station messages
     def _on_heartbeat(self, msg, peer: Peer) -> None:
