@@ -23,7 +23,7 @@ import math
 from typing import NamedTuple
 
 from trisitl.foundation.airframe import Airframe
-from trisitl.foundation.hil import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG
+from trisitl.foundation.hil import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG, battery_reading
 
 from autopilot.allocation import ActuatorLimits
 from autopilot.commander import Commander
@@ -150,6 +150,10 @@ class FlightStack:
         self.estimator.update_gps(m.time_usec * 1e-6, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3,
                                   (m.vn * 0.01, m.ve * 0.01, m.vd * 0.01), m.fix_type,
                                   m.eph * 0.01 if m.eph != 65535 else None, m.epv * 0.01 if m.epv != 65535 else None)
+
+    def battery_status(self, m) -> None:
+        """The plant's BATTERY_STATUS (10 Hz) into the commander's battery estimate."""
+        self.commander.battery_report(*battery_reading(m))
 
     def ground_truth(self, m) -> None:
         """A HIL_STATE_QUATERNION-like sample into the estimator (the ground-truth estimator uses it)."""

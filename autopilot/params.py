@@ -102,6 +102,17 @@ def _defs() -> list[ParamDef]:
                                             "5 Terminate, 6 Disarm (PX4's values)", values=LINK_LOSS_VALUES),
         ParamDef("COM_DISARM_LAND", 2.0, -1.0, 20.0, f, "auto-disarm this long after landing (s; -1 off)"),
         ParamDef("COM_DISARM_PRFLT", 10.0, -1.0, 60.0, f, "auto-disarm this long after arming without takeoff (s; -1 off)"),
+        # --- battery (autopilot/commander/battery.py, docs/battery.md): PX4's names, meanings and defaults
+        ParamDef("BAT_LOW_THR", 0.15, 0.12, 0.5, f, "low battery: a warning below this remaining charge (fraction)"),
+        ParamDef("BAT_CRIT_THR", 0.07, 0.05, 0.25, f,
+                 "critical battery: COM_LOW_BAT_ACT below this remaining charge, arming refused (fraction)"),
+        ParamDef("BAT_EMERGEN_THR", 0.05, 0.03, 0.1, f,
+                 "emergency battery: COM_LOW_BAT_ACT below this remaining charge (fraction)"),
+        ParamDef("COM_LOW_BAT_ACT", 0, 0, 3, i, "battery failsafe: 0 warning, 2 Land, 3 Return at critical and Land "
+                                                "at emergency (PX4's values)", values=(0, 2, 3)),
+        ParamDef("BAT1_N_CELLS", 4, 1, 14, i, "cells in series (the voltage-based estimate's; the shipped pack's 4)"),
+        ParamDef("BAT1_V_CHARGED", 4.05, 3.8, 4.4, f, "a full cell's voltage (V; the voltage-based estimate's)"),
+        ParamDef("BAT1_V_EMPTY", 3.6, 2.5, 3.8, f, "an empty cell's voltage (V; the voltage-based estimate's)"),
         # --- what ground stations ask for (PX4 SITL values)
         ParamDef("CAL_ACC0_ID", 1310988, 0, 2 ** 31 - 1, i, "accelerometer 0 device id (SITL)"),
         ParamDef("CAL_GYRO0_ID", 1310988, 0, 2 ** 31 - 1, i, "gyro 0 device id (SITL)"),

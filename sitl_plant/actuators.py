@@ -1,9 +1,10 @@
 """Motor and tail-servo dynamics of the plant (pure, deterministic).
 
 Motors: first-order lag of rotor speed with time constant
-``motor_time_constant``, command clamped to ``[0, rotor_speed_max]`` (0 so a
-disarmed vehicle's rotors stop; the autopilot's resolver keeps armed rotors at
-or above ``rotor_speed_min``). The lag is advanced with its exact
+``motor_time_constant``, command clamped to ``[0, rotor_speed_max *
+speed_scale]`` (0 so a disarmed vehicle's rotors stop; the autopilot's resolver
+keeps armed rotors at or above ``rotor_speed_min``; ``speed_scale``, 1 unless
+a sagging battery lowers it, sitl_plant/battery.py). The lag is advanced with its exact
 zero-order-hold solution, so any step size is stable.
 
 Servo: angle clamped to ``+-servo_angle_max``, slew limited to
@@ -37,7 +38,7 @@ class ActuatorCommand:
 class Actuators:
     """State of the three motors and the servo."""
 
-    __slots__ = ("spec", "ideal", "dt", "_lag", "_max_slew", "w1", "w2", "w3", "alpha")
+    __slots__ = ("spec", "ideal", "dt", "_lag", "_max_slew", "w1", "w2", "w3", "alpha", "speed_scale")
 
     def __init__(self, spec: ActuatorSpec, dt: float, ideal: bool = False):
         self.spec = spec
@@ -48,6 +49,7 @@ class Actuators:
         self._max_slew = math.inf if ideal else spec.servo_rate_max * dt
         self.w1 = self.w2 = self.w3 = 0.0
         self.alpha = 0.0
+        self.speed_scale = 1.0  # the motors' top speed over rotor_speed_max (the battery's voltage sets it)
 
     def reset(self, rotor_speeds=(0.0, 0.0, 0.0), servo_angle: float = 0.0) -> None:
         self.w1, self.w2, self.w3 = (float(w) for w in rotor_speeds)
@@ -55,7 +57,7 @@ class Actuators:
 
     def step(self, cmd: ActuatorCommand) -> None:
         """Advance one plant step of ``dt`` toward ``cmd`` (zero-order hold)."""
-        wmax = self.spec.rotor_speed_max
+        wmax = self.spec.rotor_speed_max * self.speed_scale
         lag = self._lag
         c1, c2, c3 = cmd.rotor_speeds
         # non-finite commands are treated as "stop" rather than poisoning the state

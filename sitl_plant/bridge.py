@@ -13,7 +13,7 @@ Wire behaviour (PX4 lockstep, ``docs/sitl.md``, "The HIL link"):
   (and follows the sender of HIL_ACTUATOR_CONTROLS and HEARTBEAT, so a
   restarted autopilot is picked up). Until then the physics free-runs at real time, sending nothing.
 - Each step goes out as ONE datagram: [HIL_GPS at ``--gps-rate``],
-  HIL_STATE_QUATERNION, HIL_SENSOR. HIL_SENSOR comes last so that everything
+  HIL_STATE_QUATERNION, [BATTERY_STATUS at 10 Hz with a battery], HIL_SENSOR. HIL_SENSOR comes last so that everything
   the autopilot needs for a ``time_usec`` is there when HIL_SENSOR triggers
   its iteration. HIL_SENSOR carries accel, gyro, mag and baro every step
   (``fields_updated`` says what is fresh if mag/baro are ever decimated to
@@ -46,11 +46,12 @@ import sys
 import time
 
 from trisitl.foundation.airframe import Airframe, AirframeError, load_airframe
-from trisitl.foundation.hil import (DEFAULT_HOME, PLANT_COMPONENT_ID, SENSOR_FIELDS, actuators_from_controls,
-                                    parse_home, ports_for)
+from trisitl.foundation.hil import (BATTERY_RATE, DEFAULT_HOME, PLANT_COMPONENT_ID, SENSOR_FIELDS,
+                                    actuators_from_controls, battery_status, parse_home, ports_for)
 from trisitl.foundation.mavlink_io import PeerWait, UdpLink, mavlink
 
 from sitl_plant.actuators import ActuatorCommand
+from sitl_plant.battery import BatteryConfig
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState
 from sitl_plant.sensors import NoiseConfig, NoiseConfigError, SensorModel, clamp_int, noise_config
 from sitl_plant.wind import Gust, TurbulenceConfig, parse_vector
@@ -71,7 +72,7 @@ class PlantCore:
     def __init__(self, airframe: Airframe, home=DEFAULT_HOME, rate: float = 250.0, gps_rate: float = 10.0,
                  ideal_actuators: bool = False, state: RigidBodyState | None = None, seed: int | None = None,
                  noise: NoiseConfig | str | None = None, wind=(0.0, 0.0, 0.0),
-                 turbulence: TurbulenceConfig | None = None, gusts: tuple = ()):
+                 turbulence: TurbulenceConfig | None = None, gusts: tuple = (), battery: BatteryConfig | None = None):
         if not (rate > 0.0 and math.isfinite(rate)) or not (0.0 < gps_rate <= rate):
             raise ValueError(f"need 0 < gps rate <= rate, got rate {rate}, gps rate {gps_rate}")
         self.af = airframe
@@ -81,7 +82,9 @@ class PlantCore:
         self.dt = self.dt_us * 1e-6
         self.gps_period_us = round(1e6 / gps_rate)
         self.plant = Plant(airframe, PlantConfig(dt=self.dt, ideal_actuators=ideal_actuators, wind=tuple(wind),
-                                                 turbulence=turbulence, gusts=tuple(gusts)), state)
+                                                 turbulence=turbulence, gusts=tuple(gusts), battery=battery), state)
+        self.battery = self.plant.battery  # None: no BATTERY_STATUS
+        self.battery_every = max(1, round(rate / BATTERY_RATE))  # steps between BATTERY_STATUS
         self.sensors = SensorModel(home, seed=seed, noise=noise, rate=rate, gps_rate=gps_rate)  # noise None: off
         self.step_index = 0
         self.time_usec = EPOCH_USEC
@@ -103,11 +106,7 @@ class PlantCore:
 
     def messages(self, readings=None) -> list:
         """[HIL_GPS], HIL_STATE_QUATERNION, HIL_SENSOR for the current state (new message objects)."""
-        sq = mavlink.MAVLink_hil_state_quaternion_message(0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0,
-                                                          0, 0, 0, 0, 0)
-        se = mavlink.MAVLink_hil_sensor_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                                                0.0, SENSOR_FIELDS)
-        return self._fill(readings or self.readings(), sq, se)
+        return self._fill(readings or self.readings(), *_state_and_sensor())
 
     def wire_messages(self) -> list:
         """:meth:`messages` for the socket loop: the same numbers, written into the same two message objects
@@ -115,7 +114,7 @@ class PlantCore:
         next call."""
         wire = self._wire
         if wire is None:
-            wire = self._wire = self.messages()[-2:]
+            wire = self._wire = _state_and_sensor()
         return self._fill(self.readings(), wire[0], wire[1])
 
     def _fill(self, readings, sq, se) -> list:
@@ -155,6 +154,8 @@ class PlantCore:
         se.xmag, se.ymag, se.zmag = mag[0], mag[1], mag[2]
         se.abs_pressure, se.diff_pressure, se.pressure_alt, se.temperature = baro[0], 0.0, baro[2], baro[1]
         se.fields_updated = SENSOR_FIELDS
+        if self.battery is not None and self.step_index % self.battery_every == 0:
+            msgs.append(battery_message(self.battery))
         msgs.append(se)
         return msgs
 
@@ -174,6 +175,21 @@ class PlantCore:
     @property
     def sim_seconds(self) -> float:
         return self.step_index * self.dt
+
+
+def battery_message(b):
+    """BATTERY_STATUS of the pack ``b`` (a :class:`sitl_plant.battery.Battery`) now (trisitl/foundation/hil.py,
+    "Battery")."""
+    return battery_status(b.voltage, b.current, b.consumed, b.energy, b.soc, b.spec.cells)
+
+
+def _state_and_sensor():
+    """A new HIL_STATE_QUATERNION and HIL_SENSOR for :meth:`PlantCore._fill` to write into."""
+    sq = mavlink.MAVLink_hil_state_quaternion_message(0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0,
+                                                      0, 0, 0, 0, 0)
+    se = mavlink.MAVLink_hil_sensor_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                            0.0, SENSOR_FIELDS)
+    return sq, se
 
 
 _ANSWERED, _TIMEOUT, _STOPPED = 1, 2, 3
@@ -494,6 +510,52 @@ def wind_summary(mean, turbulence, gusts) -> str | None:
     return ", ".join(parts) or None
 
 
+def add_battery_arguments(p: argparse.ArgumentParser) -> None:
+    """``--battery-*`` and ``--no-battery`` (trisitl plant and run; docs/battery.md)."""
+    p.add_argument("--battery-capacity", type=_positive, default=None, metavar="MAH",
+                   help="the pack's capacity, mAh (default: the airframe's [battery], 3000 for the paper's vehicle)")
+    p.add_argument("--battery-cells", type=int, default=None, metavar="N", help="cells in series (default: the airframe's, 4)")
+    p.add_argument("--battery-drain", type=_non_negative, default=1.0, metavar="FACTOR",
+                   help="multiplier of the charge drawn: 20 empties the pack 20 times sooner, 0 never (default 1)")
+    p.add_argument("--battery-min-pct", type=_non_negative, default=0.0, metavar="PCT",
+                   help="draining stops at this charge, %% (PX4 SITL's SIM_BAT_MIN_PCT; default 0)")
+    p.add_argument("--no-battery", action="store_true",
+                   help="no battery: the motors always reach rotor_speed_max, no BATTERY_STATUS")
+
+
+def battery_config(airframe: Airframe, args: argparse.Namespace) -> BatteryConfig | None:
+    """The plant's battery from the airframe and :func:`add_battery_arguments`' options (None: none)."""
+    spec = airframe.battery
+    if spec is None or getattr(args, "no_battery", False):
+        return None
+    changes = {}
+    if getattr(args, "battery_capacity", None) is not None:
+        changes["capacity"] = args.battery_capacity * 1e-3
+    if getattr(args, "battery_cells", None) is not None:
+        if not 1 <= args.battery_cells <= 14:
+            raise ValueError(f"battery cells must be 1..14, got {args.battery_cells}")
+        changes["cells"] = args.battery_cells
+    minimum = getattr(args, "battery_min_pct", 0.0) * 0.01
+    if minimum > 1.0:
+        raise ValueError(f"battery minimum must be 0..100 %, got {args.battery_min_pct}")
+    return BatteryConfig(dataclasses.replace(spec, **changes), getattr(args, "battery_drain", 1.0), minimum)
+
+
+def battery_argv(args: argparse.Namespace) -> list[str]:
+    """The battery options again, as a ``trisitl plant`` command line."""
+    if getattr(args, "no_battery", False):
+        return ["--no-battery"]
+    argv = []
+    for option, name, default in (("--battery-capacity", "battery_capacity", None),
+                                  ("--battery-cells", "battery_cells", None),
+                                  ("--battery-drain", "battery_drain", 1.0),
+                                  ("--battery-min-pct", "battery_min_pct", 0.0)):
+        value = getattr(args, name, default)
+        if value != default:
+            argv.append(f"{option}={value!r}")
+    return argv
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``trisitl plant`` options (trisitl/cli.py adds them to its subcommand)."""
     p.add_argument("--instance", type=int, default=0, metavar="N",
@@ -517,6 +579,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="seed of the sensor noise and, unless --wind-seed, of the turbulence (default 0): "
                    "the same seed gives the same samples")
     add_wind_arguments(p)
+    add_battery_arguments(p)
     p.add_argument("--bind", default="127.0.0.1", metavar="ADDR", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--duration", type=_non_negative, default=None, metavar="S",
                    help="stop after S simulated seconds (default: run until SIGINT/SIGTERM)")
@@ -532,8 +595,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         noise = noise_config(getattr(args, "sensor_noise", None))
         mean, turbulence, gusts = wind_settings(args, getattr(args, "seed", 0))
+        battery = battery_config(airframe, args)
         core = PlantCore(airframe, args.home, args.rate, args.gps_rate, args.ideal_actuators,
-                         seed=getattr(args, "seed", 0), noise=noise, wind=mean, turbulence=turbulence, gusts=gusts)
+                         seed=getattr(args, "seed", 0), noise=noise, wind=mean, turbulence=turbulence, gusts=gusts,
+                         battery=battery)
         bridge = PlantBridge(core, args.instance, args.bind, args.speed, args.duration, args.quiet,
                              busy_poll=getattr(args, "busy_poll", False))
     except (ValueError, OSError) as exc:
@@ -541,6 +606,10 @@ def run(args: argparse.Namespace) -> int:
         return 2 if isinstance(exc, ValueError) else 1
     if core.sensors.noisy:
         bridge._say(f"plant: sensor noise {noise.name}, seed {core.sensors.seed}")
+    if battery is not None:
+        b = battery.spec
+        bridge._say(f"plant: battery {b.cells}S {b.capacity * 1e3:.0f} mAh, drain x{battery.drain:g}"
+                    + (f", stops at {battery.min_level:.0%}" if battery.min_level > 0.0 else ""))
     moving = wind_summary(mean, turbulence, gusts)
     if moving:
         bridge._say(f"plant: {moving}")

@@ -30,6 +30,7 @@ from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.rotations import Mat3, Quat, Vec3, quat_to_rot
 
 from sitl_plant.actuators import ActuatorCommand, Actuators
+from sitl_plant.battery import Battery, BatteryConfig
 from sitl_plant.wind import TurbulenceConfig, WindField, check_wind_acts
 
 SETTLE_TAU = 0.05  # s: how fast a vehicle at rest settles level on its legs
@@ -81,6 +82,7 @@ class PlantConfig:
     turbulence: TurbulenceConfig | None = None
     gusts: tuple = ()  # of sitl_plant.wind.Gust
     cg_offset: Vec3 = (0.0, 0.0, 0.0)
+    battery: BatteryConfig | None = None  # None: no battery, the motors always reach rotor_speed_max
 
 
 @dataclass
@@ -120,6 +122,7 @@ class Plant:
         self._wind = tuple(cfg.wind)
         self._wind_field = WindField(cfg.wind, cfg.turbulence, tuple(cfg.gusts), cfg.dt) if turbulent or cfg.gusts else None
         self.actuators = Actuators(airframe.actuators, self.cfg.dt, self.cfg.ideal_actuators)
+        self.battery = Battery(cfg.battery, airframe.c_Q, cfg.dt) if cfg.battery is not None else None
         J = airframe.J
         self._J = J
         self._Jinv = _inverse3(J)
@@ -184,6 +187,9 @@ class Plant:
         af = self.af
         act = self.actuators
         act.step(cmd)
+        battery = self.battery
+        if battery is not None:  # the rotors' power over this step; the voltage limits the next command
+            act.speed_scale = battery.step(act.w1, act.w2, act.w3)
         cT = af.c_T
         (Fb, tau) = rotor_wrench(af, cT * act.w1 * act.w1, cT * act.w2 * act.w2, cT * act.w3 * act.w3, act.alpha)
         dtq = self.cfg.disturbance_torque

@@ -15,10 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from trisitl.foundation.airframe import Airframe
+from trisitl.foundation.hil import BATTERY_RATE
 from trisitl.foundation.rotations import euler_from_rot, mat_t_mul, norm, orthonormality_error, quat_to_rot, rotation_angle
 
 from autopilot.controller import GeometricController, VehicleState
 from sitl_plant.actuators import ActuatorCommand
+from sitl_plant.battery import BatteryConfig
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState
 
 
@@ -235,7 +237,10 @@ class SimulatedVehicle:
         self.stack = FlightStack(airframe, self.params, self.estimator, mission_store)
         self.commander = self.stack.commander
         self.frame = LocalFrame(home or DEFAULT_HOME)
-        self.plant = Plant(truth or airframe, plant_config or PlantConfig(dt=0.004))
+        plant_af = truth or airframe
+        self.plant = Plant(plant_af, plant_config or PlantConfig(
+            dt=0.004, battery=BatteryConfig(plant_af.battery) if plant_af.battery is not None else None))
+        self.battery_every = max(1, round(1.0 / (BATTERY_RATE * self.plant.cfg.dt)))  # the plant process's rate
         self.sensors = SensorModel(home or DEFAULT_HOME, seed=seed, noise=sensor_noise, rate=1.0 / self.plant.cfg.dt)
         self.step_index = 0
         self.epoch = 1.0  # s, like the plant process's time_usec
@@ -248,6 +253,7 @@ class SimulatedVehicle:
     def run(self, seconds: float, each_step=None) -> None:
         """Advance ``seconds`` of simulated time; ``each_step(self)`` runs before every step."""
         from autopilot.flight_stack import GpsSample, SensorSample
+        from sitl_plant.bridge import battery_message
         from trisitl.foundation.hil import SENSOR_FIELDS
 
         p, stack, est, frame = self.plant, self.stack, self.estimator, self.frame
@@ -270,6 +276,8 @@ class SimulatedVehicle:
                 lat, lon, alt = frame.to_geodetic(*s.position)
                 est.update_ground_truth(t, s.quaternion, s.angular_velocity, lat, lon, alt, s.velocity)
                 sample = SensorSample(t_us, 0, _ZERO, _ZERO, _ZERO, 0.0, 0.0, 0.0)
+            if p.battery is not None and self.step_index % self.battery_every == 0:  # as the plant process
+                stack.battery_status(battery_message(p.battery))
             self.step_index += 1
             out = sensor_sample(sample)
             after_answer(gps)

@@ -22,7 +22,7 @@ from trisitl.foundation.airframe import AirframeError, load_airframe
 from trisitl.foundation.hil import DEFAULT_HOME, GCS_REMOTE_PORT, MAX_INSTANCE, parse_home, ports_for
 from trisitl.foundation.presets import preset
 
-from sitl_plant.bridge import add_wind_arguments, wind_argv, wind_settings, with_drag
+from sitl_plant.bridge import add_battery_arguments, add_wind_arguments, battery_argv, wind_argv, wind_settings, with_drag
 from sitl_plant.wind import check_wind_acts
 
 DEFAULT_SPACING = 5.0  # m between the homes of a fleet (east)
@@ -59,6 +59,7 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=0, metavar="N",
                    help="seed of the sensor noise and, unless --wind-seed, of the turbulence (default 0)")
     add_wind_arguments(p)
+    add_battery_arguments(p)
     p.add_argument("--quiet", action="store_true", help="only errors")
     p.add_argument("--exit-with", type=int, default=None, metavar="PID",
                    help="stop the pair when process PID is gone (test harnesses pass their own: a killed "
@@ -97,7 +98,7 @@ def commands(args, instance: int | None = None, home: str | None = None,
     if args.duration is not None:
         plant += ["--duration", str(args.duration)]
     plant += [f"--sensor-noise={sensor_noise(args)}", "--seed", str(getattr(args, "seed", 0))]
-    plant += wind_argv(args)
+    plant += wind_argv(args) + battery_argv(args)
     gcs_port = getattr(args, "gcs_port", GCS_REMOTE_PORT)
     if gcs_port != GCS_REMOTE_PORT:
         auto += ["--gcs-port", str(gcs_port)]

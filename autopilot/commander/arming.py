@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from autopilot.commander.battery import CRITICAL
+
 FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: arm or disarm whatever the checks say (PX4)
 
 
@@ -12,6 +14,8 @@ def preflight_problems(commander) -> list[str]:
         problems.append("no valid state estimate")
     if commander.home is None:
         problems.append("home position not set")
+    if commander.battery.warning >= CRITICAL:  # PX4 refuses to arm below BAT_CRIT_THR; low only warns
+        problems.append(f"battery critically low ({commander.battery.remaining:.0%})")
     gc = commander.params.gain_check()
     if not gc.ok:
         problems.append(f"gains fail the gain check: {gc.reason}")

@@ -21,7 +21,7 @@ from autopilot.commander import arming, failure_detector
 from autopilot.commander.failsafe import Action, Condition, FailsafeArbiter
 from autopilot.commander.failure_detector import FailureDetector
 from autopilot.commander.land_detector import LandDetector
-from autopilot.commander.monitors import ACTION_MODES, DataLinkLoss, ManualControlLoss, default_monitors
+from autopilot.commander.monitors import ACTION_MODES, BatteryMonitor, DataLinkLoss, ManualControlLoss, default_monitors
 from autopilot.commander.mode_rules import entry_refusal
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
@@ -59,6 +59,7 @@ class Commander:
         self.monitors = default_monitors()  # autopilot/commander/monitors.py: one per condition
         self.data_link = next(m for m in self.monitors if isinstance(m, DataLinkLoss))
         self.manual_link = next(m for m in self.monitors if isinstance(m, ManualControlLoss))
+        self.battery = next(m for m in self.monitors if isinstance(m, BatteryMonitor)).estimate
         self._deadline = math.inf  # the earliest plant time a timed monitor could see its condition
         self.armed = False
         self.mode = Mode.HOLD
@@ -243,6 +244,12 @@ class Commander:
         """A ground station's HEARTBEAT (MAV_TYPE_GCS, on any link) arrived now (plant time)."""
         self._heard(self.data_link)
 
+    def battery_report(self, voltage: float, current: float, remaining: float | None) -> None:
+        """The battery's voltage (V), current (A, NaN unknown) and remaining charge (0..1, None: from the
+        voltage) as its monitor reported them (autopilot/commander/battery.py)."""
+        self.battery.update(voltage, current, remaining, self.params, self.armed)
+        self._deadline = min(m.deadline for m in self.monitors)
+
     def _heard(self, link) -> None:
         link.heard(self.time, self.params)
         self._deadline = min(m.deadline for m in self.monitors)
@@ -345,14 +352,15 @@ class Commander:
         if c is None:
             return
         self._failsafe_event("acted", c)
+        if c.action is Action.WARN:  # said whatever the mode
+            self.say(c.severity, c.message)
+            return
         if c.user_can_override and c.action is not Action.TERMINATE and \
                 MODE_SEVERITY.get(self.mode, Action.NONE) >= c.action:  # already as safe (Land for a Return)
             self.say(c.severity, f"Failsafe: {c.name}, staying in {self.mode.value}")
             self.failsafe = c.name
             return
         self.say(c.severity, c.message)
-        if c.action is Action.WARN:
-            return
         if c.action is Action.TERMINATE:  # motors stopped: the flight is over
             self.disarm(force=True, reason=c.name)
         else:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot.commander.battery import BatteryMonitor
 from autopilot.commander.failsafe import Action, Condition
 from autopilot.events import CRITICAL, WARNING
 from autopilot.modes import LandedState, Mode
@@ -119,5 +120,5 @@ class ManualControlLoss(LinkLoss):
 
 
 def default_monitors() -> tuple:
-    return (PositionLoss(), OffboardLoss(), DataLinkLoss(), ManualControlLoss())
+    return (PositionLoss(), OffboardLoss(), DataLinkLoss(), ManualControlLoss(), BatteryMonitor())
 

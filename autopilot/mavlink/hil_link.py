@@ -71,6 +71,8 @@ class HilLink:
                 gps = None
             elif t == "HIL_STATE_QUATERNION":
                 self.on_hil_state_quaternion(msg)
+            elif t == "BATTERY_STATUS":
+                self.stack.battery_status(msg)
             elif t == "HIL_GPS":
                 if gps is not None:
                     self.on_hil_gps(gps)

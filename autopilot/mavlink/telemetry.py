@@ -11,7 +11,7 @@ import math
 
 from trisitl.foundation import VERSION as __version__
 from trisitl.foundation.geodesy import ned_to_geodetic
-from trisitl.foundation.hil import controls_from_actuators
+from trisitl.foundation.hil import battery_status, controls_from_actuators
 from trisitl.foundation.mavlink_io import mavlink
 from trisitl.foundation.rotations import euler_from_rot, rot_to_quat
 
@@ -50,11 +50,11 @@ DEFAULT_RATES = {
     "gcs": {"HEARTBEAT": 1, "ESTIMATOR_STATUS": 1, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 1, "ATTITUDE": 20, "ATTITUDE_QUATERNION": 10,
             "LOCAL_POSITION_NED": 10, "GLOBAL_POSITION_INT": 10, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
             "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "ATTITUDE_TARGET": 2, "VFR_HUD": 4,
-            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2},
+            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2, "BATTERY_STATUS": 0.5},
     "api": {"HEARTBEAT": 1, "ESTIMATOR_STATUS": 1, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 2, "ATTITUDE": 20, "ATTITUDE_QUATERNION": 30,
             "LOCAL_POSITION_NED": 30, "GLOBAL_POSITION_INT": 30, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
             "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "ATTITUDE_TARGET": 10, "VFR_HUD": 4,
-            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2},
+            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2, "BATTERY_STATUS": 0.5},
 }
 
 
@@ -80,7 +80,7 @@ class Telemetry:
             "ATTITUDE_TARGET": self.attitude_target,
             "VFR_HUD": self.vfr_hud, "MISSION_CURRENT": self.mission_current,
             "AUTOPILOT_VERSION": self.autopilot_version, "ESTIMATOR_STATUS": self.estimator_status,
-            "ORBIT_EXECUTION_STATUS": self.orbit_execution_status,
+            "ORBIT_EXECUTION_STATUS": self.orbit_execution_status, "BATTERY_STATUS": self.battery_status,
         }
         self.ids = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in self.builders}
 
@@ -125,7 +125,23 @@ class Telemetry:
 
     def sys_status(self):
         present, enabled, health = self.sensor_bits()
-        return mavlink.MAVLink_sys_status_message(present, enabled, health, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0)
+        b = self.fc.battery
+        if not b.known:  # no battery: unknown, as MAVLink says
+            return mavlink.MAVLink_sys_status_message(present, enabled, health, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0)
+        bit = S.MAV_SYS_STATUS_SENSOR_BATTERY
+        current = int(round(b.current * 100.0)) if b.current == b.current else -1
+        return mavlink.MAVLink_sys_status_message(
+            present | bit, enabled | bit, health | bit if b.warning == 0 else health, 0,
+            min(int(round(b.voltage * 1000.0)), 65534), min(current, 32767), int(round(b.remaining * 100.0)),
+            0, 0, 0, 0, 0, 0)
+
+    def battery_status(self):
+        """BATTERY_STATUS of the battery estimate (None without a battery); charge_state the warning level."""
+        b = self.fc.battery
+        if not b.known:
+            return None
+        return battery_status(b.voltage, b.current if b.current == b.current else None, None, None, b.remaining,
+                              self.stack.params.get_int("BAT1_N_CELLS"), b.warning + 1)
 
     def estimator_status(self):
         """ESTIMATOR_STATUS: solution flags, innovation test ratios (1 = at the gate) and accuracies."""

@@ -34,6 +34,17 @@ class ActuatorSpec:
 
 
 @dataclass(frozen=True)
+class BatterySpec:
+    """The flight battery (``[battery]``, docs/battery.md): a LiPo pack and what draws on it."""
+
+    cells: int  # in series
+    capacity: float  # Ah
+    internal_resistance: float  # ohm, the whole pack's (cells, wiring, connectors)
+    propulsion_efficiency: float  # shaft power / electrical power of motor + ESC, 0..1
+    avionics_current: float  # A drawn whatever the rotors do (flight controller, GPS, radio)
+
+
+@dataclass(frozen=True)
 class Airframe:
     name: str
     mass: float  # kg
@@ -47,6 +58,7 @@ class Airframe:
     actuators: ActuatorSpec
     drag_coefficient: float = 0.0  # N s^2/m^2, isotropic quadratic drag; 0 = the paper's drag-free model
     source: str = "<built-in>"
+    battery: BatterySpec | None = None  # None: no battery modelled (the rotors never run short of voltage)
 
     @property
     def k(self) -> float:
@@ -130,13 +142,29 @@ def parse_airframe(data: dict, source: str) -> Airframe:
             raise AirframeError(f"{source}: 'aero' must be a table")
         if "drag_coefficient" in data["aero"]:
             drag = _number(data["aero"], "drag_coefficient", f"{source} [aero]", allow_zero=True)
+    battery = _battery(data["battery"], f"{source} [battery]") if "battery" in data else None
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise AirframeError(f"{source}: key 'name' must be a string")
-    frame = Airframe(name=name, J=J, actuators=ActuatorSpec(**a), drag_coefficient=drag, source=source, **values)
+    frame = Airframe(name=name, J=J, actuators=ActuatorSpec(**a), drag_coefficient=drag, source=source,
+                     battery=battery, **values)
     if frame.thrust_max * 3 <= frame.weight:
         raise AirframeError(f"{where}: 'rotor_speed_max' gives {3 * frame.thrust_max:.2f} N in all, not enough to lift {frame.weight:.2f} N")
     return frame
+
+
+def _battery(table, where: str) -> BatterySpec:
+    if not isinstance(table, dict):
+        raise AirframeError(f"{where}: must be a table")
+    cells = _number(table, "cells", where)
+    if cells != int(cells) or not 1 <= cells <= 14:
+        raise AirframeError(f"{where}: key 'cells' must be a whole number 1..14, got {table['cells']!r}")
+    eff = _number(table, "propulsion_efficiency", where)
+    if eff > 1.0:
+        raise AirframeError(f"{where}: key 'propulsion_efficiency' must be at most 1, got {eff!r}")
+    return BatterySpec(int(cells), _number(table, "capacity_mah", where) * 1e-3,
+                       _number(table, "internal_resistance", where, allow_zero=True), eff,
+                       _number(table, "avionics_current", where, allow_zero=True))
 
 
 def load_airframe(path: str | Path | None = None) -> Airframe:

@@ -19,6 +19,12 @@ Motor commands are linear in rotor *speed* (not thrust), so the autopilot's
 resolver output maps through exactly; values outside the range are clipped
 by the plant, non-finite values stop the rotor / hold the servo. Zeros (all
 rotors stopped, servo centred) are what a disarmed autopilot sends.
+
+Battery: a plant with a battery puts a BATTERY_STATUS (id 0) into the step's
+datagram, before HIL_SENSOR, every ``1 / BATTERY_RATE`` s of plant time: the
+cell voltages (mV, each cell the pack's voltage over the cell count), the
+current (cA), the charge and energy drawn (mAh, hJ) and the remaining charge
+(%), as a smart battery reports them (:func:`battery_status`).
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 from trisitl.foundation.airframe import Airframe
+from trisitl.foundation.mavlink_io import mavlink
 
 # ---------------------------------------------------------------- ports, ids
 # PX4's SITL layout (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink) for instance N, system id N + 1:
@@ -138,3 +145,31 @@ def actuators_from_controls(af: Airframe, controls) -> tuple[tuple[float, float,
     s = controls[SERVO_CHANNEL]
     alpha = min(max(s, -1.0), 1.0) * amax if s == s else math.nan  # NaN: the plant holds the servo
     return (speeds[0], speeds[1], speeds[2]), alpha
+
+
+# ------------------------------------------------------------ BATTERY_STATUS
+BATTERY_RATE = 10.0  # Hz of plant time: the plant's BATTERY_STATUS
+_NO_CELL = 65535  # UINT16_MAX: a cell that is not there
+
+
+def battery_status(voltage: float, current: float | None, consumed_ah: float | None, energy_j: float | None,
+                   remaining: float | None, cells: int, charge_state: int = 0):
+    """A BATTERY_STATUS of one LiPo pack: ``voltage`` V over ``cells`` cells, ``current`` A, the charge
+    (Ah) and energy (J) drawn, ``remaining`` 0..1 (None: each unknown), ``charge_state`` a
+    MAV_BATTERY_CHARGE_STATE (0: undefined)."""
+    cell = min(max(int(round(voltage * 1000.0 / cells)), 0), _NO_CELL - 1)
+    volts = [cell] * min(cells, 10) + [_NO_CELL] * (10 - min(cells, 10))
+    pct = -1 if remaining is None else min(max(int(round(remaining * 100.0)), 0), 100)
+    return mavlink.MAVLink_battery_status_message(
+        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, volts,
+        -1 if current is None else min(max(int(round(current * 100.0)), -1), 32767),
+        -1 if consumed_ah is None else int(round(consumed_ah * 1000.0)),
+        -1 if energy_j is None else int(round(energy_j * 0.01)), pct, 0, charge_state)
+
+
+def battery_reading(m) -> tuple[float, float, float | None]:
+    """BATTERY_STATUS -> (voltage V, current A or NaN, remaining 0..1 or None): the cells summed (cell 0
+    alone: the pack's, when the others are absent)."""
+    v = sum(c for c in m.voltages if c != _NO_CELL) * 1e-3
+    i = m.current_battery * 0.01 if m.current_battery >= 0 else math.nan
+    return v, i, (m.battery_remaining * 0.01 if m.battery_remaining >= 0 else None)
