@@ -22,7 +22,8 @@ from trisitl.foundation.airframe import AirframeError, load_airframe
 from trisitl.foundation.hil import DEFAULT_HOME, GCS_REMOTE_PORT, MAX_INSTANCE, parse_home, ports_for
 from trisitl.foundation.presets import preset
 
-from sitl_plant.bridge import add_battery_arguments, add_wind_arguments, battery_argv, wind_argv, wind_settings, with_drag
+from sitl_plant.bridge import (add_battery_arguments, add_wind_arguments, battery_argv, wind_argv, wind_settings,
+                               with_drag)
 from sitl_plant.wind import check_wind_acts
 
 DEFAULT_SPACING = 5.0  # m between the homes of a fleet (east)

@@ -26,8 +26,10 @@ _LOW = Condition("battery low", Action.WARN, "Low battery level, return advised"
 _CONDITIONS = {  # (level, COM_LOW_BAT_ACT) -> what the commander acts on
     (CRITICAL, 0): Condition("battery critical", Action.WARN, "Critical battery level, landing advised",
                              SEVERITY_CRITICAL),
-    (CRITICAL, 2): Condition("battery critical", Action.LAND, "Failsafe: battery critical, landing", SEVERITY_CRITICAL),
-    (CRITICAL, 3): Condition("battery critical", Action.RTL, "Failsafe: battery critical, returning", SEVERITY_CRITICAL),
+    (CRITICAL, 2): Condition("battery critical", Action.LAND, "Failsafe: battery critical, landing",
+                             SEVERITY_CRITICAL),
+    (CRITICAL, 3): Condition("battery critical", Action.RTL, "Failsafe: battery critical, returning",
+                             SEVERITY_CRITICAL),
     (EMERGENCY, 0): Condition("battery emergency", Action.WARN, "Emergency battery level, land now",
                               SEVERITY_EMERGENCY),
     (EMERGENCY, 2): Condition("battery emergency", Action.LAND, "Failsafe: battery emergency, landing",
