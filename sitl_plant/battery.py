@@ -100,14 +100,26 @@ class Battery:
         return self.spec.cells * cell_ocv(self.soc)
 
     def step(self, w1: float, w2: float, w3: float) -> float:
-        """One step of ``dt`` with the rotors at ``w1..w3`` rpm; returns the motors' top-speed factor."""
+        """One step of ``dt`` with the rotors at ``w1..w3`` rpm; returns the motors' top-speed factor.
+        :func:`cell_ocv` and :func:`propulsion_current` written out (the plant's per-step path)."""
         spec = self.spec
-        emf = spec.cells * cell_ocv(self.soc)
-        i = propulsion_current(spec, emf, self._k * (w1 * w1 * w1 + w2 * w2 * w2 + w3 * w3 * w3)) \
-            + spec.avionics_current
-        v = emf - spec.internal_resistance * i
-        self.current, self.voltage = i, v
-        drawn = i * self._per_step
+        x = self.soc * _N  # cell_ocv; soc stays within [min_level, 1]
+        i = int(x)
+        if i >= _N:
+            i = _N - 1
+        emf = spec.cells * (LIPO_OCV[i] + (x - i) * (LIPO_OCV[i + 1] - LIPO_OCV[i]))
+        power = self._k * (w1 * w1 * w1 + w2 * w2 * w2 + w3 * w3 * w3)
+        R = spec.internal_resistance
+        i_av = spec.avionics_current
+        if R > 0.0:  # propulsion_current
+            e = emf - R * i_av
+            d = e * e - 4.0 * R * power
+            current = ((e - math.sqrt(d)) / (2.0 * R) if d > 0.0 else e / (2.0 * R)) + i_av
+        else:
+            current = power / emf + i_av
+        v = emf - R * current
+        self.current, self.voltage = current, v
+        drawn = current * self._per_step
         self.consumed += drawn
         self.energy += drawn * 3600.0 * v
         floor = self.config.min_level
@@ -115,8 +127,8 @@ class Battery:
             soc = self.soc - drawn / spec.capacity
             self.soc = soc if soc > floor else floor
         s = v / self._v_nominal
-        self.speed_scale = s if s < 1.0 else 1.0
-        return self.speed_scale
+        self.speed_scale = s = s if s < 1.0 else 1.0
+        return s
 
 
 def endurance(config: BatteryConfig, shaft_power_w: float, dt: float = 1.0) -> float:
