@@ -209,3 +209,22 @@ def test_battery_status_over_the_wire(tmp_path):
         assert st.onboard_control_sensors_present & mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
         assert st.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
         assert 16760 <= st.voltage_battery <= 16800 and st.current_battery == 50 and st.battery_remaining == 100
+
+
+def test_the_plant_options_make_the_battery_and_pass_through_trisitl_run(airframe):
+    import argparse
+
+    from sitl_plant.bridge import add_arguments, battery_config
+    from trisitl import launcher
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    cfg = battery_config(airframe, p.parse_args(["--battery-capacity", "5000", "--battery-cells", "6",
+                                                 "--battery-drain", "20", "--battery-min-pct", "50"]))
+    assert (cfg.spec.capacity, cfg.spec.cells, cfg.drain, cfg.min_level) == (5.0, 6, 20.0, 0.5)
+    assert cfg.spec.internal_resistance == airframe.battery.internal_resistance  # the rest: the airframe's
+    assert battery_config(airframe, p.parse_args([])) == BatteryConfig(airframe.battery)
+    assert battery_config(airframe, p.parse_args(["--no-battery"])) is None
+    plant, _ = launcher.commands(launcher.build_args(["--battery-drain", "20", "--battery-min-pct", "50"]))
+    assert battery_config(airframe, p.parse_args(plant[plant.index("plant") + 1:])) == \
+        BatteryConfig(airframe.battery, 20.0, 0.5)
