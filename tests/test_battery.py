@@ -228,3 +228,43 @@ def test_the_plant_options_make_the_battery_and_pass_through_trisitl_run(airfram
     plant, _ = launcher.commands(launcher.build_args(["--battery-drain", "20", "--battery-min-pct", "50"]))
     assert battery_config(airframe, p.parse_args(plant[plant.index("plant") + 1:])) == \
         BatteryConfig(airframe.battery, 20.0, 0.5)
+
+
+def test_the_user_may_leave_a_battery_landing_and_the_next_level_lands_again(airframe):
+    v = hovering_without_a_battery(airframe, COM_LOW_BAT_ACT=2)
+    v.commander.battery_report(15.0, 10.0, 0.06)
+    v.run(0.1)
+    assert v.commander.mode is Mode.LAND and v.commander.failsafe == "battery critical"
+    assert v.commander.set_mode(Mode.HOLD).ok
+    v.run(0.5)
+    assert v.commander.mode is Mode.HOLD  # the critical level does not take it back
+    v.commander.battery_report(15.0, 10.0, 0.04)
+    v.run(0.1)
+    assert v.commander.mode is Mode.LAND and "Failsafe: battery emergency, landing" in v.texts()
+
+
+@pytest.mark.sitl
+def test_a_drained_battery_lands_the_vehicle_over_the_wire(tmp_path):
+    """`trisitl run --battery-drain 40 --param COM_LOW_BAT_ACT=2`: the pack hovers 25 s; low warns,
+    critical lands, the ground station hears each level and may not arm again."""
+    from gcs_scripts.vehicle import mavlink
+    from sitl_helpers import SitlPair
+
+    with SitlPair(tmp_path, params={"COM_LOW_BAT_ACT": 2}, extra_args=["--battery-drain", "40"]) as pair:
+        v = pair.vehicle
+        v.wait_healthy(timeout=60)
+        v.arm()
+        v.takeoff()
+        v.wait_landed_state(mavlink.MAV_LANDED_STATE_IN_AIR, timeout=30)
+        v.wait("STATUSTEXT", lambda m: m.text.startswith("Failsafe: battery critical"), timeout=120)
+        v.wait_mode("LAND", timeout=10)
+        v.wait_disarmed(timeout=120)
+        texts = [t for t in v.statustexts if "battery" in t.lower()]
+        assert texts[:2] == ["Low battery level, return advised", "Failsafe: battery critical, landing"], texts
+        b = v.wait("BATTERY_STATUS", timeout=30)
+        assert b.charge_state in (mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL,
+                                  mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY)
+        ack = v.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, check=False)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        v.pump(0.5)
+        assert any(t.startswith("Arming denied: battery critically low") for t in v.statustexts)
