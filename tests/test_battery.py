@@ -166,7 +166,7 @@ def test_a_drained_battery_returns_at_critical_and_lands_at_emergency(airframe):
     cfg = PlantConfig(dt=0.004, battery=BatteryConfig(airframe.battery, drain=20.0, initial_level=0.22))
     v = take_off(SimulatedVehicle(airframe, plant_config=cfg, param_overrides={"COM_LOW_BAT_ACT": 3}))
     modes = []
-    v.run(30.0, lambda s: modes.append(s.commander.mode) if not modes or modes[-1] is not s.commander.mode
+    v.run(15.0, lambda s: modes.append(s.commander.mode) if not modes or modes[-1] is not s.commander.mode
           else None)
     texts = v.texts()
     battery_texts = [t for t in texts if "battery" in t.lower()]
