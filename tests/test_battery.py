@@ -139,8 +139,8 @@ def test_the_estimate_from_the_voltage_alone(airframe):
     e.update(4 * 3.62, 10.0, None, p, armed=False)
     assert e.remaining == pytest.approx(0.02 / 0.45) and e.warning == warning.EMERGENCY
     m = battery_message(Battery(BatteryConfig(airframe.battery), airframe.c_Q, 0.004))
-    v, i, remaining = battery_reading(m)
-    assert (v, i, remaining) == (pytest.approx(16.8 - 0.0125, abs=0.004), 0.5, 1.0)
+    v, i, remaining, consumed = battery_reading(m)
+    assert (v, i, remaining, consumed) == (pytest.approx(16.8 - 0.0125, abs=0.004), 0.5, 1.0, 0.0)
 
 
 def hovering_without_a_battery(airframe, **params):

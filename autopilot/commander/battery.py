@@ -41,21 +41,23 @@ _RETURN_WITHOUT_HOME = Condition("battery critical", Action.LAND, "Failsafe: bat
 
 
 class BatteryEstimate:
-    """The last report: ``voltage`` (V), ``current`` (A, NaN unknown), ``remaining`` (0..1), ``warning``
-    (NONE..EMERGENCY); ``known`` once a report came."""
+    """The last report: ``voltage`` (V), ``current`` (A, NaN unknown), ``remaining`` (0..1), ``consumed``
+    (Ah drawn, None unknown), ``warning`` (NONE..EMERGENCY); ``known`` once a report came."""
 
     def __init__(self):
         self.known = False
         self.voltage = self.current = math.nan
         self.remaining = 1.0
+        self.consumed = None
         self.warning = NONE
 
-    def update(self, voltage: float, current: float, remaining: float | None, params, armed: bool) -> None:
+    def update(self, voltage: float, current: float, remaining: float | None, params, armed: bool,
+               consumed: float | None = None) -> None:
         if remaining is None:  # from the voltage, per cell, linear between empty and charged (PX4's)
             empty, full = params["BAT1_V_EMPTY"], params["BAT1_V_CHARGED"]
             remaining = min(max((voltage / params.get_int("BAT1_N_CELLS") - empty) / (full - empty), 0.0), 1.0)
         self.known = True
-        self.voltage, self.current, self.remaining = voltage, current, remaining
+        self.voltage, self.current, self.remaining, self.consumed = voltage, current, remaining, consumed
         if remaining < params["BAT_EMERGEN_THR"]:
             level = EMERGENCY
         elif remaining < params["BAT_CRIT_THR"]:

@@ -244,10 +244,12 @@ class Commander:
         """A ground station's HEARTBEAT (MAV_TYPE_GCS, on any link) arrived now (plant time)."""
         self._heard(self.data_link)
 
-    def battery_report(self, voltage: float, current: float, remaining: float | None) -> None:
-        """The battery's voltage (V), current (A, NaN unknown) and remaining charge (0..1, None: from the
-        voltage) as its monitor reported them (autopilot/commander/battery.py)."""
-        self.battery.update(voltage, current, remaining, self.params, self.armed)
+    def battery_report(self, voltage: float, current: float, remaining: float | None,
+                       consumed: float | None = None) -> None:
+        """The battery's voltage (V), current (A, NaN unknown), remaining charge (0..1, None: from the
+        voltage) and charge drawn (Ah, None unknown) as its monitor reported them
+        (autopilot/commander/battery.py)."""
+        self.battery.update(voltage, current, remaining, self.params, self.armed, consumed)
         self._deadline = min(m.deadline for m in self.monitors)
 
     def _heard(self, link) -> None:

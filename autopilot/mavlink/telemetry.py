@@ -140,7 +140,7 @@ class Telemetry:
         b = self.fc.battery
         if not b.known:
             return None
-        return battery_status(b.voltage, b.current if b.current == b.current else None, None, None, b.remaining,
+        return battery_status(b.voltage, b.current if b.current == b.current else None, b.consumed, None, b.remaining,
                               self.stack.params.get_int("BAT1_N_CELLS"), b.warning + 1)
 
     def estimator_status(self):

@@ -167,9 +167,10 @@ def battery_status(voltage: float, current: float | None, consumed_ah: float | N
         -1 if energy_j is None else int(round(energy_j * 0.01)), pct, 0, charge_state)
 
 
-def battery_reading(m) -> tuple[float, float, float | None]:
-    """BATTERY_STATUS -> (voltage V, current A or NaN, remaining 0..1 or None): the cells summed (cell 0
-    alone: the pack's, when the others are absent)."""
+def battery_reading(m) -> tuple[float, float, float | None, float | None]:
+    """BATTERY_STATUS -> (voltage V, current A or NaN, remaining 0..1 or None, charge drawn Ah or None): the
+    cells summed (cell 0 alone: the pack's, when the others are absent)."""
     v = sum(c for c in m.voltages if c != _NO_CELL) * 1e-3
     i = m.current_battery * 0.01 if m.current_battery >= 0 else math.nan
-    return v, i, (m.battery_remaining * 0.01 if m.battery_remaining >= 0 else None)
+    return (v, i, m.battery_remaining * 0.01 if m.battery_remaining >= 0 else None,
+            m.current_consumed * 1e-3 if m.current_consumed >= 0 else None)
