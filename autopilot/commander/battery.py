@@ -20,7 +20,6 @@ from autopilot.commander.failsafe import Action, Condition
 from autopilot.events import CRITICAL as SEVERITY_CRITICAL, EMERGENCY as SEVERITY_EMERGENCY, WARNING
 
 NONE, LOW, CRITICAL, EMERGENCY = range(4)  # PX4's battery_status WARNING_*; MAV_BATTERY_CHARGE_STATE is this + 1
-LOW_BATTERY_ACTIONS = (0, 2, 3)  # COM_LOW_BAT_ACT: 0 warning, 2 Land, 3 Return at critical, Land at emergency
 
 _LOW = Condition("battery low", Action.WARN, "Low battery level, return advised", WARNING)
 _CONDITIONS = {  # (level, COM_LOW_BAT_ACT) -> what the commander acts on
