@@ -136,6 +136,8 @@ def endurance(config: BatteryConfig, shaft_power_w: float, dt: float = 1.0) -> f
     from its initial level to ``min_level`` (to empty when 0): the model's prediction of the hover endurance.
     Constant power, so the current rises as the voltage falls."""
     spec = config.spec
+    if config.drain == 0.0:
+        return math.inf if config.initial_level > config.min_level else 0.0
     soc, t = config.initial_level, 0.0
     power = shaft_power_w / spec.propulsion_efficiency
     while soc > config.min_level + 1e-12:

@@ -100,6 +100,7 @@ def test_endurance_is_the_charge_over_a_current_that_rises_as_the_voltage_falls(
         n += 1
     assert n * 0.5 == pytest.approx(t, abs=1.0)
     assert endurance(dataclasses.replace(cfg, drain=20.0), P, dt=0.025) == pytest.approx(t / 20, abs=0.1)
+    assert endurance(dataclasses.replace(cfg, drain=0.0), P) == math.inf
 
 
 def test_a_minimum_level_stops_the_draining(airframe, pack):
