@@ -1,39 +1,78 @@
-"""Sensor failure injection, PX4's way (pure: no sockets, no clock).
+"""Failure injection, PX4's way (pure: no sockets, no clock).
 
-PX4 SITL takes ``MAV_CMD_INJECT_FAILURE`` (param1 FAILURE_UNIT, param2
-FAILURE_TYPE, param3 instance, 0 = all) when ``SYS_FAILURE_EN`` is 1 and
-applies it where the simulator's data enter the autopilot: the sensor drops
-out (``off``) or repeats its last value (``stuck``) before any estimator
-sees it. So does trisitl: the HIL shell (autopilot/mavlink/) passes
-every HIL_SENSOR and HIL_GPS through :meth:`FailureInjector.sensor_fields`
-and :meth:`FailureInjector.gps`, and the EKF's health, the failsafes and the
-telemetry react as they would to a real failure.
+PX4 takes ``MAV_CMD_INJECT_FAILURE`` (param1 FAILURE_UNIT, param2
+FAILURE_TYPE, param3 instance, 0 = all) when ``SYS_FAILURE_EN`` is 1. Its
+sensor failures are applied where the simulator's data enter the autopilot,
+before any estimator sees them; its motor failures in the control allocator,
+which zeroes the failed motor's output. So does trisitl:
 
-Supported: ``off`` and ``ok`` for gyro, accelerometer, magnetometer,
-barometer and GPS; ``stuck`` for the magnetometer, barometer and GPS. Any
-other unit or type is refused as UNSUPPORTED (as PX4 refuses what neither it
-nor the simulator implements), an instance other than 0 or 1 as DENIED
-(there is one of each sensor); with ``SYS_FAILURE_EN`` 0 every injection is
-DENIED.
+- sensors: the flight stack passes every HIL_SENSOR and HIL_GPS through
+  :meth:`FailureInjector.sensor_fields` and :meth:`FailureInjector.gps`,
+  and the EKF's health, the failsafes and the telemetry react as they would
+  to a real failure;
+- motors and the tail servo: the flight stack passes its actuator outputs
+  through :meth:`FailureInjector.actuators` before they go to the plant, so
+  the plant's exact model flies with the dead rotor or the jammed tail, and
+  the autopilot's "ESC telemetry" (what the motors were actually given,
+  beside what the allocator asked) feeds the motor failure detector
+  (autopilot/commander/failure_detector.py).
+
+What each unit x type does is the table in docs/safety.md ("Failure
+injection"). Any other unit or type is refused as UNSUPPORTED (as PX4
+refuses what neither it nor the simulator implements; the battery too, for
+now: this vehicle has no battery model yet), an instance that does not exist
+as DENIED (one of each sensor, motors 1..3, servo 1; 0 = all); with
+``SYS_FAILURE_EN`` 0 every injection is DENIED. Random failures (garbage,
+intermittent) draw from one seeded generator: a run is reproducible.
 """
 
 from __future__ import annotations
 
+import math
+import random
+from collections import deque
 from dataclasses import dataclass
 
 from trisitl.foundation.hil import FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG
 
 # MAVLink FAILURE_UNIT and FAILURE_TYPE (common.xml)
 UNIT_GYRO, UNIT_ACCEL, UNIT_MAG, UNIT_BARO, UNIT_GPS = 0, 1, 2, 3, 4
-TYPE_OK, TYPE_OFF, TYPE_STUCK = 0, 1, 2
-UNIT_NAMES = {UNIT_GYRO: "gyro", UNIT_ACCEL: "accel", UNIT_MAG: "mag", UNIT_BARO: "baro", UNIT_GPS: "gps"}
-TYPE_NAMES = {0: "ok", 1: "off", 2: "stuck", 3: "garbage", 4: "wrong", 5: "slow", 6: "delayed", 7: "intermittent"}
-SUPPORTED = {UNIT_GYRO: {TYPE_OK, TYPE_OFF}, UNIT_ACCEL: {TYPE_OK, TYPE_OFF},
-             UNIT_MAG: {TYPE_OK, TYPE_OFF, TYPE_STUCK}, UNIT_BARO: {TYPE_OK, TYPE_OFF, TYPE_STUCK},
-             UNIT_GPS: {TYPE_OK, TYPE_OFF, TYPE_STUCK}}
+UNIT_BATTERY, UNIT_MOTOR, UNIT_SERVO = 100, 101, 102
+TYPE_OK, TYPE_OFF, TYPE_STUCK, TYPE_GARBAGE, TYPE_WRONG, TYPE_SLOW, TYPE_DELAYED, TYPE_INTERMITTENT = range(8)
+UNIT_NAMES = {UNIT_GYRO: "gyro", UNIT_ACCEL: "accel", UNIT_MAG: "mag", UNIT_BARO: "baro", UNIT_GPS: "gps",
+              UNIT_BATTERY: "battery", UNIT_MOTOR: "motor", UNIT_SERVO: "servo"}
+TYPE_NAMES = {TYPE_OK: "ok", TYPE_OFF: "off", TYPE_STUCK: "stuck", TYPE_GARBAGE: "garbage", TYPE_WRONG: "wrong",
+              TYPE_SLOW: "slow", TYPE_DELAYED: "delayed", TYPE_INTERMITTENT: "intermittent"}
+SENSOR_TYPES = frozenset(TYPE_NAMES)  # every type means something for a sensor
+ACTUATOR_TYPES = frozenset((TYPE_OK, TYPE_OFF, TYPE_STUCK))  # a motor or servo runs, stops or jams
+SUPPORTED = {UNIT_GYRO: SENSOR_TYPES, UNIT_ACCEL: SENSOR_TYPES, UNIT_MAG: SENSOR_TYPES, UNIT_BARO: SENSOR_TYPES,
+             UNIT_GPS: SENSOR_TYPES, UNIT_MOTOR: ACTUATOR_TYPES, UNIT_SERVO: ACTUATOR_TYPES}
+INSTANCES = {UNIT_MOTOR: 3, UNIT_SERVO: 1}  # instances 1..n (0 = all); one of each sensor
+
+# HIL_SENSOR fields and attributes of each sensor unit; HIL_GPS attributes of a fix
 _FIELDS = {UNIT_GYRO: FIELDS_GYRO, UNIT_ACCEL: FIELDS_ACCEL, UNIT_MAG: FIELDS_MAG, UNIT_BARO: FIELDS_BARO}
-# HIL_SENSOR attributes a stuck sensor keeps repeating
-_STUCK_ATTRS = {UNIT_MAG: ("xmag", "ymag", "zmag"), UNIT_BARO: ("abs_pressure", "pressure_alt", "temperature")}
+ATTRS = {UNIT_GYRO: ("xgyro", "ygyro", "zgyro"), UNIT_ACCEL: ("xacc", "yacc", "zacc"),
+         UNIT_MAG: ("xmag", "ymag", "zmag"), UNIT_BARO: ("abs_pressure", "pressure_alt", "temperature"),
+         UNIT_GPS: ("lat", "lon", "alt", "vn", "ve", "vd", "vel", "cog")}
+
+# garbage: uniform over each sensor's full scale, as uninitialised memory would read
+GARBAGE_RANGE = {UNIT_GYRO: ((-34.9, 34.9),) * 3,  # 2000 deg/s
+                 UNIT_ACCEL: ((-156.9, 156.9),) * 3,  # 16 g
+                 UNIT_MAG: ((-4.0, 4.0),) * 3,  # gauss
+                 UNIT_BARO: ((300.0, 1100.0), (-500.0, 9000.0), (-40.0, 85.0)),  # hPa, m, degC
+                 UNIT_GPS: ((-900000000, 900000000), (-1800000000, 1800000000), (-1000000, 10000000),
+                            (-32767, 32767), (-32767, 32767), (-32767, 32767), (0, 65535), (0, 35999))}
+# wrong: a plausible value off by a constant (a miscalibrated or disturbed sensor)
+WRONG_GYRO = 0.1  # rad/s added about body x (5.7 deg/s: a bias step)
+WRONG_ACCEL = 1.0  # m/s^2 added along body x
+WRONG_MAG = 0.2  # gauss added along body y (a magnetised payload: tens of degrees of heading)
+WRONG_BARO_ALT = 10.0  # m the barometer reads too high (its pressure lowered to match)
+WRONG_GPS_NORTH = 20.0  # m the fix is placed north of the truth
+_M_PER_DEG_LAT = 111320.0  # near enough for a constant offset
+BARO_SCALE_HEIGHT = 8434.0  # m, the isothermal atmosphere's: the pressure of WRONG_BARO_ALT more height
+SLOW_DIVISOR = 10  # slow: one update in ten gets through
+DELAY = 0.5  # s (plant clock): delayed values are this old, stamped now
+INTERMITTENT_SPAN = (0.1, 1.0)  # s: intermittent data come and go for random spans this long
 
 
 @dataclass(frozen=True)
@@ -42,18 +81,44 @@ class InjectResult:
     text: str
 
 
-class FailureInjector:
-    """The active failures of one vehicle and how they change what the sensors deliver."""
+class _SensorFailure:
+    """The state one failed sensor keeps: stuck's frozen values, slow's count, delayed's queue,
+    intermittent's on/off schedule."""
 
-    def __init__(self):
-        self.failures: dict[int, int] = {}  # unit -> type, only units that are failed
-        self._stuck: dict[int, tuple] = {}  # unit -> the values it repeats
-        self._last: dict[int, tuple] = {}  # unit -> its last good values (what "stuck" freezes)
-        self._last_gps = None
+    __slots__ = ("type", "frozen", "count", "queue", "dropping", "toggle_at")
+
+    def __init__(self, ftype: int, last):
+        self.type = ftype
+        self.frozen = last  # stuck: the values it repeats (the last good ones, or the next)
+        self.count = 0
+        self.queue: deque = deque()
+        self.dropping = False
+        self.toggle_at = -math.inf
+
+
+class FailureInjector:
+    """The active failures of one vehicle and how they change what the sensors deliver and
+    what the motors and the servo do."""
+
+    def __init__(self, seed: int = 0):
+        self.failures: dict[int, int] = {}  # sensor unit -> type, only sensors that are failed
+        self.motors: dict[int, int] = {}  # motor index 0..2 -> type (off or stuck)
+        self.servo: int | None = None  # the servo's failure type, None while it works
+        self._sensor: dict[int, _SensorFailure] = {}
+        self._last: dict[int, tuple] = {}  # sensor unit -> its last good values (what "stuck" freezes)
+        self._held_motor: dict[int, float] = {}  # stuck motor -> the speed it holds (rpm)
+        self._held_servo: float | None = None
+        self._last_output = None  # the last actuator command (what a stuck actuator holds)
+        self._rng = random.Random(seed)
 
     @property
     def active(self) -> bool:
+        """A sensor is failed (the flight stack passes samples through only then)."""
         return bool(self.failures)
+
+    @property
+    def actuators_failed(self) -> bool:
+        return bool(self.motors) or self.servo is not None
 
     def command(self, enabled: bool, unit, ftype, instance) -> InjectResult:
         """MAV_CMD_INJECT_FAILURE's params 1-3 (floats off the wire)."""
@@ -68,47 +133,147 @@ class FailureInjector:
         if u not in SUPPORTED or t not in SUPPORTED[u]:
             what = f"{UNIT_NAMES.get(u, f'unit {u}')} {TYPE_NAMES.get(t, f'type {t}')}"
             return InjectResult("unsupported", f"Failure injection: {what} not supported")
-        if i not in (0, 1):
-            return InjectResult("denied", f"Failure injection: no {UNIT_NAMES[u]} instance {i} (one of each)")
-        name = f"{UNIT_NAMES[u]} {TYPE_NAMES[t]}"
-        if t == TYPE_OK:
+        n = INSTANCES.get(u, 1)
+        if not 0 <= i <= n:
+            return InjectResult("denied", f"Failure injection: no {UNIT_NAMES[u]} instance {i} "
+                                          f"({'one of each' if n == 1 else f'1 to {n}, 0 = all'})")
+        name = f"{UNIT_NAMES[u]}{f' {i}' if u == UNIT_MOTOR and i else ''} {TYPE_NAMES[t]}"
+        if u == UNIT_MOTOR:
+            for k in (range(n) if i == 0 else (i - 1,)):
+                self._set_motor(k, t)
+        elif u == UNIT_SERVO:
+            self.servo = None if t == TYPE_OK else t
+            last = self._last_output
+            self._held_servo = last.servo_angle if last is not None else None
+        elif t == TYPE_OK:
             self.failures.pop(u, None)
-            self._stuck.pop(u, None)
-            return InjectResult("accepted", f"Failure injection: {UNIT_NAMES[u]} ok")
-        self.failures[u] = t
-        if t == TYPE_STUCK:
-            last = self._last_gps if u == UNIT_GPS else self._last.get(u)
-            if last is not None:
-                self._stuck[u] = last
+            self._sensor.pop(u, None)
+        else:
+            self.failures[u] = t
+            self._sensor[u] = _SensorFailure(t, self._last.get(u))
         return InjectResult("accepted", f"Failure injection: {name}")
 
+    def _set_motor(self, k: int, t: int) -> None:
+        if t == TYPE_OK:
+            self.motors.pop(k, None)
+            self._held_motor.pop(k, None)
+            return
+        self.motors[k] = t
+        last = self._last_output
+        if last is not None:
+            self._held_motor[k] = last.rotor_speeds[k]
+
+    # ================================================================ sensors
     def sensor_fields(self, m) -> int:
-        """The ``fields_updated`` of a HIL_SENSOR after the failures: off sensors' bits cleared,
-        stuck sensors' values replaced (on ``m``) by the ones they froze at."""
+        """The ``fields_updated`` of a HIL_SENSOR after the failures: the bits of sensors that
+        deliver nothing now cleared, the values of the others changed on ``m`` as their failure
+        says."""
         f = m.fields_updated
-        for u, attrs in _STUCK_ATTRS.items():
-            if self.failures.get(u) == TYPE_STUCK:
-                values = self._stuck.setdefault(u, tuple(getattr(m, a) for a in attrs))
-                for a, v in zip(attrs, values):
-                    setattr(m, a, v)
-            elif f & _FIELDS[u]:
-                self._last[u] = tuple(getattr(m, a) for a in attrs)
-        for u, t in self.failures.items():
-            if t == TYPE_OFF and u in _FIELDS:
-                f &= ~_FIELDS[u]
+        t = m.time_usec * 1e-6
+        for u, bit in _FIELDS.items():
+            s = self._sensor.get(u)
+            if s is None:
+                if f & bit:
+                    self._last[u] = tuple(getattr(m, a) for a in ATTRS[u])
+                continue
+            if s.type == TYPE_STUCK:  # a stuck sensor still "updates", with the frozen values
+                _stick(s, u, m)
+                continue
+            if f & bit and not self._deliver(s, u, t, m):
+                f &= ~bit
         return f
 
     def gps(self, m):
-        """The HIL_GPS the autopilot gets instead of ``m``: None while the GPS is off, the frozen
-        fix (with ``m``'s time) while it is stuck."""
-        t = self.failures.get(UNIT_GPS)
-        if t is None:
-            self._last_gps = m
+        """The HIL_GPS the autopilot gets instead of ``m``: ``m`` itself (changed as the GPS's
+        failure says, its time kept), or None when the GPS delivers nothing now."""
+        s = self._sensor.get(UNIT_GPS)
+        if s is None:
+            self._last[UNIT_GPS] = tuple(getattr(m, a) for a in ATTRS[UNIT_GPS])
             return m
-        if t == TYPE_OFF:
-            return None
-        frozen = self._stuck.setdefault(UNIT_GPS, m)
-        if frozen is not m:
-            for a in ("lat", "lon", "alt", "vn", "ve", "vd", "vel", "cog"):
-                setattr(m, a, getattr(frozen, a))
-        return m
+        if s.type == TYPE_STUCK:
+            _stick(s, UNIT_GPS, m)
+            return m
+        return m if self._deliver(s, UNIT_GPS, m.time_usec * 1e-6, m) else None
+
+    def _deliver(self, s: _SensorFailure, u: int, t: float, m) -> bool:
+        """One update of a failed sensor (off, garbage, wrong, slow, delayed, intermittent):
+        False when it delivers nothing, else True with ``m``'s values changed."""
+        ft = s.type
+        if ft == TYPE_OFF:
+            return False
+        if ft == TYPE_GARBAGE:
+            rng = self._rng
+            ints = u == UNIT_GPS
+            _set(m, u, tuple(rng.randint(lo, hi) if ints else rng.uniform(lo, hi) for lo, hi in GARBAGE_RANGE[u]))
+            return True
+        if ft == TYPE_WRONG:
+            _wrong(m, u)
+            return True
+        if ft == TYPE_SLOW:
+            s.count += 1
+            return s.count % SLOW_DIVISOR == 1  # the first update, then one in ten
+        if ft == TYPE_DELAYED:
+            q = s.queue
+            q.append((t, tuple(getattr(m, a) for a in ATTRS[u])))
+            while len(q) > 1 and q[1][0] <= t - DELAY + 1e-9:
+                q.popleft()  # q[0]: the newest update at least DELAY old
+            if q[0][0] > t - DELAY + 1e-9:
+                return False  # nothing that old yet
+            _set(m, u, q[0][1])
+            return True
+        # intermittent: on and off for random spans
+        if t >= s.toggle_at:  # the first update starts a drop-out
+            s.dropping = not s.dropping
+            s.toggle_at = t + self._rng.uniform(*INTERMITTENT_SPAN)
+        return not s.dropping
+
+    # ============================================================== actuators
+    def actuators(self, out):
+        """The actuator outputs the plant gets instead of ``out`` (an ActuatorOutputs, armed):
+        an off motor stopped, a stuck motor at the speed it had when it failed, the servo off at its
+        centre (0 rad, its failsafe position once the signal stops), a stuck servo at the angle it had."""
+        last, self._last_output = self._last_output, out
+        if not self.motors and self.servo is None:
+            return out
+        speeds = list(out.rotor_speeds)
+        for k, t in self.motors.items():
+            if t == TYPE_OFF:
+                speeds[k] = 0.0
+            else:
+                speeds[k] = self._held_motor.setdefault(k, last.rotor_speeds[k] if last is not None else speeds[k])
+        angle = out.servo_angle
+        if self.servo == TYPE_OFF:
+            angle = 0.0
+        elif self.servo == TYPE_STUCK:
+            if self._held_servo is None:
+                self._held_servo = last.servo_angle if last is not None else angle
+            angle = self._held_servo
+        return out._replace(rotor_speeds=(speeds[0], speeds[1], speeds[2]), servo_angle=angle)
+
+
+def _set(m, u: int, values) -> None:
+    for a, v in zip(ATTRS[u], values):
+        setattr(m, a, v)
+
+
+def _stick(s: _SensorFailure, u: int, m) -> None:
+    """A stuck sensor's values on ``m``: the ones it froze at (its last good ones, or the first
+    it delivered after it stuck)."""
+    if s.frozen is None:
+        s.frozen = tuple(getattr(m, a) for a in ATTRS[u])
+    else:
+        _set(m, u, s.frozen)
+
+
+def _wrong(m, u: int) -> None:
+    if u == UNIT_GYRO:
+        m.xgyro += WRONG_GYRO
+    elif u == UNIT_ACCEL:
+        m.xacc += WRONG_ACCEL
+    elif u == UNIT_MAG:
+        m.ymag += WRONG_MAG
+    elif u == UNIT_BARO:
+        m.pressure_alt += WRONG_BARO_ALT
+        m.abs_pressure *= math.exp(-WRONG_BARO_ALT / BARO_SCALE_HEIGHT)
+    else:
+        m.lat += round(WRONG_GPS_NORTH / _M_PER_DEG_LAT * 1e7)

@@ -6,7 +6,9 @@ the order a lockstep answer needs:
 1. :meth:`FlightStack.sensor_sample` (the critical path, before the answer):
    failure injection on the sample, the IMU into the estimator, the
    commander and navigator on the estimate at ``TRI_CTRL_RATE`` on the
-   plant's clock, the geometric controller; returns the actuator outputs.
+   plant's clock, the geometric controller; returns the actuator outputs
+   after any motor or servo failure (what the plant gets; the motors' report
+   of them feeds the motor failure detector).
 2. :meth:`FlightStack.after_answer` (while the plant integrates): the
    magnetometer and barometer of the same sample, the GPS fix that came with
    it, and the estimator's deferred work. Their corrections reach the
@@ -82,11 +84,12 @@ class FlightStack:
         self.estimator = estimator
         self.failures = failures if failures is not None else FailureInjector()
         self.commander = Commander(airframe.weight, params, mission_store, fence_store=fence_store,
-                                   rally_store=rally_store)
+                                   rally_store=rally_store, rotor_speed_max=airframe.actuators.rotor_speed_max)
         nav = self.commander.navigator  # the scale of offboard attitude setpoints' thrust
         nav.hover_thrust, nav.g = airframe.weight / max_collective_thrust(airframe), airframe.g
         self.events = self.commander.events
-        self.output = STOPPED
+        self.output = STOPPED  # what the controller commands
+        self.delivered = STOPPED  # what the actuators get: the output after motor and servo failures
         self.control: ControlOutput | None = None
         self.gps = None  # the last fix as the autopilot sees it (after failures), None while it is off
         self.controller: GeometricController | None = None
@@ -121,7 +124,15 @@ class FlightStack:
         t = m.time_usec * 1e-6
         if f & FIELDS_ACCEL and f & FIELDS_GYRO:  # the IMU: both or nothing
             self.estimator.update_imu(t, (m.xacc, m.yacc, m.zacc), (m.xgyro, m.ygyro, m.zgyro))
-        return self.control_step(t)
+        out = self.control_step(t)
+        if out.armed:
+            failures = self.failures
+            out = failures.actuators(out)
+            detector = self.commander.motor_detector
+            if failures.actuators_failed or detector.watching:
+                self.commander.actuator_report(t, self.output.rotor_speeds, out.rotor_speeds)
+        self.delivered = out
+        return out
 
     def after_answer(self, gps=None) -> None:
         """The rest of the sample once the answer is out: aiding sensors, the fix that came

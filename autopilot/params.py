@@ -108,6 +108,10 @@ def _defs() -> list[ParamDef]:
         ParamDef("CAL_MAG0_ID", 197388, 0, 2 ** 31 - 1, i, "magnetometer 0 device id (SITL)"),
         ParamDef("SYS_HITL", 0, 0, 0, i, "hardware in the loop: 0 (this is SITL)"),
         ParamDef("SYS_FAILURE_EN", 0, 0, 1, i, "failure injection (MAV_CMD_INJECT_FAILURE): 0 refused, 1 enabled"),
+        # --- motor failure detection (autopilot/commander/failure_detector.py, docs/safety.md)
+        ParamDef("FD_ACT_EN", 1, 0, 1, i, "motor failure detection from the ESC report: 1 a failed motor terminates "
+                                          "the flight, 0 off"),
+        ParamDef("FD_ACT_MOT_TOUT", 100, 10, 10000, i, "a motor off its command this long has failed (ms)"),
         # --- thrust-vector envelope (autopilot/envelope.py, docs/safety.md); PX4's meanings
         ParamDef("MPC_TILTMAX_AIR", 45.0, 20.0, 89.0, f, "maximum tilt of the thrust vector in flight (deg)"),
         ParamDef("MPC_TILTMAX_LND", 12.0, 10.0, 89.0, f, "maximum tilt of the thrust vector near the ground (deg)"),

@@ -1,10 +1,16 @@
-"""The failure detector (autopilot/commander/failure_detector.py): pure, milliseconds."""
+"""The failure detectors (autopilot/commander/failure_detector.py), attitude and motors: pure, milliseconds."""
 
 import math
 
 from trisitl.foundation.rotations import IDENTITY, rot_from_euler
 
-from autopilot.commander.failure_detector import RATE, TRIGGER_TIME, FailureDetector
+from autopilot.commander.failure_detector import (
+    MOTOR_DEVIATION,
+    RATE,
+    TRIGGER_TIME,
+    FailureDetector,
+    MotorFailureDetector,
+)
 
 
 def test_level_flight_never_triggers():
@@ -36,3 +42,32 @@ def test_tumbling_upright_counts_too():
     fast = (RATE * 1.01, 0.0, 0.0)
     d.update(0.0, IDENTITY, fast)
     assert d.update(TRIGGER_TIME, IDENTITY, fast)
+
+
+# ------------------------------------------------ motors (ESC report against the command)
+WMAX = 9000.0
+HOVER = (6078.0, 4301.0, 4301.0)
+
+
+def test_a_motor_off_its_command_for_the_timeout_has_failed():
+    d = MotorFailureDetector(WMAX)
+    assert d.update(0.0, HOVER, HOVER, 0.1) is None and not d.watching
+    dead = (6078.0, 0.0, 4301.0)
+    assert d.update(1.0, HOVER, dead, 0.1) is None and d.watching
+    assert d.update(1.096, HOVER, dead, 0.1) is None
+    assert d.update(1.1, HOVER, dead, 0.1) == 2  # motor 2 (1-based, as FAILURE_UNIT_SYSTEM_MOTOR's instance)
+    assert d.update(1.2, HOVER, HOVER, 0.1) == 2  # latched until re-armed
+    d.reset()
+    assert d.failed is None and not d.watching
+
+
+def test_within_the_deviation_or_back_in_time_is_no_failure():
+    d = MotorFailureDetector(WMAX)
+    near = (6078.0 - MOTOR_DEVIATION * WMAX, 4301.0, 4301.0 + MOTOR_DEVIATION * WMAX)  # a slow spin-up
+    assert not any(d.update(0.01 * k, HOVER, near, 0.1) for k in range(100))
+    far = (6078.0, 4301.0, 4301.0 + 1.01 * MOTOR_DEVIATION * WMAX)  # a jammed motor above its command
+    d.update(2.0, HOVER, far, 0.1)
+    d.update(2.09, HOVER, far, 0.1)
+    d.update(2.095, HOVER, HOVER, 0.1)  # caught up: the timer starts again
+    assert d.update(2.15, HOVER, far, 0.1) is None
+    assert d.update(2.25, HOVER, far, 0.1) == 3

@@ -19,7 +19,7 @@ from autopilot.command_limits import MIN_TAKEOFF_HEIGHT, target_refusal
 from autopilot.command_result import ACCEPTED, CommandResult, Result, denied, rejected
 from autopilot.commander import arming, failure_detector
 from autopilot.commander.failsafe import Action, Condition, FailsafeArbiter
-from autopilot.commander.failure_detector import FailureDetector
+from autopilot.commander.failure_detector import MOTOR_MESSAGE, FailureDetector, MotorFailureDetector
 from autopilot.commander.land_detector import LandDetector
 from autopilot.commander.monitors import ACTION_MODES, DataLinkLoss, ManualControlLoss, default_monitors
 from autopilot.commander.mode_rules import entry_refusal
@@ -38,14 +38,20 @@ ESTIMATE_LOST = Condition("estimate lost", Action.LAND, "Failsafe: state estimat
                           user_can_override=False)
 ATTITUDE_LOST = Condition("attitude failure", Action.TERMINATE, failure_detector.MESSAGE, CRITICAL,
                           user_can_override=False)
+FLIGHT_TERMINATION = "Flight termination commanded (MAV_CMD_DO_FLIGHTTERMINATION): motors stopped"
 NO_CONDITIONS: tuple = ()
+def motor_failure(motor: int) -> Condition:
+    return Condition("motor failure", Action.TERMINATE, MOTOR_MESSAGE.format(n=motor), CRITICAL,
+                     user_can_override=False)
+
+
 MODE_SEVERITY = {Mode.HOLD: Action.HOLD, Mode.RTL: Action.RTL, Mode.LAND: Action.LAND}
 
 
 class Commander:
     def __init__(self, weight: float, params: ParamStore, mission_store: MissionStore | None = None,
                  events: EventQueue | None = None, fence_store: MissionStore | None = None,
-                 rally_store: MissionStore | None = None):
+                 rally_store: MissionStore | None = None, rotor_speed_max: float = math.inf):
         self.params = params
         self.events = events if events is not None else EventQueue()
         self.mission = MissionProgress(mission_store or MissionStore(), self.events)
@@ -55,6 +61,7 @@ class Commander:
         self.navigator = Navigator(params, self.events, self, self.mission, self.offboard)
         self.land_detector = LandDetector(weight)
         self.failure_detector = FailureDetector()
+        self.motor_detector = MotorFailureDetector(rotor_speed_max)  # fed by the flight stack (ESC report)
         self.failsafes = FailsafeArbiter()
         self.monitors = default_monitors()  # autopilot/commander/monitors.py: one per condition
         self.data_link = next(m for m in self.monitors if isinstance(m, DataLinkLoss))
@@ -116,6 +123,7 @@ class Commander:
         self._armed_t = self.time
         self.land_detector.armed(self.time)
         self.failure_detector.reset()
+        self.motor_detector.reset()
         if self.estimate is not None:
             self._set_home(self.estimate)  # PX4 moves home to where the vehicle arms
             if self.mode is Mode.TAKEOFF:  # armed in Takeoff mode: take off (PX4)
@@ -137,6 +145,21 @@ class Commander:
         self.mission.flush(self.time, force=True)
         self.say(INFO, "Disarmed" + (f" ({reason})" if reason else ""))
         return ACCEPTED
+
+    def terminate(self) -> CommandResult:
+        """MAV_CMD_DO_FLIGHTTERMINATION (param1 > 0.5): the motors stop at once, wherever the
+        vehicle is, and it falls (PX4's flight termination without a parachute)."""
+        if self.armed:
+            self.say(CRITICAL, FLIGHT_TERMINATION)
+            self.disarm(force=True, reason="flight termination")
+            self.failsafe = "flight termination"
+        return ACCEPTED
+
+    def actuator_report(self, t: float, commanded, reported) -> None:
+        """The motors' ESC report of one sample (rpm, what the motors were given after any
+        failure) beside what the allocator asked: the motor failure detector's input."""
+        if self.params.get_int("FD_ACT_EN") == 1:
+            self.motor_detector.update(t, commanded, reported, self.params["FD_ACT_MOT_TOUT"] * 1e-3)
 
     def set_mode(self, mode: Mode) -> CommandResult:
         if mode is self.mode and mode is not Mode.TAKEOFF:
@@ -297,6 +320,9 @@ class Commander:
         t = self.time
         if e is None:
             self._apply_failsafe([ESTIMATE_LOST])
+            return None
+        if self.motor_detector.failed is not None:
+            self._apply_failsafe([motor_failure(self.motor_detector.failed)])
             return None
         if self.failure_detector.update(t, e.R, e.angular_velocity):
             self._apply_failsafe([ATTITUDE_LOST])

@@ -34,3 +34,45 @@ class FailureDetector:
         if self._since is None:
             self._since = t
         return t - self._since >= TRIGGER_TIME
+
+
+# ---------------------------------------------------------------- motors
+MOTOR_DEVIATION = 0.2  # of rotor_speed_max: a motor this far from its command is not doing its job
+MOTOR_MESSAGE = "Failure detector: motor {n} failed, flight terminated (a tri-rotor cannot fly on two rotors)"
+
+
+class MotorFailureDetector:
+    """PX4's actuator failure detection (FD_ACT_EN, FD_ACT_MOT_TOUT), from ESC telemetry: a motor
+    whose reported speed stays more than MOTOR_DEVIATION of the maximum speed away from its
+    command for the timeout has failed. This vehicle's ESC report is its actuator output after
+    failure injection (autopilot/failure_injection.py): a stopped motor reports 0, a jammed one
+    the speed it holds. A tri-rotor has no spare rotor to fly on, so the commander terminates."""
+
+    __slots__ = ("threshold", "_since", "failed")
+
+    def __init__(self, rotor_speed_max: float):
+        self.threshold = MOTOR_DEVIATION * rotor_speed_max
+        self._since: list[float | None] = [None, None, None]
+        self.failed: int | None = None  # the first motor (1..3) found failed
+
+    def reset(self) -> None:
+        self._since = [None, None, None]
+        self.failed = None
+
+    @property
+    def watching(self) -> bool:
+        """A motor is off its command now (the detector needs every sample until it is back)."""
+        return self._since != [None, None, None]
+
+    def update(self, t: float, commanded, reported, timeout: float) -> int | None:
+        """The failed motor (1..3) once one has been off its command for ``timeout`` s, else None."""
+        since = self._since
+        for k in range(3):
+            if abs(reported[k] - commanded[k]) <= self.threshold:
+                since[k] = None
+                continue
+            if since[k] is None:
+                since[k] = t
+            if self.failed is None and t - since[k] >= timeout - 1e-9:
+                self.failed = k + 1
+        return self.failed

@@ -266,6 +266,18 @@ def inject_failure(c: CommandContext) -> CommandOutcome:
     return _done(CommandResult(result, r.text))
 
 
+def flight_termination(c: CommandContext) -> CommandOutcome:
+    """param1 > 0.5 terminates (motors off, the vehicle falls); below, nothing to end (PX4 acks it)."""
+    p0 = c.p[0]
+    if not math.isfinite(p0):
+        return _done(CommandResult(Result.DENIED, "Flight termination: param1 must be a number"))
+    if p0 <= 0.5:
+        return _done(CommandResult(Result.ACCEPTED))
+    r = c.fc.terminate()
+    c.services.drain_events()  # the reason on every link (and in the log) before the ACK
+    return _done(r)
+
+
 COMMANDS: dict[int, Callable[[CommandContext], CommandOutcome]] = {
     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: arm_disarm,
     mavlink.MAV_CMD_NAV_TAKEOFF: takeoff,
@@ -283,6 +295,7 @@ COMMANDS: dict[int, Callable[[CommandContext], CommandOutcome]] = {
     mavlink.MAV_CMD_MISSION_START: mission_start,
     mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: set_mission_current,
     mavlink.MAV_CMD_INJECT_FAILURE: inject_failure,
+    mavlink.MAV_CMD_DO_FLIGHTTERMINATION: flight_termination,
 }
 
 

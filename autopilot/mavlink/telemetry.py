@@ -222,7 +222,7 @@ class Telemetry:
                                                      int(fc.time * 1e6))
 
     def servo_output_raw(self):
-        out = self.stack.output
+        out = self.stack.delivered  # after motor and servo failures, as PX4's actuator outputs
         c = controls_from_actuators(self.stack.af, out.rotor_speeds, out.servo_angle)
         pwm = [int(1000 + 1000 * c[i]) if out.armed else 900 for i in range(3)]
         pwm.append(int(1500 + 500 * c[3]))
