@@ -30,7 +30,7 @@ from autopilot.modes import Mode
 from trisitl.headless import SimulatedVehicle
 from flight_helpers import take_off
 
-TERMINATED = "Failure detector: motor {n} failed, flight terminated (a tri-rotor cannot fly on two rotors)"
+TERMINATED = "Motor {n} failure: flight terminated"
 
 
 def flying(airframe, **kw):

@@ -293,3 +293,53 @@ def test_gps_outage_in_flight_degrades_lands_and_recovers(tmp_path):
     assert abs(last[2]) < 0.05  # on the ground
     print(f"GPS off: health bit after {(t_unhealthy - t_off) / 1000:.2f} s, position invalid after "
           f"{(t_lost - t_off) / 1000:.2f} s; landed {drift:.3f} m from where the GPS went off")
+
+
+@pytest.mark.sitl
+def test_sensor_servo_and_motor_failures_over_mavlink(tmp_path):
+    """MAV_CMD_INJECT_FAILURE from a ground station (pymavlink): the COMMAND_ACK results of the
+    table, a wrong barometer the EKF gates out (still holding), a jammed tail servo (still
+    holding), then motor 2 off: the failure detector terminates the flight, the vehicle falls,
+    and the flight log says why."""
+    p = SitlPair(tmp_path, params={"SYS_FAILURE_EN": 1})
+    v = p.start(60)
+    inject = mavlink.MAV_CMD_INJECT_FAILURE
+    try:
+        for unit, ftype, instance, result in [
+                (UNIT_BATTERY, OFF, 0, mavlink.MAV_RESULT_UNSUPPORTED),  # no battery model yet
+                (UNIT_MOTOR, mavlink.FAILURE_TYPE_GARBAGE, 1, mavlink.MAV_RESULT_UNSUPPORTED),
+                (mavlink.FAILURE_UNIT_SYSTEM_RC_SIGNAL, OFF, 0, mavlink.MAV_RESULT_UNSUPPORTED),
+                (UNIT_MOTOR, OFF, 4, mavlink.MAV_RESULT_DENIED),  # three motors
+                (BARO, mavlink.FAILURE_TYPE_SLOW, 2, mavlink.MAV_RESULT_DENIED)]:  # one barometer
+            assert v.command(inject, unit, ftype, instance, check=False).result == result, (unit, ftype, instance)
+        v.arm()
+        v.takeoff()
+        v.wait_mode("HOLD", 60)
+        v.pump(1.0)
+        assert v.command(inject, BARO, mavlink.FAILURE_TYPE_WRONG, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        assert v.command(inject, UNIT_SERVO, STUCK, 1).result == mavlink.MAV_RESULT_ACCEPTED
+        v.pump(2.0)
+        assert v.armed and v.last["HEARTBEAT"].custom_mode == px4_custom_mode("HOLD")
+        assert {"Failure injection: baro wrong", "Failure injection: servo stuck"} <= set(v.statustexts)
+        assert v.command(inject, UNIT_MOTOR, OFF, 2).result == mavlink.MAV_RESULT_ACCEPTED
+        t_off = v.wait("ATTITUDE").time_boot_ms
+        v.wait_disarmed(10)
+        assert "Motor 2 failure: flight terminated" in v.statustexts
+        v.wait("ATTITUDE", lambda m: m.time_boot_ms > t_off + 2000, timeout=30)  # fallen by now
+    finally:
+        p.stop()
+    log = mavutil.mavlink_connection(str(p.tlog))
+    texts, heights = [], []
+    while True:
+        m = log.recv_match(type=["STATUSTEXT", "HIL_STATE_QUATERNION"])
+        if m is None:
+            break
+        if m.get_type() == "STATUSTEXT":
+            texts.append(m.text)
+        elif m.time_usec * 1e-3 >= t_off:
+            heights.append((m.time_usec * 1e-3 - t_off, m.alt * 1e-3 - DEFAULT_HOME[2]))
+    assert "Motor 2 failure: flight terminated" in texts
+    assert heights[0][1] > 2.0 and abs(heights[-1][1]) < 0.1  # from the hover to the ground
+    t_ground = next(t for t, h in heights if h < 0.1)
+    assert t_ground < 1500  # ms: 0.1 s to detect, 0.7 s to fall 2.5 m (the time of the ATTITUDE it was sent at)
+    print(f"motor 2 off at {heights[0][1]:.2f} m: on the ground {t_ground / 1000:.2f} s later")

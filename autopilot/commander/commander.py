@@ -38,7 +38,7 @@ ESTIMATE_LOST = Condition("estimate lost", Action.LAND, "Failsafe: state estimat
                           user_can_override=False)
 ATTITUDE_LOST = Condition("attitude failure", Action.TERMINATE, failure_detector.MESSAGE, CRITICAL,
                           user_can_override=False)
-FLIGHT_TERMINATION = "Flight termination commanded (MAV_CMD_DO_FLIGHTTERMINATION): motors stopped"
+FLIGHT_TERMINATION = "Flight termination: motors stopped"  # MAV_CMD_DO_FLIGHTTERMINATION
 NO_CONDITIONS: tuple = ()
 def motor_failure(motor: int) -> Condition:
     return Condition("motor failure", Action.TERMINATE, MOTOR_MESSAGE.format(n=motor), CRITICAL,

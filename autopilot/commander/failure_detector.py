@@ -38,7 +38,7 @@ class FailureDetector:
 
 # ---------------------------------------------------------------- motors
 MOTOR_DEVIATION = 0.2  # of rotor_speed_max: a motor this far from its command is not doing its job
-MOTOR_MESSAGE = "Failure detector: motor {n} failed, flight terminated (a tri-rotor cannot fly on two rotors)"
+MOTOR_MESSAGE = "Motor {n} failure: flight terminated"  # under 50 characters: one STATUSTEXT
 
 
 class MotorFailureDetector:
