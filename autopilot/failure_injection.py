@@ -108,7 +108,6 @@ class FailureInjector:
         self._last: dict[int, tuple] = {}  # sensor unit -> its last good values (what "stuck" freezes)
         self._held_motor: dict[int, float] = {}  # stuck motor -> the speed it holds (rpm)
         self._held_servo: float | None = None
-        self._last_output = None  # the last actuator command (what a stuck actuator holds)
         self._rng = random.Random(seed)
 
     @property
@@ -143,8 +142,7 @@ class FailureInjector:
                 self._set_motor(k, t)
         elif u == UNIT_SERVO:
             self.servo = None if t == TYPE_OK else t
-            last = self._last_output
-            self._held_servo = last.servo_angle if last is not None else None
+            self._held_servo = None  # stuck: at the next command's angle
         elif t == TYPE_OK:
             self.failures.pop(u, None)
             self._sensor.pop(u, None)
@@ -154,14 +152,11 @@ class FailureInjector:
         return InjectResult("accepted", f"Failure injection: {name}")
 
     def _set_motor(self, k: int, t: int) -> None:
+        self._held_motor.pop(k, None)  # stuck: at the next command's speed
         if t == TYPE_OK:
             self.motors.pop(k, None)
-            self._held_motor.pop(k, None)
-            return
-        self.motors[k] = t
-        last = self._last_output
-        if last is not None:
-            self._held_motor[k] = last.rotor_speeds[k]
+        else:
+            self.motors[k] = t
 
     # ================================================================ sensors
     def sensor_fields(self, m) -> int:
@@ -230,23 +225,20 @@ class FailureInjector:
     # ============================================================== actuators
     def actuators(self, out):
         """The actuator outputs the plant gets instead of ``out`` (an ActuatorOutputs, armed):
-        an off motor stopped, a stuck motor at the speed it had when it failed, the servo off at its
-        centre (0 rad, its failsafe position once the signal stops), a stuck servo at the angle it had."""
-        last, self._last_output = self._last_output, out
+        an off motor stopped, a stuck motor at the speed it was commanded when it failed (the first
+        command after the injection, one sample later), the servo off at its centre (0 rad, its
+        failsafe position once the signal stops), a stuck servo at the angle it had."""
         if not self.motors and self.servo is None:
             return out
         speeds = list(out.rotor_speeds)
         for k, t in self.motors.items():
-            if t == TYPE_OFF:
-                speeds[k] = 0.0
-            else:
-                speeds[k] = self._held_motor.setdefault(k, last.rotor_speeds[k] if last is not None else speeds[k])
+            speeds[k] = 0.0 if t == TYPE_OFF else self._held_motor.setdefault(k, speeds[k])
         angle = out.servo_angle
         if self.servo == TYPE_OFF:
             angle = 0.0
         elif self.servo == TYPE_STUCK:
             if self._held_servo is None:
-                self._held_servo = last.servo_angle if last is not None else angle
+                self._held_servo = angle
             angle = self._held_servo
         return out._replace(rotor_speeds=(speeds[0], speeds[1], speeds[2]), servo_angle=angle)
 

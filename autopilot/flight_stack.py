@@ -125,12 +125,10 @@ class FlightStack:
         if f & FIELDS_ACCEL and f & FIELDS_GYRO:  # the IMU: both or nothing
             self.estimator.update_imu(t, (m.xacc, m.yacc, m.zacc), (m.xgyro, m.ygyro, m.zgyro))
         out = self.control_step(t)
-        if out.armed:
-            failures = self.failures
+        failures = self.failures
+        if out.armed and (failures.motors or failures.servo is not None or self.commander.motor_detector.watching):
             out = failures.actuators(out)
-            detector = self.commander.motor_detector
-            if failures.actuators_failed or detector.watching:
-                self.commander.actuator_report(t, self.output.rotor_speeds, out.rotor_speeds)
+            self.commander.actuator_report(t, self.output.rotor_speeds, out.rotor_speeds)
         self.delivered = out
         return out
 

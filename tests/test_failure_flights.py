@@ -151,6 +151,7 @@ def test_a_stuck_tail_servo_loses_yaw_authority(airframe):
     stuck = flying(airframe)
     inject(stuck, UNIT_SERVO, TYPE_STUCK, 1)
     for v in (ok, stuck):
+        v.run(0.1)  # the servo jams in the hover, at the angle it holds there
         assert v.commander.reposition(None, math.pi / 2, None).ok
         v.run(2.5)
     assert math.degrees(yaw(ok)) == pytest.approx(90.0, abs=1.0)

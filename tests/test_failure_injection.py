@@ -216,7 +216,8 @@ def test_motor_off_stops_it_stuck_holds_it_and_ok_gives_it_back():
     assert f.actuators(a) is a  # nothing failed: the command itself
     f.command(True, UNIT_MOTOR, OFF, 2)
     assert f.actuators(out((6100.0, 4400.0, 4200.0), 0.06)) == out((6100.0, 0.0, 4200.0), 0.06)
-    f.command(True, UNIT_MOTOR, STUCK, 3)  # holds what it was commanded when it jammed
+    f.command(True, UNIT_MOTOR, STUCK, 3)  # holds what it is commanded when it jams
+    assert f.actuators(out((6100.0, 4400.0, 4200.0), 0.06)).rotor_speeds == (6100.0, 0.0, 4200.0)
     assert f.actuators(out((7000.0, 5000.0, 3000.0), 0.1)).rotor_speeds == (7000.0, 0.0, 4200.0)
     f.command(True, UNIT_MOTOR, OK, 0)  # 0 = all motors
     assert f.actuators(out((1.0, 2.0, 3.0), 0.0)).rotor_speeds == (1.0, 2.0, 3.0)
@@ -227,8 +228,8 @@ def test_motor_off_stops_it_stuck_holds_it_and_ok_gives_it_back():
 
 def test_servo_off_goes_to_its_centre_and_stuck_holds_its_angle():
     f = FailureInjector()
-    f.actuators(out((6000.0, 4300.0, 4300.0), 0.056))
     f.command(True, UNIT_SERVO, STUCK, 1)
+    assert f.actuators(out((6000.0, 4300.0, 4300.0), 0.056)).servo_angle == 0.056  # jammed here
     assert f.actuators(out((6000.0, 4300.0, 4300.0), 0.3)) == out((6000.0, 4300.0, 4300.0), 0.056)
     f.command(True, UNIT_SERVO, OFF, 0)
     assert f.actuators(out((6000.0, 4300.0, 4300.0), 0.3)).servo_angle == 0.0

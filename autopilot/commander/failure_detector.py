@@ -48,21 +48,16 @@ class MotorFailureDetector:
     failure injection (autopilot/failure_injection.py): a stopped motor reports 0, a jammed one
     the speed it holds. A tri-rotor has no spare rotor to fly on, so the commander terminates."""
 
-    __slots__ = ("threshold", "_since", "failed")
+    __slots__ = ("threshold", "_since", "failed", "watching")
 
     def __init__(self, rotor_speed_max: float):
         self.threshold = MOTOR_DEVIATION * rotor_speed_max
-        self._since: list[float | None] = [None, None, None]
-        self.failed: int | None = None  # the first motor (1..3) found failed
+        self.reset()
 
     def reset(self) -> None:
-        self._since = [None, None, None]
-        self.failed = None
-
-    @property
-    def watching(self) -> bool:
-        """A motor is off its command now (the detector needs every sample until it is back)."""
-        return self._since != [None, None, None]
+        self._since: list[float | None] = [None, None, None]
+        self.failed: int | None = None  # the first motor (1..3) found failed
+        self.watching = False  # a motor is off its command now: the detector needs every sample until it is back
 
     def update(self, t: float, commanded, reported, timeout: float) -> int | None:
         """The failed motor (1..3) once one has been off its command for ``timeout`` s, else None."""
@@ -75,4 +70,5 @@ class MotorFailureDetector:
                 since[k] = t
             if self.failed is None and t - since[k] >= timeout - 1e-9:
                 self.failed = k + 1
+        self.watching = since[0] is not None or since[1] is not None or since[2] is not None
         return self.failed
