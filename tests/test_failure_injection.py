@@ -249,7 +249,7 @@ def test_gps_outage_in_flight_degrades_lands_and_recovers(tmp_path):
     p = SitlPair(tmp_path, params={"SYS_FAILURE_EN": 1})
     v = p.start(60)
     try:
-        assert v.command(mavlink.MAV_CMD_INJECT_FAILURE, UNIT_BATTERY, OFF, 0,
+        assert v.command(mavlink.MAV_CMD_INJECT_FAILURE, mavlink.FAILURE_UNIT_SENSOR_VIO, OFF, 0,
                          check=False).result == mavlink.MAV_RESULT_UNSUPPORTED
         v.arm()
         v.takeoff()
@@ -307,7 +307,7 @@ def test_sensor_servo_and_motor_failures_over_mavlink(tmp_path):
     inject = mavlink.MAV_CMD_INJECT_FAILURE
     try:
         for unit, ftype, instance, result in [
-                (UNIT_BATTERY, OFF, 0, mavlink.MAV_RESULT_UNSUPPORTED),  # no battery model yet
+                (mavlink.FAILURE_UNIT_SENSOR_OPTICAL_FLOW, OFF, 0, mavlink.MAV_RESULT_UNSUPPORTED),  # none
                 (UNIT_MOTOR, mavlink.FAILURE_TYPE_GARBAGE, 1, mavlink.MAV_RESULT_UNSUPPORTED),
                 (mavlink.FAILURE_UNIT_SYSTEM_RC_SIGNAL, OFF, 0, mavlink.MAV_RESULT_UNSUPPORTED),
                 (UNIT_MOTOR, OFF, 4, mavlink.MAV_RESULT_DENIED),  # three motors

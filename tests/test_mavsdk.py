@@ -164,7 +164,7 @@ def test_mavsdk_offboard_flight(tmp_path):
 
 async def inject(instance: int, log: list[str]) -> dict:
     """MAVSDK's Failure plugin, as a MAVSDK user tests PX4's failsafes: GPS off, the vehicle's health
-    says so; GARBAGE is refused; GPS back, health returns."""
+    says so; an optical flow failure is refused (there is none); GPS back, health returns."""
     from mavsdk.asyncio.plugins.failure import FailureAsync, FailureError, FailureType, FailureUnit
 
     out: dict = {}
@@ -180,10 +180,10 @@ async def inject(instance: int, log: list[str]) -> dict:
         log.append("gps off")
         out["lost"] = await until("global position not ok", lambda: health(False))
         try:
-            await asyncio.wait_for(failure.inject(FailureUnit.SENSOR_GPS, FailureType.GARBAGE, 0), 10)
-            out["garbage"] = "accepted"
+            await asyncio.wait_for(failure.inject(FailureUnit.SENSOR_OPTICAL_FLOW, FailureType.OFF, 0), 10)
+            out["flow"] = "accepted"
         except FailureError as exc:
-            out["garbage"] = str(exc)
+            out["flow"] = str(exc)
         await asyncio.wait_for(failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0), 10)
         log.append("gps ok")
         out["back"] = await until("global position ok again", lambda: health(True))
@@ -202,7 +202,7 @@ def test_mavsdk_failure_plugin_turns_the_gps_off_and_on(tmp_path):
     finally:
         sitl.stop()
     assert not out["lost"].is_global_position_ok and out["back"].is_global_position_ok
-    assert "unsupported" in out["garbage"].lower(), out["garbage"]
+    assert "unsupported" in out["flow"].lower(), out["flow"]
 
 
 async def from_ground(instance: int, log: list[str]) -> dict:
