@@ -318,11 +318,11 @@ class Commander:
         Returns the reference to fly, or None: nothing to fly (on the ground, or no estimate:
         the flight stack holds its last command)."""
         t = self.time
+        if self.motor_detector.failed is not None:  # first: no estimate is needed to stop the motors
+            self._apply_failsafe([motor_failure(self.motor_detector.failed)])
+            return None
         if e is None:
             self._apply_failsafe([ESTIMATE_LOST])
-            return None
-        if self.motor_detector.failed is not None:
-            self._apply_failsafe([motor_failure(self.motor_detector.failed)])
             return None
         if self.failure_detector.update(t, e.R, e.angular_velocity):
             self._apply_failsafe([ATTITUDE_LOST])
