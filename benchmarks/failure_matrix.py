@@ -76,8 +76,8 @@ def main(argv=None) -> int:
     for unit, types in SUPPORTED.items():
         for ftype in sorted(types - {TYPE_OK}):
             r = fly(af, unit, ftype, 1 if unit not in SENSORS else 0, args.seconds, args.seed)
-            end = ("flying" if r["armed"] and not r["on_ground"] else
-                   "armed on the ground" if r["armed"] else "disarmed") + (f" ({r['failsafe']})" if r["failsafe"] else "")
+            end = "flying" if r["armed"] and not r["on_ground"] else "armed on the ground" if r["armed"] else "disarmed"
+            end += f" ({r['failsafe']})" if r["failsafe"] else ""
             err = "no estimate" if r["estimate_error_m"] is None else f"{r['estimate_error_m']:.2f}"
             rej = ", ".join(f"{k} {n}" for k, n in r["rejected"].items()) or "-"
             print(f"| {r['unit']} | {r['type']} | {end} | {r['strayed_m']:.2f} | {r['tilt_max_deg']:.0f} | {err} | "

@@ -15,7 +15,6 @@ from autopilot.commander.commander import FLIGHT_TERMINATION
 from autopilot.failure_injection import (
     TYPE_GARBAGE,
     TYPE_OFF,
-    TYPE_OK,
     TYPE_STUCK,
     TYPE_WRONG,
     UNIT_BARO,
