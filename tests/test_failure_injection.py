@@ -344,3 +344,26 @@ def test_sensor_servo_and_motor_failures_over_mavlink(tmp_path):
     t_ground = next(t for t, h in heights if h < 0.1)
     assert t_ground < 1500  # ms: 0.1 s to detect, 0.7 s to fall 2.5 m (the time of the ATTITUDE it was sent at)
     print(f"motor 2 off at {heights[0][1]:.2f} m: on the ground {t_ground / 1000:.2f} s later")
+
+
+@pytest.mark.sitl
+def test_flight_termination_over_mavlink(tmp_path):
+    """MAV_CMD_DO_FLIGHTTERMINATION from a ground station in a hover: ACCEPTED, the motors stop, the
+    vehicle falls; param1 0 is ACCEPTED and changes nothing."""
+    p = SitlPair(tmp_path)
+    v = p.start(60)
+    try:
+        v.arm()
+        v.takeoff()
+        v.wait_mode("HOLD", 60)
+        assert v.command(mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        v.pump(0.5)
+        assert v.armed
+        assert v.command(mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 1).result == mavlink.MAV_RESULT_ACCEPTED
+        t_off = v.wait("ATTITUDE").time_boot_ms
+        v.wait_disarmed(10)
+        assert "Flight termination: motors stopped" in v.statustexts
+        ground = v.wait("GLOBAL_POSITION_INT", lambda m: m.relative_alt < 100, timeout=30)
+        assert ground.time_boot_ms - t_off < 1500  # ms: 0.71 s to fall 2.5 m
+    finally:
+        p.stop()
