@@ -46,8 +46,9 @@ TYPE_NAMES = {TYPE_OK: "ok", TYPE_OFF: "off", TYPE_STUCK: "stuck", TYPE_GARBAGE:
 SENSOR_TYPES = frozenset(TYPE_NAMES)  # every type means something for a sensor
 ACTUATOR_TYPES = frozenset((TYPE_OK, TYPE_OFF, TYPE_STUCK))  # a motor or servo runs, stops or jams
 SUPPORTED = {UNIT_GYRO: SENSOR_TYPES, UNIT_ACCEL: SENSOR_TYPES, UNIT_MAG: SENSOR_TYPES, UNIT_BARO: SENSOR_TYPES,
-             UNIT_GPS: SENSOR_TYPES, UNIT_MOTOR: ACTUATOR_TYPES, UNIT_SERVO: ACTUATOR_TYPES}
-INSTANCES = {UNIT_MOTOR: 3, UNIT_SERVO: 1}  # instances 1..n (0 = all); one of each sensor
+             UNIT_GPS: SENSOR_TYPES, UNIT_MOTOR: ACTUATOR_TYPES, UNIT_SERVO: ACTUATOR_TYPES,
+             UNIT_BATTERY: frozenset((TYPE_OK, TYPE_OFF, TYPE_WRONG))}  # PX4's: the pack gone, or a false level
+INSTANCES = {UNIT_MOTOR: 3, UNIT_SERVO: 1, UNIT_BATTERY: 1}  # instances 1..n (0 = all); one of each sensor
 
 # HIL_SENSOR fields and attributes of each sensor unit; HIL_GPS attributes of a fix
 _FIELDS = {UNIT_GYRO: FIELDS_GYRO, UNIT_ACCEL: FIELDS_ACCEL, UNIT_MAG: FIELDS_MAG, UNIT_BARO: FIELDS_BARO}
@@ -70,6 +71,8 @@ WRONG_BARO_ALT = 10.0  # m the barometer reads too high (its pressure lowered to
 WRONG_GPS_NORTH = 20.0  # m the fix is placed north of the truth
 _M_PER_DEG_LAT = 111320.0  # near enough for a constant offset
 BARO_SCALE_HEIGHT = 8434.0  # m, the isothermal atmosphere's: the pressure of WRONG_BARO_ALT more height
+BATTERY_THRESHOLDS = {1: "BAT_LOW_THR", 2: "BAT_CRIT_THR", 3: "BAT_EMERGEN_THR"}  # SYS_FAIL_BAT_LVL
+BATTERY_MARGIN = 0.01  # wrong: the remaining charge reported this far below the chosen threshold (PX4's)
 SLOW_DIVISOR = 10  # slow: one update in ten gets through
 DELAY = 0.5  # s (plant clock): delayed values are this old, stamped now
 INTERMITTENT_SPAN = (0.1, 1.0)  # s: intermittent data come and go for random spans this long
@@ -108,6 +111,7 @@ class FailureInjector:
         self._last: dict[int, tuple] = {}  # sensor unit -> its last good values (what "stuck" freezes)
         self._held_motor: dict[int, float] = {}  # stuck motor -> the speed it holds (rpm)
         self._held_servo: float | None = None
+        self.battery_failure: int | None = None  # off or wrong, None while the pack reports truly
         self._rng = random.Random(seed)
 
     @property
@@ -143,6 +147,8 @@ class FailureInjector:
         elif u == UNIT_SERVO:
             self.servo = None if t == TYPE_OK else t
             self._held_servo = None  # stuck: at the next command's angle
+        elif u == UNIT_BATTERY:
+            self.battery_failure = None if t == TYPE_OK else t
         elif t == TYPE_OK:
             self.failures.pop(u, None)
             self._sensor.pop(u, None)
@@ -157,6 +163,18 @@ class FailureInjector:
             self.motors.pop(k, None)
         else:
             self.motors[k] = t
+
+    # ================================================================ battery
+    def battery(self, reading: tuple, params) -> tuple | None:
+        """The plant's battery reading (voltage, current, remaining, consumed) as the autopilot gets
+        it, PX4's way: ``off`` suppresses the report (the pack reads disconnected), ``wrong`` reports
+        the warning level SYS_FAIL_BAT_LVL asks for (1 low, 2 critical, 3 emergency), the remaining
+        charge just below that threshold, so that stage of the battery failsafe triggers."""
+        if self.battery_failure == TYPE_OFF:
+            return None
+        threshold = BATTERY_THRESHOLDS.get(params.get_int("SYS_FAIL_BAT_LVL"), "BAT_CRIT_THR")
+        voltage, current, _, consumed = reading
+        return voltage, current, max(params[threshold] - BATTERY_MARGIN, 0.0), consumed
 
     # ================================================================ sensors
     def sensor_fields(self, m) -> int:

@@ -162,7 +162,12 @@ class FlightStack:
 
     def battery_status(self, m) -> None:
         """The plant's BATTERY_STATUS (10 Hz) into the commander's battery estimate."""
-        self.commander.battery_report(*battery_reading(m))
+        reading = battery_reading(m)
+        if self.failures.battery_failure is not None:
+            reading = self.failures.battery(reading, self.commander.params)
+            if reading is None:  # the pack reads disconnected: no report at all
+                return
+        self.commander.battery_report(*reading)
 
     def ground_truth(self, m) -> None:
         """A HIL_STATE_QUATERNION-like sample into the estimator (the ground-truth estimator uses it)."""

@@ -119,6 +119,8 @@ def _defs() -> list[ParamDef]:
         ParamDef("CAL_MAG0_ID", 197388, 0, 2 ** 31 - 1, i, "magnetometer 0 device id (SITL)"),
         ParamDef("SYS_HITL", 0, 0, 0, i, "hardware in the loop: 0 (this is SITL)"),
         ParamDef("SYS_FAILURE_EN", 0, 0, 1, i, "failure injection (MAV_CMD_INJECT_FAILURE): 0 refused, 1 enabled"),
+        ParamDef("SYS_FAIL_BAT_LVL", 2, 1, 3, i, "battery 'wrong' failure: the warning level reported "
+                 "(1 low, 2 critical, 3 emergency)"),
         # --- motor failure detection (autopilot/commander/failure_detector.py, docs/safety.md)
         ParamDef("FD_ACT_EN", 1, 0, 1, i, "motor failure detection from the ESC report: 1 a failed motor terminates "
                                           "the flight, 0 off"),

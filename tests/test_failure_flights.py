@@ -18,6 +18,7 @@ from autopilot.failure_injection import (
     TYPE_STUCK,
     TYPE_WRONG,
     UNIT_BARO,
+    UNIT_BATTERY,
     UNIT_GPS,
     UNIT_GYRO,
     UNIT_MAG,
@@ -193,3 +194,32 @@ def test_wrong_sensors_are_gated_out_by_the_ekf_and_the_hover_holds(airframe):
     assert (r["mag"], r["baro"], r["gps_pos"]) == (50, 50, 20)
     assert v.commander.armed and v.commander.mode is Mode.HOLD
     assert math.dist(v.plant.state.position, where) < 0.3
+
+
+def test_a_battery_that_stops_reporting_reads_disconnected_and_may_not_arm(hover):
+    """Battery off (PX4's: the report suppressed): REPORT_TIMEOUT later a critical warning, the
+    vehicle keeps flying what it flies; landed, arming is refused; ok brings the reports back."""
+    inject(hover, UNIT_BATTERY, TYPE_OFF)
+    said = len(hover.texts())
+    hover.run(2.5)
+    assert hover.texts()[said:] == ["Battery disconnected: no report for 2 s"]
+    assert hover.commander.mode is Mode.HOLD and hover.commander.armed
+    assert any("battery disconnected" in p for p in hover.commander.preflight_problems())
+    inject(hover, UNIT_BATTERY, 0)
+    hover.run(0.3)
+    assert not any("battery" in p for p in hover.commander.preflight_problems())
+
+
+@pytest.mark.parametrize("level, text, mode", [(1, "Low battery level, return advised", Mode.HOLD),
+                                                (2, "Failsafe: battery critical, returning", Mode.RTL),
+                                                (3, "Failsafe: battery emergency, landing", Mode.LAND)])
+def test_a_wrong_battery_reports_the_level_sys_fail_bat_lvl_asks_for(hover, level, text, mode):
+    """Battery wrong: the remaining charge reported 1 % below the threshold of SYS_FAIL_BAT_LVL,
+    so that stage of COM_LOW_BAT_ACT (3: Return at critical, Land at emergency) acts."""
+    hover.params.set("SYS_FAIL_BAT_LVL", level)
+    hover.params.set("COM_LOW_BAT_ACT", 3)
+    inject(hover, UNIT_BATTERY, TYPE_WRONG)
+    hover.run(0.2)
+    threshold = {1: "BAT_LOW_THR", 2: "BAT_CRIT_THR", 3: "BAT_EMERGEN_THR"}[level]
+    assert hover.commander.battery.remaining == pytest.approx(hover.params[threshold] - 0.01)
+    assert text in hover.texts() and hover.commander.mode is mode

@@ -56,10 +56,12 @@ BIT = {UNIT_GYRO: FIELDS_GYRO, UNIT_ACCEL: FIELDS_ACCEL, UNIT_MAG: FIELDS_MAG, U
 
 def expected(unit, ftype):
     """The table of docs/safety.md: every type for the five sensors, ok/off/stuck for motors and
-    the servo, nothing else (the battery too, until the vehicle has a battery model)."""
+    the servo, ok/off/wrong for the battery (PX4's), nothing else."""
     if unit in SENSOR_UNITS:
         return "accepted"
     if unit in (UNIT_MOTOR, UNIT_SERVO) and ftype in (OK, OFF, STUCK):
+        return "accepted"
+    if unit == UNIT_BATTERY and ftype in (OK, OFF, mavlink.FAILURE_TYPE_WRONG):
         return "accepted"
     return "unsupported"
 
@@ -76,7 +78,7 @@ def test_injector_refuses_what_it_cannot_do_and_keeps_what_it_has():
     f = FailureInjector()
     assert f.command(False, GPS, OFF, 0).result == "denied"  # SYS_FAILURE_EN 0
     assert not f.active
-    assert f.command(True, UNIT_BATTERY, OFF, 0).result == "unsupported"
+    assert f.command(True, UNIT_BATTERY, STUCK, 0).result == "unsupported"
     assert f.command(True, UNIT_MOTOR, mavlink.FAILURE_TYPE_SLOW, 1).result == "unsupported"
     assert f.command(True, GPS, OFF, 2).result == "denied"  # one GPS only
     assert f.command(True, UNIT_MOTOR, OFF, 4).result == "denied"  # three motors

@@ -16,6 +16,8 @@ def preflight_problems(commander) -> list[str]:
         problems.append("home position not set")
     if commander.battery.warning >= CRITICAL:  # PX4 refuses to arm below BAT_CRIT_THR; low only warns
         problems.append(f"battery critically low ({commander.battery.remaining:.0%})")
+    if commander.battery.disconnected(commander.time):
+        problems.append("battery disconnected (no report)")
     gc = commander.params.gain_check()
     if not gc.ok:
         problems.append(f"gains fail the gain check: {gc.reason}")

@@ -35,23 +35,31 @@ _CONDITIONS = {  # (level, COM_LOW_BAT_ACT) -> what the commander acts on
                               SEVERITY_EMERGENCY),
 }
 _CONDITIONS[(EMERGENCY, 3)] = _CONDITIONS[(EMERGENCY, 2)]
+REPORT_TIMEOUT = 2.0  # s (plant clock) without a report from a pack that reported: disconnected (PX4's
+# battery module flags a pack whose reports stop as not connected)
+_DISCONNECTED = Condition("battery disconnected", Action.WARN, "Battery disconnected: no report for 2 s",
+                          SEVERITY_CRITICAL)
 _RETURN_WITHOUT_HOME = Condition("battery critical", Action.LAND, "Failsafe: battery critical, landing (no home)",
                                  SEVERITY_CRITICAL)
 
 
 class BatteryEstimate:
     """The last report: ``voltage`` (V), ``current`` (A, NaN unknown), ``remaining`` (0..1), ``consumed``
-    (Ah drawn, None unknown), ``warning`` (NONE..EMERGENCY); ``known`` once a report came."""
+    (Ah drawn, None unknown), ``warning`` (NONE..EMERGENCY); ``known`` once a report came, ``last`` its
+    time (plant clock)."""
 
     def __init__(self):
         self.known = False
+        self.last = -math.inf
         self.voltage = self.current = math.nan
         self.remaining = 1.0
         self.consumed = None
         self.warning = NONE
 
     def update(self, voltage: float, current: float, remaining: float | None, params, armed: bool,
-               consumed: float | None = None) -> None:
+               consumed: float | None = None, t: float | None = None) -> None:
+        if t is not None:
+            self.last = t
         if remaining is None:  # from the voltage, per cell, linear between empty and charged (PX4's)
             empty, full = params["BAT1_V_EMPTY"], params["BAT1_V_CHARGED"]
             remaining = min(max((voltage / params.get_int("BAT1_N_CELLS") - empty) / (full - empty), 0.0), 1.0)
@@ -67,6 +75,10 @@ class BatteryEstimate:
             level = NONE
         self.warning = max(self.warning, level) if armed else level
 
+    def disconnected(self, t: float) -> bool:
+        """A pack that reported has been silent for REPORT_TIMEOUT (a failure, or the plant lost)."""
+        return self.known and t - self.last > REPORT_TIMEOUT
+
 
 class BatteryMonitor:
     """The battery's warning level while armed: COM_LOW_BAT_ACT. Looked at every step once a level is
@@ -77,11 +89,17 @@ class BatteryMonitor:
 
     @property
     def deadline(self) -> float:
-        return -math.inf if self.estimate.warning != NONE else math.inf
+        b = self.estimate
+        return -math.inf if b.warning != NONE else b.last + REPORT_TIMEOUT if b.known else math.inf
 
     def check(self, c, e, t: float) -> Condition | None:
-        level = self.estimate.warning
-        if level == NONE or not c.armed:
+        b = self.estimate
+        if not c.armed:
+            return None
+        if b.disconnected(t):
+            return _DISCONNECTED
+        level = b.warning
+        if level == NONE:
             return None
         if level == LOW:
             return _LOW

@@ -272,7 +272,7 @@ class Commander:
         """The battery's voltage (V), current (A, NaN unknown), remaining charge (0..1, None: from the
         voltage) and charge drawn (Ah, None unknown) as its monitor reported them
         (autopilot/commander/battery.py)."""
-        self.battery.update(voltage, current, remaining, self.params, self.armed, consumed)
+        self.battery.update(voltage, current, remaining, self.params, self.armed, consumed, self.time)
         self._deadline = min(m.deadline for m in self.monitors)
 
     def _heard(self, link) -> None:
