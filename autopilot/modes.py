@@ -20,6 +20,7 @@ class Mode(enum.Enum):
     MISSION = "AUTO_MISSION"
     OFFBOARD = "OFFBOARD"
     ORBIT = "POSCTL_ORBIT"  # MAV_CMD_DO_ORBIT
+    FOLLOW = "AUTO_FOLLOW_TARGET"  # Follow Me: FOLLOW_TARGET from a ground station
 
 
 _DECODING = {px4_modes.MODES[m.value]: m for m in Mode}

@@ -114,6 +114,18 @@ def _defs() -> list[ParamDef]:
         ParamDef("MPC_THR_MIN", 0.12, 0.05, 0.5, f, "minimum collective thrust, fraction of the maximum (upward, never negative)"),
         ParamDef("MPC_THR_MAX", 1.0, 0.5, 1.0, f, "maximum collective thrust, fraction of the maximum"),
         ParamDef("TRI_OMEGA_D_MAX", 220.0, 30.0, 1000.0, f, "bound of the desired-rate feedforward |Omega_d| (deg/s)"),
+        # --- follow-me (FOLLOW_TARGET, AUTO_FOLLOW_TARGET: autopilot/navigator/follow.py); PX4's FLW_TGT_*
+        ParamDef("FLW_TGT_HT", 8.0, 8.0, 500.0, f, "follow-me height above home (FLW_TGT_ALT_M 0, 1) or the target (2) (m)"),
+        ParamDef("FLW_TGT_DST", 8.0, 1.0, 1000.0, f, "follow-me horizontal distance from the target (m)"),
+        ParamDef("FLW_TGT_FA", 180.0, -180.0, 180.0, f,
+                 "follow-me angle from the target's course, clockwise (deg): 0 ahead, 90 right, 180 behind"),
+        ParamDef("FLW_TGT_RS", 0.1, 0.0, 1.0, f,
+                 "follow-me target smoothing: lower follows the target's changes sooner, higher filters more "
+                 "(0.1 to 0.9 used)"),
+        ParamDef("FLW_TGT_ALT_M", 0, 0, 2, i, "follow-me altitude: 0 FLW_TGT_HT above home, 1 above the terrain "
+                                              "(flat here: as 0), 2 above the target"),
+        ParamDef("FLW_TGT_MAX_VEL", 5.0, 0.0, 20.0, f,
+                 "follow-me: the largest tangential speed round the target when the follow angle changes (m/s)"),
     ]
 
 

@@ -30,6 +30,7 @@ from autopilot.fence_rally import validate_fence, validate_rally
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.commands import CommandHandlers, NodeServices
 from autopilot.mavlink.file_services import FileServices
+from autopilot.mavlink.follow_target_input import FollowTargetInput
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 from autopilot.mavlink.hil_link import HilLink
 from autopilot.mavlink.mission_protocol import MissionProtocol
@@ -106,6 +107,7 @@ class AutopilotNode:
         self.param_protocol.register()
         self.offboard.register()
         self.manual.register()
+        FollowTargetInput(self.stack, self.links).register()
         for msg_type, handler in self.missions.handlers().items():
             self.links.route(msg_type, handler)
         self.files = FileServices(self.state_dir, log_path, self.ports.instance, self.tlog, self.params,

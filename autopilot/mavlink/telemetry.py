@@ -94,7 +94,7 @@ class Telemetry:
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_HIL_ENABLED
         if fc.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        if fc.mode in (Mode.HOLD, Mode.TAKEOFF, Mode.LAND, Mode.RTL, Mode.MISSION):
+        if fc.mode in (Mode.HOLD, Mode.TAKEOFF, Mode.LAND, Mode.RTL, Mode.MISSION, Mode.FOLLOW):
             base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         else:
             base |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED

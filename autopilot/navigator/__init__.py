@@ -5,6 +5,7 @@ and listing it here.
 """
 
 from autopilot.navigator.altitude import AltitudeMode
+from autopilot.navigator.follow import FollowTargetMode
 from autopilot.navigator.hold import HoldMode
 from autopilot.navigator.land import LandMode
 from autopilot.navigator.mission import MissionMode
@@ -15,4 +16,4 @@ from autopilot.navigator.rtl import RtlMode
 from autopilot.navigator.takeoff import TakeoffMode
 
 MODE_CLASSES = (HoldMode, PositionMode, TakeoffMode, LandMode, RtlMode, MissionMode, OffboardMode, OrbitMode,
-                AltitudeMode)
+                AltitudeMode, FollowTargetMode)

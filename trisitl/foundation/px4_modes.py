@@ -24,7 +24,8 @@ MODES.update({f"POSCTL_{name}": (MAIN["POSCTL"], number) for name, number in POS
 # the short names MAVSDK, MAVProxy and QGroundControl show
 ALIASES = {"HOLD": "AUTO_LOITER", "LOITER": "AUTO_LOITER", "TAKEOFF": "AUTO_TAKEOFF", "LAND": "AUTO_LAND",
            "RTL": "AUTO_RTL", "RETURN": "AUTO_RTL", "MISSION": "AUTO_MISSION", "POSITION": "POSCTL",
-           "ALTITUDE": "ALTCTL", "ORBIT": "POSCTL_ORBIT"}
+           "ALTITUDE": "ALTCTL", "ORBIT": "POSCTL_ORBIT",
+           "FOLLOW_ME": "AUTO_FOLLOW_TARGET", "FOLLOW": "AUTO_FOLLOW_TARGET"}
 
 
 def encode(main: int, sub: int = 0) -> int:

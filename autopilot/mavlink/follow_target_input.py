@@ -1,0 +1,34 @@
+"""FOLLOW_TARGET off the wire (QGroundControl's and MAVSDK's follow-me) into the commander, in
+local NED. As PX4: a message without the POS capability bit carries no target; its velocity is
+used only with the VEL bit (the spec's "0 for unknown" is not a velocity)."""
+
+from __future__ import annotations
+
+import math
+
+from trisitl.foundation.geodesy import geodetic_to_ned
+
+from autopilot.mavlink.gcs_links import GcsLinks, Peer
+
+CAP_POS, CAP_VEL = 1 << 0, 1 << 1  # FOLLOW_TARGET.est_capabilities
+
+
+class FollowTargetInput:
+    def __init__(self, stack, links: GcsLinks):
+        self.stack = stack
+        self.links = links
+
+    def register(self) -> None:
+        self.links.route("FOLLOW_TARGET", self.on_follow_target, addressed=False)  # it names no target
+
+    def on_follow_target(self, msg, peer: Peer) -> None:
+        origin = self.stack.estimator.origin
+        if origin is None or not msg.est_capabilities & CAP_POS:
+            return
+        lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt
+        if not (math.isfinite(alt) and -90 <= lat <= 90 and -180 <= lon <= 180) or (msg.lat == 0 and msg.lon == 0):
+            return
+        vel = None
+        if msg.est_capabilities & CAP_VEL and all(math.isfinite(c) for c in msg.vel):
+            vel = tuple(msg.vel)
+        self.stack.commander.follow_target(msg.timestamp, geodetic_to_ned(origin, lat, lon, alt), vel)
