@@ -11,7 +11,9 @@ gains PX4 derives from FLW_TGT_RS (``responsiveness``): with
 lower RS follows the target's changes sooner, a higher one smooths more of its
 noise. A target moving at constant velocity is tracked without a steady error.
 With no message for STALE_S the estimate stays where the target was last and
-stops moving (PX4).
+stops moving (PX4). The same report again within REPEAT_S (a duplicate, or
+MAVSDK's resend) is not fused twice; the sender's timestamp is no help there
+(MAVSDK 4.1 sends 0).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import math
 from trisitl.foundation.rotations import Vec3
 
 RS_MIN, RS_MAX = 0.1, 0.9  # PX4 clamps to 0.1..1; at 1 its filter would ignore the target: 0.9 here
+REPEAT_S = 1.0  # s: the same position and velocity again within this is not fused again
 STALE_S = 3.0  # s without a FOLLOW_TARGET: the target is taken as standing where it was last
 ACC_MAX = 20.0  # m/s^2: the estimated acceleration is saturated (PX4's)
 DT_MIN, DT_MAX = 1e-3, 20.0  # s, bounds of the time between fusions (PX4's)
@@ -46,7 +49,7 @@ class TargetEstimator:
         self.v: Vec3 = _ZERO
         self.a: Vec3 = _ZERO
         self.last_t = -math.inf  # plant time of the last fusion
-        self.last_stamp: int | None = None  # the sender's timestamp: a duplicate is not fused twice
+        self.last_report: tuple | None = None  # the last fused (position, velocity)
 
     def stale(self, t: float) -> bool:
         return t - self.last_t >= STALE_S
@@ -63,11 +66,12 @@ class TargetEstimator:
         self.p = (p[0] + v[0] * dt + a[0] * h, p[1] + v[1] * dt + a[1] * h, p[2] + v[2] * dt + a[2] * h)
         self.v = (v[0] + a[0] * dt, v[1] + a[1] * dt, v[2] + a[2] * dt)
 
-    def measure(self, t: float, stamp: int, position: Vec3, velocity: Vec3 | None, rs: float) -> bool:
-        """Fuse one FOLLOW_TARGET at plant time ``t``; False when it was a duplicate (same ``stamp``)."""
-        if stamp == self.last_stamp and self.p is not None:
+    def measure(self, t: float, position: Vec3, velocity: Vec3 | None, rs: float) -> bool:
+        """Fuse one FOLLOW_TARGET at plant time ``t``; False when it repeated the last within REPEAT_S."""
+        report = (tuple(position), tuple(velocity) if velocity is not None else None)
+        if report == self.last_report and t - self.last_t < REPEAT_S:
             return False
-        self.last_stamp = stamp
+        self.last_report = report
         if self.p is None:
             self.p, self.v, self.a = tuple(position), tuple(velocity) if velocity else _ZERO, _ZERO
             self.last_t = t

@@ -50,7 +50,7 @@ def follow_a_line(hovering, period: float, with_velocity: bool, east_offset: flo
     p0 = v.plant.state.position
     n0, e0, t0 = p0[0] + DST, p0[1] + east_offset, v.time
     assert c.set_mode(Mode.FOLLOW).ok
-    sent = {"next": t0, "stamp": 0}
+    sent = {"next": t0}
     samples = []
 
     def each_step(v):
@@ -58,8 +58,7 @@ def follow_a_line(hovering, period: float, with_velocity: bool, east_offset: flo
         n = n0 + SPEED * (t - t0)
         if t >= sent["next"]:
             sent["next"] += period
-            sent["stamp"] += 1
-            c.follow_target(sent["stamp"], (n, e0, home[2]), (SPEED, 0.0, 0.0) if with_velocity else None)
+            c.follow_target((n, e0, home[2]), (SPEED, 0.0, 0.0) if with_velocity else None)
         if t - t0 < SETTLED_S:
             return
         s = v.plant.state
@@ -107,7 +106,7 @@ def test_target_estimator_smooths_a_noisy_target():
             t += dt
             est.predict(dt, t)
             if k % 50 == 0:
-                est.measure(t, k, (SPEED * t + rng.gauss(0, 1), rng.gauss(0, 1), 0.0), None, rs)
+                est.measure(t, (SPEED * t + rng.gauss(0, 1), rng.gauss(0, 1), 0.0), None, rs)
             if t > 30.0:
                 errs.append(math.hypot(est.p[0] - SPEED * t, est.p[1]))
         errors[rs] = math.sqrt(sum(e * e for e in errs) / len(errs))
@@ -118,9 +117,9 @@ def test_target_estimator_tracks_a_steady_target_exactly_and_stops_when_stale():
     est = TargetEstimator()
     for k in range(100):  # 1 Hz, position only
         est.predict(1.0, float(k))
-        est.measure(float(k), k, (SPEED * k, 0.0, 0.0), None, 0.5)
+        est.measure(float(k), (SPEED * k, 0.0, 0.0), None, 0.5)
     assert est.p[0] == pytest.approx(SPEED * 99, abs=1e-3) and est.v[0] == pytest.approx(SPEED, abs=1e-3)
-    assert not est.measure(99.0, 99, (0.0, 0.0, 0.0), None, 0.5)  # the same timestamp: a duplicate
+    assert not est.measure(99.5, (SPEED * 99, 0.0, 0.0), None, 0.5)  # the same report again: not fused
     est.predict(0.5, 102.5)  # 3.5 s without a report: stale, stands where it was
     assert est.v == (0.0, 0.0, 0.0)
 
@@ -143,13 +142,13 @@ def test_follow_target_message_and_refusals(hovering, airframe):
     lat, lon, alt = ned_to_geodetic(origin, 20.0, -5.0, c.home[2])
     handler = FollowTargetInput(v.stack, None)
 
-    def msg(caps, stamp):
-        return mavlink.MAVLink_follow_target_message(stamp, caps, round(lat * 1e7), round(lon * 1e7), alt,
+    def msg(caps):
+        return mavlink.MAVLink_follow_target_message(0, caps, round(lat * 1e7), round(lon * 1e7), alt,
                                                      [1.0, 0.0, 0.0], [0.0] * 3, [1.0, 0, 0, 0], [0.0] * 3,
                                                      [0.0] * 3, 0)
 
     est = c.navigator.modes[Mode.FOLLOW].estimator
-    handler.on_follow_target(msg(CAP_VEL, 1), None)  # no position capability: no target
+    handler.on_follow_target(msg(CAP_VEL), None)  # no position capability: no target
     assert est.p is None
-    handler.on_follow_target(msg(CAP_POS | CAP_VEL, 2), None)
+    handler.on_follow_target(msg(CAP_POS | CAP_VEL), None)
     assert est.p == pytest.approx((20.0, -5.0, c.home[2]), abs=0.02) and est.v == (1.0, 0.0, 0.0)

@@ -207,10 +207,9 @@ class Commander:
             self._enter(Mode.ORBIT)
         return r
 
-    def follow_target(self, stamp: int, position: Vec3, velocity: Vec3 | None) -> None:
-        """One FOLLOW_TARGET (local NED; ``stamp`` the sender's timestamp): the target Follow-me follows
-        (``autopilot/navigator/follow.py``)."""
-        self.navigator.modes[Mode.FOLLOW].measure(self.time, stamp, position, velocity)
+    def follow_target(self, position: Vec3, velocity: Vec3 | None) -> None:
+        """One FOLLOW_TARGET (local NED): the target Follow-me follows (``autopilot/navigator/follow.py``)."""
+        self.navigator.modes[Mode.FOLLOW].measure(self.time, position, velocity)
 
     def change_speed(self, speed: float) -> CommandResult:
         """DO_CHANGE_SPEED: the speed of goto / return legs; -1 or 0 restores the default. Orbit keeps

@@ -31,4 +31,4 @@ class FollowTargetInput:
         vel = None
         if msg.est_capabilities & CAP_VEL and all(math.isfinite(c) for c in msg.vel):
             vel = tuple(msg.vel)
-        self.stack.commander.follow_target(msg.timestamp, geodetic_to_ned(origin, lat, lon, alt), vel)
+        self.stack.commander.follow_target(geodetic_to_ned(origin, lat, lon, alt), vel)

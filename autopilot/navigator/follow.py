@@ -71,9 +71,9 @@ class FollowTargetMode(NavigatorMode):
     def hold_on_ground(self, e: Estimate) -> None:
         self.tracker.reset(e.position)
 
-    def measure(self, t: float, stamp: int, position: Vec3, velocity: Vec3 | None) -> None:
+    def measure(self, t: float, position: Vec3, velocity: Vec3 | None) -> None:
         """One FOLLOW_TARGET (local NED), fused at plant time ``t``."""
-        self.estimator.measure(t, stamp, position, velocity, self.nav.params["FLW_TGT_RS"])
+        self.estimator.measure(t, position, velocity, self.nav.params["FLW_TGT_RS"])
 
     def follow_point(self, e: Estimate, dt: float) -> Vec3 | None:
         """Where the vehicle is to be now (local NED), the follow angle stepped on; None without a target."""

@@ -1,0 +1,122 @@
+"""Follow-me driven by MAVSDK 4's follow_me plugin, as a MAVSDK user flies PX4's Follow Me: the
+configuration set through FLW_TGT_* (MAVSDK reads them when the plugin starts and sets what
+changed), take off, ``start()`` (PX4's AUTO/FOLLOW_TARGET), a target moved north along a line at
+SPEED on the vehicle's clock (MAVSDK sends it as FOLLOW_TARGET, position only, and again every
+second), then ``stop()`` (Hold) and land.
+
+The following distance is read from the vehicle's .tlog afterwards (GLOBAL_POSITION_INT of the
+GCS link against the target's line at the same vehicle time). Every await has a timeout.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+
+mavsdk = pytest.importorskip("mavsdk", minversion="4.0")
+
+pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)
+
+from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
+from mavsdk.asyncio.plugins.follow_me import Config, FollowMeAsync, FollowMeError, TargetLocation  # noqa: E402
+from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
+
+from gcs_scripts.tlog import Tlog  # noqa: E402
+from mavsdk_support import autopilot, land_and_disarm, run_flight, take_off, until  # noqa: E402
+from test_gcs_tools import Sitl, pick_instance  # noqa: E402
+from trisitl.foundation import px4_modes  # noqa: E402
+from trisitl.foundation.geodesy import geodetic_to_ned, ned_to_geodetic  # noqa: E402
+
+SPEED = 2.0  # m/s north, the target's
+DISTANCE, HEIGHT = 6.0, 8.0  # FLW_TGT_DST (not the default 8: MAVSDK must set it), FLW_TGT_HT
+FOLLOW_VEHICLE_S = 30.0  # s of vehicle time following
+SETTLED_S = 18.0  # s after start(): climbed, caught up and steady (in-process: 14 s)
+SEND_PERIOD = 0.1  # s wall between target locations (MAVSDK sends each at once)
+
+
+async def fly(instance: int, log: list[str]) -> dict:
+    out: dict = {}
+    async with autopilot(instance) as drone:
+        telemetry, action, follow = TelemetryAsync(drone), ActionAsync(drone), FollowMeAsync(drone)
+        await take_off(telemetry, action, 2.5)
+        log.append("hovering")
+        config = Config(follow_height_m=HEIGHT, follow_distance_m=DISTANCE, responsiveness=0.5,
+                        altitude_mode=Config.FollowAltitudeMode.CONSTANT, max_tangential_vel_m_s=5.0,
+                        follow_angle_deg=180.0)
+        await asyncio.wait_for(follow.set_config(config), 20)
+        got = await asyncio.wait_for(follow.get_config(), 5)
+        out["config"] = (got.follow_distance_m, got.follow_height_m, got.responsiveness)
+        home = await asyncio.wait_for(telemetry.home(), 5)
+        origin = (home.latitude_deg, home.longitude_deg, home.absolute_altitude_m)
+        pos = await asyncio.wait_for(telemetry.position(), 5)
+        here = geodetic_to_ned(origin, pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
+        n0, e0 = here[0] + DISTANCE, here[1]  # the target starts DISTANCE ahead (north) of the vehicle
+        t0 = (await asyncio.wait_for(telemetry.attitude_euler(), 5)).timestamp_us * 1e-6
+
+        def target(t: float) -> TargetLocation:
+            lat, lon, _ = ned_to_geodetic(origin, n0 + SPEED * (t - t0), e0, 0.0)
+            return TargetLocation(lat, lon, home.absolute_altitude_m, SPEED, 0.0, 0.0)
+
+        try:  # before start() MAVSDK keeps the location, says NOT_ACTIVE, and sends it from start() on
+            await asyncio.wait_for(follow.set_target_location(target(t0)), 5)
+        except FollowMeError as exc:
+            out["before start"] = exc.result
+        await asyncio.wait_for(follow.start(), 10)
+
+        async def active():  # MAVSDK: once a HEARTBEAT shows AUTO/FOLLOW_TARGET
+            return await follow.is_active()
+
+        out["active"] = await until("follow-me active", active)
+        log.append("following")
+        out["line"] = (origin, n0, e0, t0)
+        while True:
+            t = (await asyncio.wait_for(telemetry.attitude_euler(), 5)).timestamp_us * 1e-6
+            if t - t0 >= FOLLOW_VEHICLE_S:
+                break
+            await asyncio.wait_for(follow.set_target_location(target(t)), 5)
+            await asyncio.sleep(SEND_PERIOD)
+        out["mode while following"] = await asyncio.wait_for(telemetry.flight_mode(), 5)
+        await asyncio.wait_for(follow.stop(), 10)
+
+        async def held():
+            return await telemetry.flight_mode() == FlightMode.HOLD
+
+        await until("Hold after stop()", held)
+        await land_and_disarm(telemetry, action)
+        log.append("landed")
+    return out
+
+
+def test_mavsdk_follow_me(tmp_path):
+    n = pick_instance()
+    sitl = Sitl(tmp_path, n, speed="4").start()
+    out = run_flight(sitl, fly, n, timeout=180)
+    assert out["config"] == pytest.approx((DISTANCE, HEIGHT, 0.5))
+    assert out["before start"].name == "NOT_ACTIVE"
+    assert out["active"] and out["mode while following"] == FlightMode.FOLLOW_ME
+
+    origin, n0, e0, t0 = out["line"]
+    follow_mode = px4_modes.custom_mode("AUTO_FOLLOW_TARGET")
+    following = False
+    distances, heights = [], []
+    with Tlog(sitl.tlog(), ["HEARTBEAT", "GLOBAL_POSITION_INT"]) as log_msgs:
+        for m in log_msgs:
+            if m.get_srcSystem() != 1 + n:
+                continue
+            if m.get_type() == "HEARTBEAT":
+                following = following or m.custom_mode == follow_mode
+            elif following:
+                t = m.time_boot_ms * 1e-3
+                if t0 + SETTLED_S <= t <= t0 + FOLLOW_VEHICLE_S:
+                    pn, pe, _ = geodetic_to_ned(origin, m.lat * 1e-7, m.lon * 1e-7, origin[2])
+                    distances.append(math.hypot(n0 + SPEED * (t - t0) - pn, e0 - pe))
+                    heights.append(m.relative_alt * 1e-3)
+    assert following, "no HEARTBEAT in AUTO/FOLLOW_TARGET"
+    assert len(distances) > 50
+    err = max(abs(d - DISTANCE) for d in distances)
+    assert err < 0.5, err  # the target's reports reach the vehicle a little late: 2 m/s times the latency
+    assert max(abs(h - HEIGHT) for h in heights) < 0.2
+    print(f"MAVSDK follow-me: distance error {err:.3f} m (mean {sum(distances) / len(distances) - DISTANCE:+.3f} m) "
+          f"over {len(distances)} positions")
