@@ -22,6 +22,7 @@ from autopilot.commander.arming import FORCE_ARM_MAGIC
 from autopilot.events import INFO, NOTICE, WARNING
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.frames import altitude_amsl
+from autopilot.mavlink import standard_modes
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 from autopilot.mavlink.telemetry import Streams, Telemetry
 from autopilot.modes import Mode, mode_from_px4, px4_mode_name
@@ -70,7 +71,7 @@ class CommandContext:
 @dataclass(frozen=True)
 class CommandOutcome:
     result: CommandResult
-    reply: object = None  # a message sent after the COMMAND_ACK
+    reply: object = None  # a message, or a tuple of them, sent after the COMMAND_ACK
 
 
 def _done(result: CommandResult) -> CommandOutcome:
@@ -227,7 +228,19 @@ def _send_message(c: CommandContext, msg_id: int) -> CommandOutcome:
 
 
 def request_message(c: CommandContext) -> CommandOutcome:
-    return _send_message(c, int(c.p[0]) if math.isfinite(c.p[0]) else -1)
+    msg_id = int(c.p[0]) if math.isfinite(c.p[0]) else -1
+    if msg_id == standard_modes.MSG_ID_AVAILABLE_MODES:  # param2: the mode's index from 1, 0 for all
+        index = int(c.p[1]) if math.isfinite(c.p[1]) else -1
+        modes = standard_modes.available_modes(index)
+        if modes is None:
+            return _done(CommandResult(Result.DENIED, f"Available modes: no mode {index}"))
+        return CommandOutcome(CommandResult(Result.ACCEPTED), modes)
+    return _send_message(c, msg_id)
+
+
+def set_standard_mode(c: CommandContext) -> CommandOutcome:
+    std = int(c.p[0]) if math.isfinite(c.p[0]) else -1
+    return _done(standard_modes.set_standard_mode(c.fc, std))
 
 
 def request_capabilities(c: CommandContext) -> CommandOutcome:
@@ -273,6 +286,7 @@ COMMANDS: dict[int, Callable[[CommandContext], CommandOutcome]] = {
     mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: return_to_launch,
     mavlink.MAV_CMD_NAV_LOITER_UNLIM: loiter_unlimited,
     mavlink.MAV_CMD_DO_SET_MODE: do_set_mode,
+    mavlink.MAV_CMD_DO_SET_STANDARD_MODE: set_standard_mode,
     mavlink.MAV_CMD_DO_REPOSITION: reposition,
     mavlink.MAV_CMD_DO_CHANGE_SPEED: change_speed,
     mavlink.MAV_CMD_DO_ORBIT: orbit,
@@ -317,8 +331,10 @@ class CommandHandlers:
     def _run(self, msg, peer: Peer, p: tuple, frame: int | None) -> None:
         outcome = run_command(msg.command, CommandContext(msg, p, frame, peer.name, self.services))
         self.ack(peer, msg, msg.command, outcome.result)
-        if outcome.reply is not None:  # REQUEST_MESSAGE: the ACK, then the message
-            self.links.reply(peer, outcome.reply)
+        reply = outcome.reply
+        if reply is not None:  # REQUEST_MESSAGE: the ACK, then the message(s)
+            for m in reply if isinstance(reply, tuple) else (reply,):
+                self.links.reply(peer, m)
 
     def on_set_mode(self, msg, peer: Peer) -> None:
         if msg.target_system not in (0, self.links.system_id):

@@ -198,6 +198,7 @@ class AutopilotNode:
                 self.tlog.flush()  # disarmed: a flight is over, let readers of the log see all of it
             self._status_sent = status
             self.links.broadcast(self.telemetry.heartbeat())
+            self.links.broadcast(self.telemetry.builders["CURRENT_MODE"]())
         built = None  # a message due on both links at this step is built once and packed for each
         for link, streams in self._streamed:
             due = streams.due(t)

@@ -17,6 +17,7 @@ from trisitl.foundation.rotations import euler_from_rot, rot_to_quat
 
 from autopilot.controller import AttitudeReference
 from autopilot.flight_stack import FlightStack
+from autopilot.mavlink import standard_modes
 from autopilot.modes import Mode, custom_mode
 
 CAPABILITIES = (
@@ -50,11 +51,11 @@ DEFAULT_RATES = {
     "gcs": {"HEARTBEAT": 1, "ESTIMATOR_STATUS": 1, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 1, "ATTITUDE": 20, "ATTITUDE_QUATERNION": 10,
             "LOCAL_POSITION_NED": 10, "GLOBAL_POSITION_INT": 10, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
             "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "ATTITUDE_TARGET": 2, "VFR_HUD": 4,
-            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2},
+            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2, "CURRENT_MODE": 0.5},
     "api": {"HEARTBEAT": 1, "ESTIMATOR_STATUS": 1, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 2, "ATTITUDE": 20, "ATTITUDE_QUATERNION": 30,
             "LOCAL_POSITION_NED": 30, "GLOBAL_POSITION_INT": 30, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
             "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "ATTITUDE_TARGET": 10, "VFR_HUD": 4,
-            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2},
+            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2, "CURRENT_MODE": 0.5},
 }
 
 
@@ -83,6 +84,11 @@ class Telemetry:
             "ORBIT_EXECUTION_STATUS": self.orbit_execution_status,
         }
         self.ids = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in self.builders}
+        # standard modes (autopilot/mavlink/standard_modes.py): messages of pymavlink's development dialect
+        self.builders["CURRENT_MODE"] = lambda: standard_modes.current_mode(self.fc)
+        self.builders["AVAILABLE_MODES_MONITOR"] = standard_modes.available_modes_monitor
+        self.ids.update({getattr(standard_modes.dialect, f"MAVLINK_MSG_ID_{name}"): name
+                         for name in ("CURRENT_MODE", "AVAILABLE_MODES_MONITOR")})
 
     @property
     def time_boot_ms(self) -> int:
