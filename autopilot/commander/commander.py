@@ -212,18 +212,16 @@ class Commander:
         self.navigator.modes[Mode.FOLLOW].measure(self.time, position, velocity)
 
     def change_speed(self, speed: float) -> CommandResult:
-        """DO_CHANGE_SPEED: the speed of goto / return legs; -1 or 0 restores the default. Orbit keeps
-        its speed, as PX4's (a DO_ORBIT with the new velocity changes it)."""
+        """DO_CHANGE_SPEED, as PX4's navigator takes it: the horizontal speed of goto (Hold), return
+        (RTL) and mission legs from now on, the leg flown now included, until the mode changes (a
+        mission keeps it, as its own DO_CHANGE_SPEED items); -1 or 0 restores MPC_XY_CRUISE. Orbit
+        and Follow-me keep their own speed, as PX4's (accepted, with a note)."""
         if not math.isfinite(speed) or speed > 20.0:
             return denied("Change speed: speed invalid")
-        if self.mode is Mode.ORBIT:
-            return CommandResult(Result.ACCEPTED, "Change speed: Orbit keeps its speed; send DO_ORBIT with the new one")
         nav = self.navigator
-        if speed <= 0.0:
-            nav.speed = None if self.mode is not Mode.HOLD else self.params["MPC_XY_CRUISE"]
-        else:
-            nav.speed = speed
-        return ACCEPTED
+        nav.cruise_speed = speed if speed > 0.0 else None
+        note = nav.active.cruise_changed()
+        return CommandResult(Result.ACCEPTED, note) if note else ACCEPTED
 
     def offboard_setpoint(self, frame: SetpointFrame, position: Vec3 | None, velocity: Vec3 | None,
                           acceleration: Vec3 | None, yaw: float | None, yaw_rate: float | None) -> CommandResult:

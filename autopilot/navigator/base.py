@@ -49,6 +49,11 @@ class NavigatorMode:
     def activate(self, e: Estimate) -> None:
         """Take over: the shared reference already starts where the vehicle is."""
 
+    def cruise_changed(self) -> str:
+        """DO_CHANGE_SPEED set ``nav.cruise_speed``: fly the leg flown now at it if it is a cruise leg;
+        returns a note for the ground station ("" when none)."""
+        return ""
+
     def step(self, e: Estimate, dt: float) -> ReferenceSample:
         raise NotImplementedError
 

@@ -65,6 +65,9 @@ class FollowTargetMode(NavigatorMode):
         self.estimator.reset()  # PX4 starts its target estimator with the mode
         self.course = self.angle = None
 
+    def cruise_changed(self) -> str:
+        return "Change speed: Follow-me flies at the target's speed"
+
     def rest(self, e: Estimate) -> None:
         self.tracker.reset(e.position)
 

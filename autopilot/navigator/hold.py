@@ -46,7 +46,11 @@ class HoldMode(NavigatorMode):
             self.hold_point = tuple(target)
         if yaw is not None and math.isfinite(yaw):
             nav.yaw_target = wrap(yaw)
-        nav.speed = speed if speed is not None and math.isfinite(speed) and speed > 0 else nav.params["MPC_XY_CRUISE"]
+        nav.speed = speed if speed is not None and math.isfinite(speed) and speed > 0 else nav.cruise()
+
+    def cruise_changed(self) -> str:
+        self.nav.speed = self.nav.cruise()  # the goto flown now, and the next
+        return ""
 
     def hold_on_ground(self, e: Estimate) -> None:
         """On the ground Hold holds the ground: nothing to climb to (a goto is refused there)."""

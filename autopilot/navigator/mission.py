@@ -32,10 +32,37 @@ from autopilot.modes import LandedState, Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
 from autopilot.navigator.rtl import ReturnPhases
+from autopilot.setpoint_tracker import SetpointTracker
 
 TAKEOFF_LEG, RETURN_LEG, LAND_LEG = "takeoff", "rtl", "land"
 CHAINED = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM)  # items a linear leg runs straight on into
 POSITIONED = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_TAKEOFF)  # LAND's height is the ground's
+
+
+class TrackedLeg:
+    """The rest of a smooth leg after DO_CHANGE_SPEED in flight: from the reference as it is
+    (position, velocity, acceleration) to the leg's end at the new speed, through the
+    :class:`SetpointTracker` (MPC_ACC_HOR, MPC_JERK_AUTO): no step in the reference. ``duration``
+    is known once it is ARRIVED_M from the end and slower than ARRIVED_SPEED (the tracker's last
+    approach is exponential; the next leg starts from rest)."""
+
+    ARRIVED_M, ARRIVED_SPEED = 0.01, 0.02
+
+    def __init__(self, nav, ref: ReferenceSample, end, speed: float):
+        self.tracker = SetpointTracker()
+        nav.configure(self.tracker)
+        self.tracker.jerk = nav.params["MPC_JERK_AUTO"]
+        self.tracker.reset(ref.position, ref.velocity, ref.acceleration)
+        self.end, self.speed = tuple(end), speed
+        self.duration = math.inf
+        self._t = 0.0
+
+    def sample_full(self, t: float):
+        dt, self._t = t - self._t, t
+        p, v, a = self.tracker.step(dt, self.end, None, None, self.speed)
+        if math.dist(p, self.end) < self.ARRIVED_M and math.hypot(*v) < self.ARRIVED_SPEED:
+            self.duration = min(self.duration, t)
+        return p, v, a
 
 
 class MissionMode(NavigatorMode):
@@ -117,6 +144,22 @@ class MissionMode(NavigatorMode):
 
     def replaced(self) -> None:
         self._reset_leg()
+
+    def cruise_changed(self) -> str:
+        """DO_CHANGE_SPEED while flying the mission: as a DO_CHANGE_SPEED item from now on, and the
+        leg flown now at the new speed from where its reference is."""
+        nav = self.nav
+        nav.mission.speed = nav.cruise_speed
+        leg, ref = self.leg, nav.reference
+        if ref is None or not isinstance(leg, (LinearLeg, SmoothLeg, TrackedLeg)) or self.leg_t >= leg.duration:
+            return ""
+        speed = min(nav.mission.speed or nav.params["MPC_XY_CRUISE"], _line_speed_limit(ref.position, leg.end, nav.params))
+        if isinstance(leg, LinearLeg):  # the paper's reference: constant speed, a step at the change as at a corner
+            self.leg = LinearLeg(tuple(ref.position), leg.end, speed)
+        else:
+            self.leg = TrackedLeg(nav, ref, leg.end, speed)
+        self.leg_t = 0.0
+        return ""
 
     def on_ground(self) -> None:
         m = self.nav.mission

@@ -47,7 +47,8 @@ class Navigator:
         self.shaper = SetpointShaper(1, 1, 1, 1, 1)
         self.yaw_target = 0.0
         self.yaw_ref = 0.0
-        self.speed: float | None = None  # along-line speed override (goto, DO_CHANGE_SPEED)
+        self.speed: float | None = None  # along-line speed override of the leg flown now (goto, climb, return)
+        self.cruise_speed: float | None = None  # DO_CHANGE_SPEED's horizontal speed; None: MPC_XY_CRUISE
         self.takeoff_altitude_amsl: float | None = None  # the next takeoff's altitude, when given
         # the vehicle's, set by the flight stack: the hover thrust as a fraction of the maximum collective
         # thrust (offboard attitude setpoints' thrust scale; PX4's MPC_THR_HOVER default until then), gravity
@@ -71,7 +72,10 @@ class Navigator:
 
     # -------------------------------------------------------------- switching
     def activate(self, mode: Mode, e: Estimate | None) -> None:
-        """Make ``mode`` active; with no estimate it takes over at the next step that has one."""
+        """Make ``mode`` active; with no estimate it takes over at the next step that has one. A new
+        mode flies at MPC_XY_CRUISE again (PX4 resets the cruise speed as Takeoff, Land and Return start)."""
+        if mode is not self.active.mode:
+            self.cruise_speed = None
         self.active = self.modes[mode]
         self.active.next_mode = None
         self.speed = None
@@ -101,6 +105,10 @@ class Navigator:
         self.start = start  # where the new mode's reference begins: (p, v, a)
         self.shaper.reset(*start)
         self.yaw_target = self.yaw_ref = euler_from_rot(e.R)[2]
+
+    def cruise(self) -> float:
+        """The horizontal speed of goto, return and mission legs: DO_CHANGE_SPEED's, else MPC_XY_CRUISE."""
+        return self.cruise_speed if self.cruise_speed is not None else self.params["MPC_XY_CRUISE"]
 
     def bounded_acceleration(self, a: Vec3) -> Vec3:
         """``a`` within MPC_ACC_HOR horizontally (in norm) and MPC_ACC_VERT vertically."""

@@ -153,6 +153,9 @@ class OrbitMode(NavigatorMode):
         self.on_circle = False
         self.take(e, entering=True)
 
+    def cruise_changed(self) -> str:
+        return "Change speed: Orbit keeps its speed; send DO_ORBIT with the new one"
+
     def rest(self, e: Estimate) -> None:
         self.tracker.reset(e.position)
 

@@ -48,7 +48,7 @@ class ReturnPhases:
         """Straight to ``destination`` at the current height, then land."""
         self.phase, self.destination, self.landing_text = RETURN, destination, ""
         self.nav.shaper.target = (destination[0], destination[1], here[2])
-        self.nav.speed = self.nav.params["MPC_XY_CRUISE"]
+        self.nav.speed = self.nav.cruise()
 
     def land_here(self, landing_text: str | None = None) -> None:
         nav = self.nav
@@ -70,13 +70,19 @@ class ReturnPhases:
             self.phase = RETURN
             d = self.destination
             nav.shaper.target = (d[0], d[1], nav.shaper.p[2])
-            nav.speed = nav.params["MPC_XY_CRUISE"]
+            nav.speed = nav.cruise()
         elif self.phase == RETURN:
             self.land_here()
 
     @property
     def landing(self) -> bool:
         return self.phase == LAND
+
+    def cruise_changed(self) -> str:
+        """The return leg flies at the new speed at once; the climb and the landing keep theirs."""
+        if self.phase == RETURN:
+            self.nav.speed = self.nav.cruise()
+        return ""
 
 
 class RtlMode(NavigatorMode):
@@ -90,6 +96,9 @@ class RtlMode(NavigatorMode):
     @property
     def landing(self) -> bool:
         return self.phases.landing
+
+    def cruise_changed(self) -> str:
+        return self.phases.cruise_changed()
 
     def activate(self, e: Estimate) -> None:
         index = self.phases.go_back(e.position)
