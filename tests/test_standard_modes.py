@@ -146,6 +146,37 @@ def test_standard_modes_over_the_wire(tmp_path):
         assert hb.custom_mode == px4_modes.custom_mode("ALTCTL")  # the PX4 custom mode, as before
         ack = gcs.command(dev.MAV_CMD_DO_SET_STANDARD_MODE, dev.MAV_STANDARD_MODE_CRUISE)
         assert ack.result == dev.MAV_RESULT_UNSUPPORTED
+        # PLAY_TUNE (QGroundControl's, MAVSDK's tune plugin): taken without an answer, nothing broken
+        gcs.sock.sendto(gcs.mav.play_tune_encode(0, 0, b"MFT240L8 O4aO5dc O4aO5dc", b"").pack(gcs.mav), gcs.peer)
+        ack = gcs.command(dev.MAV_CMD_DO_SET_STANDARD_MODE, dev.MAV_STANDARD_MODE_POSITION_HOLD)
+        assert ack.result == dev.MAV_RESULT_ACCEPTED
+        texts = []
+        gcs.recv("HEARTBEAT", cond=lambda m: m.custom_mode == custom_mode(Mode.POSCTL))
+        try:
+            gcs.recv("STATUSTEXT", timeout=2.0, cond=lambda m: texts.append(m.text) or "error" in m.text)
+            raise AssertionError(f"the vehicle complained: {texts}")
+        except AssertionError as exc:
+            assert "no STATUSTEXT" in str(exc), exc
     finally:
         gcs.close()
         pair.stop()
+
+
+def test_play_tune_is_taken_without_an_answer():
+    """PLAY_TUNE has no answer: the handler keeps the tune and sends nothing (the links here have no
+    way to send)."""
+    from autopilot.mavlink.tunes import TuneInput
+
+    class Links:
+        def __init__(self):
+            self.routes = {}
+
+        def route(self, kind, handler, addressed=True):
+            self.routes[kind] = handler
+
+    links = Links()
+    tunes = TuneInput(links)
+    tunes.register()
+    msg = _roundtrip(dev.MAVLink_play_tune_message(1, 1, b"MFT240L8 O4aO5dc", b"O4aO5dc"))
+    links.routes["PLAY_TUNE"](msg, None)
+    assert tunes.last == "MFT240L8 O4aO5dcO4aO5dc"

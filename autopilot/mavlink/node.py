@@ -37,6 +37,7 @@ from autopilot.mavlink.mission_protocol import MissionProtocol
 from autopilot.mavlink.manual_control import ManualControlInput
 from autopilot.mavlink.offboard_input import OffboardInput
 from autopilot.mavlink.params_protocol import ParamsProtocol
+from autopilot.mavlink.tunes import TuneInput
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
 from autopilot.mission import MissionStore
 from autopilot.params import ParamError, ParamStore
@@ -108,6 +109,8 @@ class AutopilotNode:
         self.offboard.register()
         self.manual.register()
         FollowTargetInput(self.stack, self.links).register()
+        self.tunes = TuneInput(self.links)
+        self.tunes.register()
         for msg_type, handler in self.missions.handlers().items():
             self.links.route(msg_type, handler)
         self.files = FileServices(self.state_dir, log_path, self.ports.instance, self.tlog, self.params,
