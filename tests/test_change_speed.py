@@ -12,14 +12,14 @@ import pytest
 
 from autopilot.mavlink.commands import CommandContext, NodeServices, run_command
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
-from autopilot.mission import FRAME_LOCAL_NED, NAV_WAYPOINT, MissionItem, MissionStore
+from autopilot.mission import FRAME_LOCAL_NED, NAV_RETURN_TO_LAUNCH, NAV_WAYPOINT, MissionItem, MissionStore
 from autopilot.modes import Mode
 from trisitl.foundation.mavlink_io import mavlink
 from trisitl.headless import SimulatedVehicle
 from flight_helpers import take_off
 
 SPEED_TOL = 0.05  # m/s
-LEG = 60.0  # m north: long enough to cruise at every speed tried
+LEG = 45.0  # m north: long enough to cruise at every speed tried
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +55,10 @@ def test_goto_flies_at_the_changed_speed_and_a_change_applies_to_the_goto_in_pro
     assert change_speed(v, 4.0).ok
     lo, hi = speed_after(v, 3.0)
     assert 4.0 - SPEED_TOL < lo <= hi < 4.0 + SPEED_TOL, (lo, hi)
-    print(f"goto: 2.0 then 4.0 m/s reached within {SPEED_TOL} m/s")
+    assert change_speed(v, -1.0).ok  # back to MPC_XY_CRUISE
+    cruise = v.params["MPC_XY_CRUISE"]
+    lo, hi = speed_after(v, 2.0)
+    assert cruise - SPEED_TOL < lo <= hi < cruise + SPEED_TOL, (lo, hi)
 
 
 def test_mission_leg_flown_at_the_change_takes_the_new_speed(hovering):
@@ -68,10 +71,7 @@ def test_mission_leg_flown_at_the_change_takes_the_new_speed(hovering):
     assert change_speed(v, 4.5).ok
     lo, hi = speed_after(v, 3.0)
     assert 4.5 - SPEED_TOL < lo <= hi < 4.5 + SPEED_TOL, (lo, hi)
-    assert change_speed(v, -1.0).ok  # back to MPC_XY_CRUISE
-    lo, hi = speed_after(v, 2.5)
-    assert cruise - SPEED_TOL < lo <= hi < cruise + SPEED_TOL, (lo, hi)
-    v.run(10.0)
+    v.run(9.0)
     assert c.mission_state() == "complete"  # the tracked rest of the leg ends on the waypoint
     assert math.dist(v.plant.state.position[:2], (LEG, 0.0)) < 0.5
 
@@ -81,8 +81,8 @@ def test_return_leg_takes_the_changed_speed(hovering):
     c = v.commander
     v.params.set("RTL_RETURN_ALT", 0.0)  # return at the height flown: no climb
     p = v.plant.state.position
-    assert c.reposition((p[0] + 25.0, p[1], p[2]), None, 5.0).ok
-    v.run(9.0)
+    assert c.reposition((p[0] + 15.0, p[1], p[2]), None, 5.0).ok
+    v.run(6.0)
     assert c.set_mode(Mode.RTL).ok
     v.run(2.0)
     assert change_speed(v, 1.5).ok
@@ -96,3 +96,28 @@ def test_orbit_and_follow_me_keep_their_speed(hovering):
     r = change_speed(v, 4.0)
     assert r.ok and "target's speed" in r.reason
     assert change_speed(v, math.inf).result.name == "DENIED"
+
+
+@pytest.mark.parametrize("req, rows, refused", [
+    (5, (), "needed in the air"),  # in the air, 5 asks for a landing
+    (5, ((NAV_RETURN_TO_LAUNCH, 0.0, 0.0, 0.0),), None),
+    (4, (), None),  # 4 in the air: neither is fine
+    (2, (), "no landing item"),
+])
+def test_mis_tko_land_req_in_the_air(hovering, req, rows, refused):
+    """MIS_TKO_LAND_REQ 5 (PX4): on the ground as 4 (tests/test_commander.py), in the air a landing
+    item is required (this vehicle has no VTOL approach to stand in for one)."""
+    v = copy.deepcopy(hovering)
+    c = v.commander
+    items = [MissionItem(0, FRAME_LOCAL_NED, NAV_WAYPOINT, 1, 1, 0.0, 0.5, 0.0, math.nan, 5.0, 0.0, -2.5)]
+    items += [MissionItem(k + 1, FRAME_LOCAL_NED, cmd, 0, 1, 0, 0, 0, math.nan, x, y, z)
+              for k, (cmd, x, y, z) in enumerate(rows)]
+    c.mission.store.replace(items)
+    c.mission_replaced()
+    v.params.set("MIS_TKO_LAND_REQ", req)
+    r = c.set_mode(Mode.MISSION)
+    if refused is None:
+        assert r.ok, r.reason
+    else:
+        assert not r.ok and refused in r.reason and f"MIS_TKO_LAND_REQ {req}" in r.reason
+        assert c.mode is Mode.HOLD

@@ -72,6 +72,7 @@ def test_mode_rules_give_the_reasons_users_see(commander):
     (2, (NAV_TAKEOFF,), "no landing item"), (2, (NAV_LAND,), None),
     (3, (NAV_TAKEOFF,), "no landing item"), (3, (NAV_LAND,), "no takeoff item"), (3, (NAV_TAKEOFF, NAV_LAND), None),
     (4, (), None), (4, (NAV_TAKEOFF, NAV_LAND), None), (4, (NAV_LAND,), "or neither"),
+    (5, (), None), (5, (NAV_TAKEOFF, NAV_LAND), None), (5, (NAV_LAND,), "or neither"),  # on the ground: as 4
 ])
 def test_mis_tko_land_req_has_px4s_meaning(req, has, refused):
     rows = [MissionItem(0, FRAME_LOCAL_NED, NAV_WAYPOINT, 1, 1, 0, 0, 0, math.nan, 3.0, 0.0, -3.0)]

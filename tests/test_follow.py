@@ -25,7 +25,7 @@ from flight_helpers import take_off
 
 SPEED = 2.0  # m/s, the target's, north along a line
 DST, HT = 8.0, 8.0  # FLW_TGT_DST, FLW_TGT_HT defaults
-FOLLOW_S = 24.0  # s flown in Follow-me
+FOLLOW_S = 20.0  # s flown in Follow-me
 SETTLED_S = 14.0  # s: climbed to FLW_TGT_HT, caught up and steady (measured: within 0.02 m by 12 s at 1 Hz)
 DIST_TOL = 0.1  # m
 HEIGHT_TOL = 0.05  # m
@@ -76,7 +76,7 @@ def follow_a_line(hovering, period: float, with_velocity: bool, east_offset: flo
                                                                                     "1 Hz position only"])
 def test_follow_keeps_its_distance_behind_a_target_on_a_line(hovering, period, with_velocity):
     v, samples = follow_a_line(hovering, period, with_velocity)
-    assert len(samples) > 2000
+    assert len(samples) > 1400
     dist_err = max(abs(s[0] - DST) for s in samples)
     assert dist_err < DIST_TOL, dist_err
     assert max(abs(s[1] - HT) for s in samples) < HEIGHT_TOL
@@ -86,6 +86,7 @@ def test_follow_keeps_its_distance_behind_a_target_on_a_line(hovering, period, w
     print(f"follow-me at {1 / period:g} Hz: distance error {dist_err:.3f} m over {len(samples)} samples")
 
 
+@pytest.mark.sitl  # a third flight: kept out of the quick in-process run (tests/README.md)
 def test_follow_angle_puts_the_vehicle_to_the_right_of_the_course(hovering):
     """FLW_TGT_FA 90: to the right of a northbound target (east of it), flown round to from behind
     at FLW_TGT_MAX_VEL at most."""

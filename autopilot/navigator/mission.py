@@ -94,19 +94,22 @@ class MissionMode(NavigatorMode):
         return self._required_items_refusal() or self._bounds_refusal()
 
     def _required_items_refusal(self) -> CommandResult | None:
-        """MIS_TKO_LAND_REQ, with PX4's meaning: which takeoff and landing items a mission needs."""
+        """MIS_TKO_LAND_REQ, with PX4's meaning: which takeoff and landing items a mission needs. 5: on
+        the ground as 4, in the air a landing (PX4's "unless a VTOL approach": this vehicle has none)."""
         req = self.nav.params.get_int("MIS_TKO_LAND_REQ")
         if req == 0:
             return None
         items = self.nav.mission.store.items
         takeoff = any(i.command == NAV_TAKEOFF for i in items)
         landing = any(i.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH) for i in items)
-        if req in (1, 3) and not takeoff:
+        rule = req if req != 5 else (4 if self.nav.vehicle.landed is LandedState.ON_GROUND else 2)
+        if rule in (1, 3) and not takeoff:
             return denied(f"Mission denied: no takeoff item (MIS_TKO_LAND_REQ {req})")
-        if req in (2, 3) and not landing:
-            return denied(f"Mission denied: no landing item (MIS_TKO_LAND_REQ {req})")
-        if req == 4 and takeoff != landing:
-            return denied("Mission denied: a takeoff and a landing item, or neither (MIS_TKO_LAND_REQ 4)")
+        if rule in (2, 3) and not landing:
+            where = ", needed in the air" if req == 5 else ""
+            return denied(f"Mission denied: no landing item{where} (MIS_TKO_LAND_REQ {req})")
+        if rule == 4 and takeoff != landing:
+            return denied(f"Mission denied: a takeoff and a landing item, or neither (MIS_TKO_LAND_REQ {req})")
         return None
 
     def _bounds_refusal(self) -> CommandResult | None:
