@@ -70,10 +70,17 @@ def run_flight(sitl, flight, instance: int, timeout: float) -> dict:
 
 def fly_with_mavsdk(tmp_path, flight, timeout: float = 150.0, speed: str = "4") -> dict:
     """Start the SITL pair (``trisitl run --speed``) on a free instance and :func:`run_flight` ``flight`` on it."""
+    return flown_with_mavsdk(tmp_path, flight, timeout, speed)[0]
+
+
+def flown_with_mavsdk(tmp_path, flight, timeout: float = 150.0, speed: str = "4"):
+    """As :func:`fly_with_mavsdk`; returns (what ``flight`` returned, the stopped Sitl, its instance): the
+    vehicle's .tlog stays to be read."""
     from test_gcs_tools import Sitl, pick_instance
 
     n = pick_instance()
-    return run_flight(Sitl(tmp_path, n, speed=speed).start(), flight, n, timeout)
+    sitl = Sitl(tmp_path, n, speed=speed).start()
+    return run_flight(sitl, flight, n, timeout), sitl, n
 
 
 async def take_off(telemetry, action, altitude: float) -> None:

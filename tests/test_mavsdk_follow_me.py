@@ -24,8 +24,7 @@ from mavsdk.asyncio.plugins.follow_me import Config, FollowMeAsync, FollowMeErro
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
 from gcs_scripts.tlog import Tlog  # noqa: E402
-from mavsdk_support import autopilot, land_and_disarm, run_flight, take_off, until  # noqa: E402
-from test_gcs_tools import Sitl, pick_instance  # noqa: E402
+from mavsdk_support import autopilot, flown_with_mavsdk, land_and_disarm, take_off, until  # noqa: E402
 from trisitl.foundation import px4_modes  # noqa: E402
 from trisitl.foundation.geodesy import geodetic_to_ned, ned_to_geodetic  # noqa: E402
 
@@ -90,9 +89,7 @@ async def fly(instance: int, log: list[str]) -> dict:
 
 
 def test_mavsdk_follow_me(tmp_path):
-    n = pick_instance()
-    sitl = Sitl(tmp_path, n, speed="4").start()
-    out = run_flight(sitl, fly, n, timeout=180)
+    out, sitl, n = flown_with_mavsdk(tmp_path, fly, timeout=180)
     assert out["config"] == pytest.approx((DISTANCE, HEIGHT, 0.5))
     assert out["before start"].name == "NOT_ACTIVE"
     assert out["active"] and out["mode while following"] == FlightMode.FOLLOW_ME

@@ -22,8 +22,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync, ActionError, OrbitYawBeha
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
 from gcs_scripts.tlog import Tlog  # noqa: E402
-from mavsdk_support import autopilot, land_and_disarm, run_flight, until  # noqa: E402
-from test_gcs_tools import Sitl, pick_instance  # noqa: E402
+from mavsdk_support import autopilot, flown_with_mavsdk, land_and_disarm, until  # noqa: E402
 from trisitl.foundation import px4_modes  # noqa: E402
 from trisitl.foundation.geodesy import geodetic_to_ned  # noqa: E402
 
@@ -74,9 +73,7 @@ async def fly(instance: int, log: list[str]) -> dict:
 
 
 def test_mavsdk_do_orbit(tmp_path):
-    n = pick_instance()
-    sitl = Sitl(tmp_path, n, speed="4").start()
-    out = run_flight(sitl, fly, n, timeout=120)
+    out, sitl, n = flown_with_mavsdk(tmp_path, fly, timeout=120)
     assert "denied" in out["radius 0"].lower(), out["radius 0"]
     assert out["mode while orbiting"] == FlightMode.POSCTL  # MAVSDK shows PX4's POSCTL/ORBIT as POSCTL
 
