@@ -153,6 +153,8 @@ class MissionMode(NavigatorMode):
         leg flown now at the new speed from where its reference is."""
         nav = self.nav
         nav.mission.speed = nav.cruise_speed
+        if self.leg in (LAND_LEG, RETURN_LEG):  # as RTL: its return leg at the new speed
+            return self.phases.cruise_changed()
         leg, ref = self.leg, nav.reference
         if ref is None or not isinstance(leg, (LinearLeg, SmoothLeg, TrackedLeg)) or self.leg_t >= leg.duration:
             return ""
