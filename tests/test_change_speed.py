@@ -76,6 +76,21 @@ def test_mission_leg_flown_at_the_change_takes_the_new_speed(hovering):
     assert math.dist(v.plant.state.position[:2], (LEG, 0.0)) < 0.5
 
 
+def test_linear_mission_leg_takes_the_new_speed_at_once(hovering):
+    """TRI_MIS_REF 1 (the paper's linear legs): the leg goes on from its reference at the new constant
+    speed (a step, as at the paper's corners)."""
+    v = copy.deepcopy(hovering)
+    v.params.set("TRI_MIS_REF", 1)
+    assert v.commander.set_mode(Mode.MISSION).ok
+    v.run(3.0)
+    assert change_speed(v, 4.5).ok
+    v.run(0.01)
+    ref = v.commander.reference
+    assert math.hypot(*ref.velocity[:2]) == pytest.approx(4.5, abs=1e-6)  # (the leg climbs a hair: 4.5 m/s along it)
+    lo, hi = speed_after(v, 2.5)
+    assert 4.5 - 3 * SPEED_TOL < lo <= hi < 4.5 + 3 * SPEED_TOL, (lo, hi)
+
+
 def test_return_leg_takes_the_changed_speed(hovering):
     v = copy.deepcopy(hovering)
     c = v.commander
