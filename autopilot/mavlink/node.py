@@ -30,12 +30,14 @@ from autopilot.fence_rally import validate_fence, validate_rally
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.commands import CommandHandlers, NodeServices
 from autopilot.mavlink.file_services import FileServices
+from autopilot.mavlink.follow_target_input import FollowTargetInput
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 from autopilot.mavlink.hil_link import HilLink
 from autopilot.mavlink.mission_protocol import MissionProtocol
 from autopilot.mavlink.manual_control import ManualControlInput
 from autopilot.mavlink.offboard_input import OffboardInput
 from autopilot.mavlink.params_protocol import ParamsProtocol
+from autopilot.mavlink.tunes import TuneInput
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
 from autopilot.mission import MissionStore
 from autopilot.params import ParamError, ParamStore
@@ -106,6 +108,9 @@ class AutopilotNode:
         self.param_protocol.register()
         self.offboard.register()
         self.manual.register()
+        FollowTargetInput(self.stack, self.links).register()
+        self.tunes = TuneInput(self.links)
+        self.tunes.register()
         for msg_type, handler in self.missions.handlers().items():
             self.links.route(msg_type, handler)
         self.files = FileServices(self.state_dir, log_path, self.ports.instance, self.tlog, self.params,
@@ -196,6 +201,7 @@ class AutopilotNode:
                 self.tlog.flush()  # disarmed: a flight is over, let readers of the log see all of it
             self._status_sent = status
             self.links.broadcast(self.telemetry.heartbeat())
+            self.links.broadcast(self.telemetry.builders["CURRENT_MODE"]())
         built = None  # a message due on both links at this step is built once and packed for each
         for link, streams in self._streamed:
             due = streams.due(t)
