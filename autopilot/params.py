@@ -100,6 +100,12 @@ def _defs() -> list[ParamDef]:
         ParamDef("COM_DL_LOSS_T", 10.0, 5.0, 300.0, f, "data link (GCS HEARTBEAT) loss timeout (s)"),
         ParamDef("NAV_DLL_ACT", 0, 0, 6, i, "data link loss action: 0 disabled, 1 Hold, 2 Return, 3 Land, "
                                             "5 Terminate, 6 Disarm (PX4's values)", values=LINK_LOSS_VALUES),
+        # --- geofence (autopilot/geofence.py, the commander's GeofenceBreach monitor); PX4's names, values, defaults
+        ParamDef("GF_ACTION", 2, 0, 5, i, "geofence breach action: 0 none, 1 warning, 2 Hold, 3 Return, 4 Terminate, "
+                                          "5 Land"),
+        ParamDef("GF_MAX_HOR_DIST", 0.0, 0.0, 10000.0, f, "geofence: maximum horizontal distance from home (m; 0 off)"),
+        ParamDef("GF_MAX_VER_DIST", 0.0, 0.0, 10000.0, f, "geofence: maximum height above home (m; 0 off)"),
+        ParamDef("GF_PREDICT", 1, 0, 1, i, "geofence: 1 breach predicted from the braking distance, 0 the position only"),
         ParamDef("COM_DISARM_LAND", 2.0, -1.0, 20.0, f, "auto-disarm this long after landing (s; -1 off)"),
         ParamDef("COM_DISARM_PRFLT", 10.0, -1.0, 60.0, f, "auto-disarm this long after arming without takeoff (s; -1 off)"),
         # --- what ground stations ask for (PX4 SITL values)

@@ -21,7 +21,7 @@ from autopilot.commander import arming, failure_detector
 from autopilot.commander.failsafe import Action, Condition, FailsafeArbiter
 from autopilot.commander.failure_detector import FailureDetector
 from autopilot.commander.land_detector import LandDetector
-from autopilot.commander.monitors import ACTION_MODES, DataLinkLoss, ManualControlLoss, default_monitors
+from autopilot.commander.monitors import ACTION_MODES, DataLinkLoss, GeofenceBreach, ManualControlLoss, default_monitors
 from autopilot.commander.mode_rules import entry_refusal
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
@@ -49,7 +49,7 @@ class Commander:
         self.params = params
         self.events = events if events is not None else EventQueue()
         self.mission = MissionProgress(mission_store or MissionStore(), self.events)
-        self.fence = fence_store or MissionStore(validate=validate_fence)  # stored and served only
+        self.fence = fence_store or MissionStore(validate=validate_fence)  # the geofence's items
         self.rally = rally_store or MissionStore(validate=validate_rally)  # RTL's safe points
         self.offboard = OffboardInput()
         self.navigator = Navigator(params, self.events, self, self.mission, self.offboard)
@@ -59,6 +59,7 @@ class Commander:
         self.monitors = default_monitors()  # autopilot/commander/monitors.py: one per condition
         self.data_link = next(m for m in self.monitors if isinstance(m, DataLinkLoss))
         self.manual_link = next(m for m in self.monitors if isinstance(m, ManualControlLoss))
+        self.geofence = next(m for m in self.monitors if isinstance(m, GeofenceBreach))
         self._deadline = math.inf  # the earliest plant time a timed monitor could see its condition
         self.armed = False
         self.mode = Mode.HOLD
@@ -187,6 +188,11 @@ class Commander:
                 return denied(bad)
         if not self.armed or self.landed is LandedState.ON_GROUND:
             return rejected("Reposition denied: not flying")
+        if target is not None:  # PX4 refuses a goto outside the geofence; here its path too
+            bad = self.geofence.path_refusal(self, "Reposition denied", [("here", self.estimate.position),
+                                                                          ("the target", target)])
+            if bad is not None:
+                return denied(bad)
         self._enter(Mode.HOLD)
         self.navigator.modes[Mode.HOLD].goto(target, yaw, speed)
         return ACCEPTED
@@ -345,17 +351,19 @@ class Commander:
         if c is None:
             return
         self._failsafe_event("acted", c)
+        if c.action is Action.WARN:
+            self.say(c.severity, c.message)
+            return
         if c.user_can_override and c.action is not Action.TERMINATE and \
-                MODE_SEVERITY.get(self.mode, Action.NONE) >= c.action:  # already as safe (Land for a Return)
+                MODE_SEVERITY.get(self.mode, Action.NONE) >= c.action and \
+                not (c.action is Action.HOLD and self.mode is Mode.HOLD):  # already as safe (Land for a Return)
             self.say(c.severity, f"Failsafe: {c.name}, staying in {self.mode.value}")
             self.failsafe = c.name
             return
         self.say(c.severity, c.message)
-        if c.action is Action.WARN:
-            return
         if c.action is Action.TERMINATE:  # motors stopped: the flight is over
             self.disarm(force=True, reason=c.name)
-        else:
+        else:  # Hold in Hold enters it afresh: a goto under way brakes and holds
             self._enter(ACTION_MODES[c.action])
         self.failsafe = c.name
 

@@ -7,7 +7,7 @@ mission loaded, no offboard stream).
 
 from __future__ import annotations
 
-from autopilot.command_result import CommandResult, rejected
+from autopilot.command_result import CommandResult, denied, rejected
 from autopilot.modes import Mode
 
 
@@ -22,4 +22,8 @@ def entry_refusal(commander, mode: Mode) -> CommandResult | None:
         return rejected(f"{'Mission' if mode is Mode.MISSION else mode.value} denied: no position estimate")
     if nav_mode.needs_home and commander.home is None:
         return rejected("Return denied: no home position")
+    if mode is Mode.MISSION:
+        bad = commander.geofence.mission_refusal(commander)
+        if bad is not None:
+            return denied(bad)
     return None

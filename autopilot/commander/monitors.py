@@ -9,7 +9,8 @@ the mode. So the commander's per-sample path stays one comparison while nothing 
 
 Actions of the link losses follow PX4's NAV_DLL_ACT / NAV_RCL_ACT values (docs/safety.md):
 1 Hold, 2 Return, 3 Land, 5 Terminate, 6 Disarm (motors stopped: in the air, as Terminate);
-NAV_DLL_ACT 0 disables the data-link failsafe. Return without a home lands.
+NAV_DLL_ACT 0 disables the data-link failsafe. Return without a home lands. The geofence's
+GF_ACTION: 0 none, 1 warning, 2 Hold, 3 Return, 4 Terminate, 5 Land (PX4's values).
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import math
 
 from autopilot.commander.failsafe import Action, Condition
 from autopilot.events import CRITICAL, WARNING
+from autopilot.geofence import BREACH_NONE, Breach, Fence, fence_from_items, predicted_position
+from autopilot.mission import NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_TAKEOFF, NAV_WAYPOINT
 from autopilot.modes import LandedState, Mode
 
 LINK_LOSS_ACTIONS = {1: Action.HOLD, 2: Action.RTL, 3: Action.LAND, 5: Action.TERMINATE, 6: Action.TERMINATE}
@@ -118,6 +121,102 @@ class ManualControlLoss(LinkLoss):
         return any(bits & bit and c.mode in modes for bit, modes in RCL_EXCEPT_MODES)
 
 
+GEOFENCE = "geofence breached"
+GF_ACTIONS = {1: Action.WARN, 2: Action.HOLD, 3: Action.RTL, 4: Action.TERMINATE, 5: Action.LAND}  # GF_ACTION 0: none
+GEOFENCE_IDLE_PERIOD = 0.1  # s (plant): how often a disabled geofence looks whether it has been enabled
+FLOWN_ITEMS = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_TAKEOFF, NAV_LAND)  # the points a mission flies to
+
+
+class GeofenceBreach:
+    """In the air, the position (with GF_PREDICT also where braking now would stop,
+    ``autopilot/geofence.py``) outside the fence: GF_ACTION. Looked at every control step while a
+    fence is enabled (fence items, GF_MAX_HOR_DIST or GF_MAX_VER_DIST), every
+    GEOFENCE_IDLE_PERIOD otherwise (to see an upload or a parameter set). The user may leave the
+    Hold, Return or Land it chose (PX4: "ensure the user can escape again"), not a Terminate.
+    Keeps FENCE_STATUS's fields: the breach now, how many, the last one's type and plant time."""
+
+    def __init__(self):
+        self.deadline = 0.0
+        self.fence = Fence()
+        self._key = None
+        self.breach: Breach | None = None  # the breach now (predicted or not), None inside
+        self.count = 0
+        self.kind = BREACH_NONE  # FENCE_BREACH of the last breach
+        self.time = 0.0  # s, plant time the last breach began
+        self._condition: Condition | None = None
+
+    def current_fence(self, c) -> Fence:
+        """The fence of the stored items and parameters (rebuilt when one of them changed)."""
+        p = c.params
+        key = (c.fence.items, c.origin, c.home, p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"])
+        if self._key is None or key[0] is not self._key[0] or key[1:] != self._key[1:]:
+            self._key = key
+            items = c.fence.items if c.origin is not None else []
+            self.fence = fence_from_items(items, c.origin, c.home, key[3], key[4])
+        return self.fence
+
+    def check(self, c, e, t: float) -> Condition | None:
+        fence = self.current_fence(c)
+        if not fence.enabled:
+            self.deadline = t + GEOFENCE_IDLE_PERIOD
+            self.breach = self._condition = None
+            return None
+        self.deadline = t  # every sample
+        p = c.params
+        bad, predicted = None, False
+        if c.armed and c.landed is not LandedState.ON_GROUND and e.horizontal_valid:
+            bad = fence.breach(e.position)
+            if bad is None and p.get_int("GF_PREDICT"):
+                ref = c.navigator.reference  # its acceleration: what Hold brakes from
+                stop = predicted_position(e.position, e.velocity, p["MPC_ACC_HOR"], p["MPC_ACC_VERT"], p["MPC_JERK_MAX"],
+                                          ref.acceleration if ref is not None else (0.0, 0.0, 0.0))
+                bad, predicted = fence.breach(stop), True
+        if bad is None:
+            self.breach = self._condition = None
+            return None
+        if self.breach is None:  # a new breach: counted, and its condition made once
+            self.count += 1
+            self.kind, self.time, self.breach = bad.kind, t, bad
+            self._condition = self._breach_condition(c, bad, predicted)
+        return self._condition
+
+    @staticmethod
+    def _breach_condition(c, bad: Breach, predicted: bool) -> Condition | None:
+        action = GF_ACTIONS.get(c.params.get_int("GF_ACTION"))
+        if action is None:
+            return None
+        action = _without_home(action, c)
+        return Condition(GEOFENCE, action, f"Failsafe: geofence, {ACTION_NAMES.get(action, 'warning only')}", CRITICAL,
+                         user_can_override=action is not Action.TERMINATE,
+                         appeared_message=f"Geofence {'breach predicted' if predicted else 'breached'}: {bad.what}",
+                         cleared_message="Geofence: back inside")
+
+    def path_refusal(self, c, what: str, points: list) -> str | None:
+        """Why the straight lines through ``points`` ((label, NED) pairs, from where the vehicle is)
+        leave the fence, or None."""
+        fence = self.current_fence(c)
+        if not fence.enabled or len(points) < 2:
+            return None
+        for (_, a), (label, b) in zip(points, points[1:]):
+            bad = fence.path_breach(a, b)
+            if bad is not None:
+                return f"{what}: {label} crosses the geofence ({bad.what})"
+        return None
+
+    def mission_refusal(self, c) -> str | None:
+        """A mission whose legs (from the vehicle to the current item, then item to item) leave the fence."""
+        m = c.mission
+        if c.origin is None or c.home is None:
+            return None
+        prev = c.estimate.position if c.estimate is not None else c.home
+        points = [("here", prev)]
+        for item in m.store.items[0 if m.finished else m.store.current:]:
+            if item.command in FLOWN_ITEMS:
+                prev = m.target_ned(item, c.origin, c.home, prev)
+                points.append((f"item {item.seq} {item.name}", prev))
+        return self.path_refusal(c, "Mission denied", points)
+
+
 def default_monitors() -> tuple:
-    return (PositionLoss(), OffboardLoss(), DataLinkLoss(), ManualControlLoss())
+    return (PositionLoss(), OffboardLoss(), DataLinkLoss(), ManualControlLoss(), GeofenceBreach())
 

@@ -50,11 +50,11 @@ DEFAULT_RATES = {
     "gcs": {"HEARTBEAT": 1, "ESTIMATOR_STATUS": 1, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 1, "ATTITUDE": 20, "ATTITUDE_QUATERNION": 10,
             "LOCAL_POSITION_NED": 10, "GLOBAL_POSITION_INT": 10, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
             "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "ATTITUDE_TARGET": 2, "VFR_HUD": 4,
-            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2},
+            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2, "FENCE_STATUS": 1},
     "api": {"HEARTBEAT": 1, "ESTIMATOR_STATUS": 1, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 2, "ATTITUDE": 20, "ATTITUDE_QUATERNION": 30,
             "LOCAL_POSITION_NED": 30, "GLOBAL_POSITION_INT": 30, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
             "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "ATTITUDE_TARGET": 10, "VFR_HUD": 4,
-            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2},
+            "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2, "FENCE_STATUS": 1},
 }
 
 
@@ -80,7 +80,7 @@ class Telemetry:
             "ATTITUDE_TARGET": self.attitude_target,
             "VFR_HUD": self.vfr_hud, "MISSION_CURRENT": self.mission_current,
             "AUTOPILOT_VERSION": self.autopilot_version, "ESTIMATOR_STATUS": self.estimator_status,
-            "ORBIT_EXECUTION_STATUS": self.orbit_execution_status,
+            "ORBIT_EXECUTION_STATUS": self.orbit_execution_status, "FENCE_STATUS": self.fence_status,
         }
         self.ids = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in self.builders}
 
@@ -157,6 +157,15 @@ class Telemetry:
         lat, lon, alt = ned_to_geodetic(fc.origin, orbit.centre[0], orbit.centre[1], orbit.z)
         return mavlink.MAVLink_orbit_execution_status_message(int(fc.time * 1e6), orbit.radius, mavlink.MAV_FRAME_GLOBAL,
                                                               int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
+
+    def fence_status(self):
+        """FENCE_STATUS while a geofence is enabled (None otherwise), on the plant clock: a predicted
+        breach counts as one (autopilot/commander/monitors.py GeofenceBreach)."""
+        g = self.fc.geofence
+        if not g.current_fence(self.fc).enabled:
+            return None
+        return mavlink.MAVLink_fence_status_message(int(g.breach is not None), g.count & 0xFFFF, g.kind,
+                                                    int(g.time * 1000) & 0xFFFFFFFF)
 
     def extended_sys_state(self):
         return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, int(self.fc.landed))

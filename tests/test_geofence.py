@@ -1,0 +1,287 @@
+"""The geofence: its geometry (autopilot/geofence.py) and, in-process (SimulatedVehicle, ground truth,
+no sockets), the commander's GeofenceBreach monitor through the failsafe arbitration: a setpoint
+beyond the fence stops before the line with GF_PREDICT (and crosses it without), each GF_ACTION's
+mode, which of them the user may leave (PX4's rules), FENCE_STATUS, and a mission or a goto whose
+path crosses the fence refused with the item named. docs/safety.md's geofence section.
+
+One vehicle hovers at home at MIS_TAKEOFF_ALT (module fixture); each case flies on from a deep copy.
+The fast suite (``-m "not sitl"``) keeps one flight of each kind; the other flights (about 0.2 to 1 s
+each) are marked sitl to keep it under its minute, as the suite's rule for flights asks.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+
+from autopilot.command_result import Result
+from autopilot.commander.monitors import GEOFENCE
+from autopilot.fence_rally import (FENCE_CIRCLE_EXCLUSION, FENCE_CIRCLE_INCLUSION, FENCE_POLYGON_VERTEX_EXCLUSION,
+                                   FENCE_POLYGON_VERTEX_INCLUSION)
+from autopilot.geofence import (BREACH_BOUNDARY, BREACH_MAXALT, Fence, Zone, braking_distance, fence_from_items,
+                                predicted_position)
+from autopilot.mavlink.telemetry import Telemetry
+from autopilot.mission import FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT, MissionItem
+from autopilot.modes import Mode
+from autopilot.navigator.offboard import SetpointFrame
+from flight_helpers import take_off
+from trisitl.foundation.geodesy import ned_to_geodetic
+from trisitl.headless import SimulatedVehicle
+
+DT = 0.004
+FLIGHT = pytest.mark.sitl  # an in-process flight beyond the fast suite's share (see the docstring)
+LINE = 12.0  # m north of home: the fence's north edge in the flights
+SQUARE = ((-LINE, -LINE), (LINE, -LINE), (LINE, LINE), (-LINE, LINE))
+FAR = 20.0  # m: the north edge of the stopping flights (room to reach MPC_XY_VEL_MAX)
+WIDE = ((-FAR, -FAR), (FAR, -FAR), (FAR, FAR), (-FAR, FAR))
+
+
+# ================================================================= geometry
+def test_polygon_and_circle_inclusion_exclusion_and_their_distances():
+    square = Zone(True, 0, vertices=SQUARE)
+    assert square.signed_distance(0.0, 0.0) == pytest.approx(LINE)
+    assert square.signed_distance(LINE + 1.0, 0.0) == pytest.approx(-1.0)
+    assert square.signed_distance(LINE + 3.0, LINE + 4.0) == pytest.approx(-5.0)  # to the corner
+    disc = Zone(False, 4, centre=(5.0, 0.0), radius=2.0)
+    assert disc.signed_distance(5.0, 1.0) == pytest.approx(1.0) and disc.signed_distance(0.0, 0.0) == pytest.approx(-3.0)
+    f = Fence((square, disc))
+    assert f.breach((0.0, 0.0, -5.0)) is None and f.margin((0.0, 0.0, -5.0)) == pytest.approx(3.0)
+    assert f.breach((5.0, 0.5, -5.0)).what == "inside exclusion circle (fence item 4)"
+    assert f.breach((13.0, 0.0, -5.0)).what == "outside inclusion polygon (fence item 0)"
+    assert f.margin((13.0, 0.0, -5.0)) == pytest.approx(-1.0)
+    # two inclusion zones: inside either is inside (PX4)
+    f2 = Fence((square, Zone(True, 4, centre=(20.0, 0.0), radius=9.0)))
+    assert f2.breach((18.0, 0.0, 0.0)) is None and f2.breach((0.0, 30.0, 0.0)).kind == BREACH_BOUNDARY
+    # around home: GF_MAX_HOR_DIST, GF_MAX_VER_DIST (height above home only)
+    h = Fence((), home=(1.0, 1.0, 0.0), max_hor=10.0, max_ver=20.0)
+    assert h.breach((1.0, 11.5, -5.0)).what == "beyond GF_MAX_HOR_DIST 10 m"
+    assert h.breach((1.0, 1.0, -20.5)).kind == BREACH_MAXALT and h.breach((1.0, 1.0, 30.0)) is None
+    assert not Fence((), home=None, max_hor=10.0).enabled  # no home: nothing to measure from
+
+
+def test_a_path_breaches_where_a_point_on_it_does():
+    square = Zone(True, 0, vertices=SQUARE)
+    disc = Zone(False, 4, centre=(0.0, 5.0), radius=1.0)
+    f = Fence((square, disc))
+    assert f.path_breach((-5.0, 0.0, -3.0), (5.0, 0.0, -3.0)) is None
+    assert f.path_breach((-5.0, 5.0, -3.0), (5.0, 5.0, -3.0)).what == "inside exclusion circle (fence item 4)"
+    assert f.path_breach((-5.0, 5.9, -3.0), (5.0, 5.9, -3.0)) is not None  # grazes the disc, both ends outside it
+    assert f.path_breach((-5.0, 6.1, -3.0), (5.0, 6.1, -3.0)) is None
+    assert f.path_breach((0.0, 0.0, -3.0), (0.0, 30.0, -3.0)) is not None  # leaves the square
+    # a non-convex inclusion (a U): both ends inside, the straight line between them is not
+    u = Fence((Zone(True, 0, vertices=((0, 0), (10, 0), (10, 10), (0, 10), (0, 7), (8, 7), (8, 3), (0, 3))),))
+    assert u.breach((1.0, 1.0, 0.0)) is None and u.breach((1.0, 9.0, 0.0)) is None
+    assert u.path_breach((1.0, 1.0, 0.0), (1.0, 9.0, 0.0)) is not None
+    assert u.path_breach((1.0, 1.0, 0.0), (9.0, 1.0, 0.0)) is None
+
+
+def test_braking_distance_is_px4s():
+    """v (v / 2a + a / j): at 5 m/s with MPC_ACC_HOR 2 and MPC_JERK_MAX 8, 5 (1.25 + 0.25) = 7.5 m."""
+    assert braking_distance(5.0, 2.0, 8.0) == pytest.approx(7.5)
+    n, e, d = predicted_position((1.0, 2.0, -3.0), (3.0, 4.0, -1.0), 2.0, 2.0, 8.0)
+    assert (n, e) == pytest.approx((1.0 + 0.6 * 7.5, 2.0 + 0.8 * 7.5))
+    assert d == pytest.approx(-3.0 - braking_distance(1.0, 2.0, 8.0))
+    assert predicted_position((1.0, 2.0, -3.0), (0.0, 0.0, 0.0), 2.0, 2.0, 8.0) == (1.0, 2.0, -3.0)
+
+
+# ============================================================== in flight
+def fence_items(origin, zones) -> list[MissionItem]:
+    """Fence items for zones given in local NED: (command, [(n, e), ...]) polygons and
+    (command, (n, e), radius) circles."""
+    items = []
+    for z in zones:
+        cmd = z[0]
+        if cmd in (FENCE_POLYGON_VERTEX_INCLUSION, FENCE_POLYGON_VERTEX_EXCLUSION):
+            pts, radius = z[1], float(len(z[1]))
+        else:
+            pts, radius = [z[1]], z[2]
+        for n, e in pts:
+            lat, lon, _ = ned_to_geodetic(origin, n, e, 0.0)
+            items.append(MissionItem(len(items), FRAME_GLOBAL_INT, cmd, 0, 1, radius, 0, 0, 0,
+                                     int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0))
+    return items
+
+
+@pytest.fixture(scope="module")
+def hovering(airframe):
+    v = take_off(SimulatedVehicle(airframe))
+    v.events.clear()
+    return v
+
+
+def fly(hovering, zones=((FENCE_POLYGON_VERTEX_INCLUSION, SQUARE),), **params) -> SimulatedVehicle:
+    v = copy.deepcopy(hovering)
+    for name, value in params.items():
+        v.params.set(name, value)
+    v.commander.fence.replace(fence_items(v.commander.origin, zones))
+    return v
+
+
+def offboard_to(v, target, seconds: float, watch=None):
+    """Offboard position setpoints at ``target`` every step for ``seconds``; ``watch(v)`` each step."""
+    c = v.commander
+
+    def each(s):
+        c.offboard_setpoint(SetpointFrame.LOCAL_NED, target, None, None, 0.0, None)
+        if watch is not None:
+            watch(s)
+
+    each(v)
+    assert c.set_mode(Mode.OFFBOARD).ok
+    v.run(seconds, each)
+
+
+class Track:
+    """The fence margin of the truth each step (how far inside; negative: beyond the line by that
+    much), the speed when the commander acted."""
+
+    def __init__(self, v):
+        self.fence = v.commander.geofence.current_fence(v.commander)
+        self.worst = math.inf
+        self.speed_at_action = self.acted_at = None
+
+    def __call__(self, v):
+        s = v.plant.state
+        self.worst = min(self.worst, self.fence.margin(s.position))
+        if self.speed_at_action is None and v.commander.failsafe == GEOFENCE:
+            self.speed_at_action = math.hypot(s.velocity[0], s.velocity[1])
+            self.acted_at = v.commander.time
+
+
+# MPC_XY_VEL_MAX: (the speed when the commander acted, how far inside the line the vehicle stayed), measured
+STOPS = {3.0: (3.0, 0.333), 5.0: (5.0, 0.581), 8.0: (5.72, 0.744)}  # at 8 m/s still accelerating
+
+
+def stop_at_the_line(hovering, vel_max: float, **params):
+    v = fly(hovering, zones=((FENCE_POLYGON_VERTEX_INCLUSION, WIDE),), MPC_XY_VEL_MAX=vel_max, **params)
+    track = Track(v)
+    offboard_to(v, (FAR + 30.0, 0.0, -2.5), FAR / vel_max + 4.5, track)
+    return v, track
+
+
+@pytest.mark.parametrize("vel_max", [pytest.param(3.0, marks=FLIGHT), 5.0, pytest.param(8.0, marks=FLIGHT)])
+def test_a_setpoint_beyond_the_fence_stops_before_the_line(hovering, vel_max):
+    """GF_PREDICT 1 (PX4's default), GF_ACTION 2 (Hold, the default): a setpoint 30 m beyond the north
+    edge at MPC_XY_VEL_MAX; the breach is predicted, Hold brakes and the vehicle stops inside, by
+    less than a metre (the braking distance's ramp term, v a / j, is a little more than the ramp
+    flown). FENCE_STATUS: one breach, BOUNDARY, at the plant time the commander acted, over now."""
+    v, track = stop_at_the_line(hovering, vel_max)
+    c = v.commander
+    assert c.mode is Mode.HOLD and c.armed
+    speed, margin = STOPS[vel_max]
+    assert track.speed_at_action == pytest.approx(speed, abs=0.1)
+    assert 0.0 < track.worst == pytest.approx(margin, abs=0.1)
+    assert any(t.startswith("Geofence breach predicted: outside inclusion polygon (fence item 0)") for t in v.texts())
+    assert "Failsafe: geofence, holding" in v.texts() and "Geofence: back inside" in v.texts()
+    assert v.plant.state.position[0] < FAR and math.hypot(*v.plant.state.velocity[:2]) < 0.05
+    m = Telemetry(v.stack, 1).fence_status()
+    assert (m.breach_status, m.breach_count, m.breach_type) == (0, 1, BREACH_BOUNDARY)
+    assert m.breach_time == int(track.acted_at * 1000)  # ms of plant time
+
+
+@FLIGHT
+def test_without_prediction_the_line_is_crossed(hovering):
+    """GF_PREDICT 0: the breach is the position's; braking starts at the line and ends its braking
+    distance beyond it (measured 6.92 m at 5 m/s)."""
+    v, track = stop_at_the_line(hovering, 5.0, GF_PREDICT=0)
+    assert v.commander.mode is Mode.HOLD
+    assert track.speed_at_action == pytest.approx(5.0, abs=0.1)
+    assert track.worst == pytest.approx(-6.92, abs=0.1)
+    assert any(t.startswith("Geofence breached: outside inclusion polygon") for t in v.texts())
+
+
+GF_ACTION_MODES = [pytest.param(0, Mode.OFFBOARD, marks=FLIGHT), pytest.param(1, Mode.OFFBOARD, marks=FLIGHT),
+                   (2, Mode.HOLD), pytest.param(3, Mode.RTL, marks=FLIGHT), (4, None),
+                   pytest.param(5, Mode.LAND, marks=FLIGHT)]
+
+
+@pytest.mark.parametrize("action,mode", GF_ACTION_MODES)
+def test_each_gf_action(hovering, action, mode):
+    """GF_MAX_HOR_DIST 4 m, a setpoint 20 m away: none and warning keep Offboard (warning says so),
+    Hold, Return, Land, and Terminate stops the motors."""
+    v = fly(hovering, zones=(), GF_MAX_HOR_DIST=4.0, GF_ACTION=action)
+    offboard_to(v, (20.0, 0.0, -2.5), 2.0)
+    c = v.commander
+    if mode is None:
+        assert not c.armed and not v.stack.output.armed
+    else:
+        assert c.mode is mode and c.armed
+    said = v.texts()
+    assert any(t.startswith("Geofence breach predicted: beyond GF_MAX_HOR_DIST 4 m") for t in said) is (action != 0)
+    assert ("Failsafe: geofence, warning only" in said) is (action == 1)
+    assert c.geofence.count == 1
+    assert (c.geofence.breach is None) is (action == 2)  # Hold stopped inside; the others are (predicted) out
+
+
+@FLIGHT
+@pytest.mark.parametrize("action,mode", [(2, Mode.HOLD), (3, Mode.RTL), (5, Mode.LAND)])
+def test_the_user_may_leave_hold_return_and_land(hovering, action, mode):
+    """PX4 lets the user switch out of the geofence's Hold, Return and Land while the breach lasts
+    ("ensure the user can escape again"); the breach does not take over again until it clears."""
+    v = fly(hovering, zones=(), GF_MAX_HOR_DIST=4.0, GF_ACTION=action, GF_PREDICT=0)
+    offboard_to(v, (20.0, 0.0, -2.5), 3.0)
+    c = v.commander
+    assert c.mode is mode and c.failsafe == GEOFENCE and c.geofence.breach is not None
+    assert c.set_mode(Mode.POSCTL).ok
+    v.run(1.0)
+    assert c.mode is Mode.POSCTL and c.geofence.breach is not None
+
+
+def test_terminate_cannot_be_overridden(hovering):
+    """GF_ACTION 4: PX4's UserTakeoverAllowed::Never, so the arbiter acts on it again whenever the
+    vehicle does not do what it calls for (the motors have stopped, in any case)."""
+    v = fly(hovering, zones=(), GF_MAX_HOR_DIST=4.0, GF_ACTION=4)
+    offboard_to(v, (20.0, 0.0, -2.5), 2.0)
+    c = v.commander
+    assert not c.armed and "Failsafe: geofence, motors stopped" in v.texts()
+    terminate = c.geofence._condition
+    assert not terminate.user_can_override
+    c.failsafes.update([terminate], lambda a: True)
+    assert c.failsafes.update([terminate], lambda a: False) is terminate
+
+
+def waypoints(origin, points, alt=2.5) -> list[MissionItem]:
+    out = []
+    for k, (n, e) in enumerate(points):
+        lat, lon, _ = ned_to_geodetic(origin, n, e, 0.0)
+        out.append(MissionItem(k, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT, int(k == 0), 1, 0, 0.5, 0, math.nan,
+                               int(round(lat * 1e7)), int(round(lon * 1e7)), alt))
+    return out
+
+
+def test_a_mission_crossing_the_fence_is_refused_naming_the_item(hovering):
+    v = fly(hovering, zones=((FENCE_POLYGON_VERTEX_INCLUSION, SQUARE), (FENCE_CIRCLE_EXCLUSION, (5.0, 5.0), 1.5)))
+    c = v.commander
+    c.mission.store.replace(waypoints(c.origin, [(5.0, 0.0), (5.0, 10.0), (0.0, 10.0)]))
+    r = c.set_mode(Mode.MISSION)
+    assert r.result is Result.DENIED
+    assert r.reason == ("Mission denied: item 1 NAV_WAYPOINT crosses the geofence "
+                        "(inside exclusion circle (fence item 4))")
+    c.mission.store.replace(waypoints(c.origin, [(5.0, 0.0), (10.0, 0.0), (10.0, 20.0)]))
+    r = c.set_mode(Mode.MISSION)
+    assert r.reason == ("Mission denied: item 2 NAV_WAYPOINT crosses the geofence "
+                        "(outside inclusion polygon (fence item 0))")
+    c.mission.store.replace(waypoints(c.origin, [(5.0, 0.0), (5.0, -10.0)], alt=30.0))
+    v.params.set("GF_MAX_VER_DIST", 20.0)
+    assert "above GF_MAX_VER_DIST 20 m" in c.set_mode(Mode.MISSION).reason
+    c.mission.store.replace(waypoints(c.origin, [(5.0, 0.0), (5.0, -10.0)]))
+    assert c.set_mode(Mode.MISSION).ok
+    # a goto too: PX4 refuses one outside the fence; here one whose straight path leaves it
+    assert c.set_mode(Mode.HOLD).ok
+    r = c.reposition((0.0, 20.0, -2.5), None, None)
+    assert r.result is Result.DENIED and "Reposition denied: the target crosses the geofence" in r.reason
+
+
+def test_fence_items_in_local_ned():
+    """fence_from_items: polygons of param1 vertices and circles of radius param1, around the origin."""
+    origin = (47.397742, 8.545594, 488.0)
+    items = fence_items(origin, [(FENCE_POLYGON_VERTEX_EXCLUSION, ((1.0, 1.0), (3.0, 1.0), (2.0, 3.0))),
+                                 (FENCE_CIRCLE_INCLUSION, (10.0, -5.0), 50.0)])
+    f = fence_from_items(items, origin, None)
+    poly, circle = f.zones
+    assert not poly.inclusion and poly.seq == 0 and len(poly.vertices) == 3
+    assert poly.vertices[2] == pytest.approx((2.0, 3.0), abs=0.02)  # degE7: ~1 cm
+    assert circle.inclusion and circle.seq == 3 and circle.radius == 50.0
+    assert circle.centre == pytest.approx((10.0, -5.0), abs=0.02)
