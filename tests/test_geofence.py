@@ -285,3 +285,68 @@ def test_fence_items_in_local_ned():
     assert poly.vertices[2] == pytest.approx((2.0, 3.0), abs=0.02)  # degE7: ~1 cm
     assert circle.inclusion and circle.seq == 3 and circle.radius == 50.0
     assert circle.centre == pytest.approx((10.0, -5.0), abs=0.02)
+
+
+# =========================================================== over the wire
+@pytest.mark.sitl
+def test_sitl_fence_uploaded_with_pymavlink_is_breached(sitl):
+    """The pair over UDP: an inclusion circle of 10 m around home uploaded as the FENCE mission type
+    with plain pymavlink messages, FENCE_STATUS asked for at 5 Hz (SET_MESSAGE_INTERVAL), an offboard
+    setpoint 30 m away: the breach is predicted, the vehicle holds inside the circle (on its own
+    estimate, LOCAL_POSITION_NED), says so, and FENCE_STATUS counts the breach."""
+    from gcs_scripts.vehicle import Deadline, mavlink, px4_custom_mode
+
+    v = sitl.vehicle
+    mav = v.master.mav
+    home = v.wait("HOME_POSITION", timeout=30)
+    radius = 10.0
+    fence = mavlink.MAV_MISSION_TYPE_FENCE
+    mav.mission_count_send(v.target_system, 1, 1, fence)
+    req = v.wait("MISSION_REQUEST_INT", lambda m: m.mission_type == fence, timeout=10)
+    assert req.seq == 0
+    mav.mission_item_int_send(v.target_system, 1, 0, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+                              0, 1, radius, 0, 0, 0, home.latitude, home.longitude, 0.0, fence)
+    ack = v.wait("MISSION_ACK", lambda m: m.mission_type == fence, timeout=10)
+    assert ack.type == mavlink.MAV_MISSION_ACCEPTED
+    v.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_FENCE_STATUS, 200000)
+    status = v.wait("FENCE_STATUS", timeout=10)
+    assert (status.breach_status, status.breach_count) == (0, 0)
+
+    v.set_mode("HOLD")
+    v.arm()
+    v.takeoff()
+    v.wait_takeoff(timeout=60)
+    v.wait_mode("HOLD", timeout=30)
+    alt = -v.wait("LOCAL_POSITION_NED").z
+    loiter = px4_custom_mode("AUTO_LOITER")
+    for _ in range(5):
+        v.send_position_ned(30.0, 0.0, -alt)
+        v.pump(0.02)
+    v.set_mode("OFFBOARD")
+    farthest, held, stamps, t_ms = 0.0, None, [], []
+    deadline = Deadline(60)
+    while held is None or len(stamps) < 2:  # then two FENCE_STATUS more: the vehicle at rest in Hold
+        deadline.left("the geofence's Hold")
+        if held is None:
+            v.send_position_ned(30.0, 0.0, -alt)
+        m = v.recv(["LOCAL_POSITION_NED", "HEARTBEAT", "FENCE_STATUS"], 0.05)
+        if m is None:
+            continue
+        if m.get_type() == "LOCAL_POSITION_NED":
+            farthest = max(farthest, math.hypot(m.x, m.y))
+            t_ms.append(m.time_boot_ms)
+        elif m.get_type() == "HEARTBEAT" and m.custom_mode == loiter and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+            held = held or m
+        elif m.get_type() == "FENCE_STATUS" and held is not None:
+            stamps.append(m)
+    v.pump(3.0)  # braked and still
+    m = v.wait("LOCAL_POSITION_NED")
+    farthest = max(farthest, math.hypot(m.x, m.y))
+    assert farthest < radius  # stopped inside the circle: measured 9.53 m (EKF estimate)
+    assert any(t.startswith("Geofence breach predicted: outside inclusion circle (fence item 0)") for t in v.statustexts)
+    assert "Failsafe: geofence, holding" in v.statustexts
+    last = v.wait("FENCE_STATUS", timeout=10)
+    assert (last.breach_count, last.breach_type) == (1, mavlink.FENCE_BREACH_BOUNDARY)
+    assert t_ms[0] < last.breach_time <= t_ms[-1]  # ms since boot on the plant clock, while flying out
+    v.land()
+    v.wait_disarmed(timeout=90)
