@@ -11,7 +11,8 @@ every exclusion zone and within both limits: PX4's rule.
 distance of PX4's ``computeBrakingDistanceFromVelocity`` (``v (v / 2a + a / j)``: the jerk-limited
 ramp to the deceleration limit, then the constant deceleration) with the limits Hold brakes
 with (MPC_ACC_HOR / MPC_ACC_VERT, MPC_JERK_MAX). GF_PREDICT tests that point instead of the
-position alone, so a breach is seen while the vehicle can still stop before the line.
+position alone, so a breach is seen while the vehicle can still stop before the line; the
+distance flown until the next check is added, as PX4 does.
 """
 
 from __future__ import annotations
@@ -42,6 +43,12 @@ class Zone:
     def name(self) -> str:
         kind = "inclusion" if self.inclusion else "exclusion"
         return f"{kind} {'polygon' if self.vertices else 'circle'} (fence item {self.seq})"
+
+    def contains(self, n: float, e: float) -> bool:
+        if not self.vertices:
+            dn, de = n - self.centre[0], e - self.centre[1]
+            return dn * dn + de * de <= self.radius * self.radius
+        return _inside_polygon(n, e, self.vertices)
 
     def signed_distance(self, n: float, e: float) -> float:
         """Distance to the zone's boundary, positive inside, negative outside (m)."""
@@ -121,11 +128,12 @@ class Fence:
         if self.max_hor > 0.0 and math.hypot(n - self.home[0], e - self.home[1]) > self.max_hor:
             return Breach(BREACH_BOUNDARY, f"beyond GF_MAX_HOR_DIST {self.max_hor:g} m")
         for z in self.exclusions:
-            if z.signed_distance(n, e) > 0.0:
+            if z.contains(n, e):
                 return Breach(BREACH_BOUNDARY, f"inside {z.name}")
-        if self.inclusions and all(z.signed_distance(n, e) < 0.0 for z in self.inclusions):
-            names = ", ".join(z.name for z in self.inclusions)
-            return Breach(BREACH_BOUNDARY, f"outside {names}")
+        if self.inclusions and not any(z.contains(n, e) for z in self.inclusions):
+            zones = self.inclusions
+            return Breach(BREACH_BOUNDARY, f"outside {zones[0].name}" if len(zones) == 1 else
+                          f"outside all {len(zones)} inclusion zones")
         return None
 
     def margin(self, p: Vec3) -> float:
@@ -197,16 +205,18 @@ def braking_distance(speed: float, accel: float, jerk: float, a0: float = 0.0) -
     return ramp + speed * (speed / (2.0 * accel) + accel / jerk)
 
 
-def predicted_position(p: Vec3, v: Vec3, acc_hor: float, acc_vert: float, jerk: float, a: Vec3 = (0.0, 0.0, 0.0)) -> Vec3:
+def predicted_position(p: Vec3, v: Vec3, acc_hor: float, acc_vert: float, jerk: float, a: Vec3 = (0.0, 0.0, 0.0),
+                       lead: float = 0.0) -> Vec3:
     """Where braking from velocity ``v`` (and acceleration ``a``) at ``p`` would stop: along the
     horizontal velocity by its braking distance (MPC_ACC_HOR), up or down by the vertical one
-    (MPC_ACC_VERT)."""
+    (MPC_ACC_VERT), each plus what ``lead`` seconds at ``v`` fly (PX4 adds its check interval so:
+    the distance flown before the next check)."""
     h = math.hypot(v[0], v[1])
     n, e = p[0], p[1]
     if h > 1e-6:
         ux, uy = v[0] / h, v[1] / h
-        k = braking_distance(h, acc_hor, jerk, a[0] * ux + a[1] * uy)
+        k = braking_distance(h, acc_hor, jerk, a[0] * ux + a[1] * uy) + lead * h
         n, e = n + ux * k, e + uy * k
     vz = v[2]
-    d = p[2] + math.copysign(braking_distance(abs(vz), acc_vert, jerk, math.copysign(a[2], vz)), vz)
+    d = p[2] + math.copysign(braking_distance(abs(vz), acc_vert, jerk, math.copysign(a[2], vz)) + lead * abs(vz), vz)
     return n, e, d

@@ -123,20 +123,22 @@ class ManualControlLoss(LinkLoss):
 
 GEOFENCE = "geofence breached"
 GF_ACTIONS = {1: Action.WARN, 2: Action.HOLD, 3: Action.RTL, 4: Action.TERMINATE, 5: Action.LAND}  # GF_ACTION 0: none
+GEOFENCE_PERIOD = 0.02  # s (plant), between checks (PX4: 0.2 s); the prediction adds what it flies in one
 GEOFENCE_IDLE_PERIOD = 0.1  # s (plant): how often a disabled geofence looks whether it has been enabled
 FLOWN_ITEMS = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_TAKEOFF, NAV_LAND)  # the points a mission flies to
 
 
 class GeofenceBreach:
     """In the air, the position (with GF_PREDICT also where braking now would stop,
-    ``autopilot/geofence.py``) outside the fence: GF_ACTION. Looked at every control step while a
+    ``autopilot/geofence.py``) outside the fence: GF_ACTION. Looked at every GEOFENCE_PERIOD while a
     fence is enabled (fence items, GF_MAX_HOR_DIST or GF_MAX_VER_DIST), every
-    GEOFENCE_IDLE_PERIOD otherwise (to see an upload or a parameter set). The user may leave the
+    GEOFENCE_IDLE_PERIOD otherwise (to see an upload or a parameter set); between looks, what the
+    last one saw. The user may leave the
     Hold, Return or Land it chose (PX4: "ensure the user can escape again"), not a Terminate.
     Keeps FENCE_STATUS's fields: the breach now, how many, the last one's type and plant time."""
 
     def __init__(self):
-        self.deadline = 0.0
+        self.deadline = -math.inf
         self.fence = Fence()
         self._key = None
         self.breach: Breach | None = None  # the breach now (predicted or not), None inside
@@ -156,12 +158,14 @@ class GeofenceBreach:
         return self.fence
 
     def check(self, c, e, t: float) -> Condition | None:
+        if t <= self.deadline:  # asked between looks (another condition, Offboard): what the last one saw
+            return self._condition
         fence = self.current_fence(c)
         if not fence.enabled:
             self.deadline = t + GEOFENCE_IDLE_PERIOD
             self.breach = self._condition = None
             return None
-        self.deadline = t  # every sample
+        self.deadline = t + GEOFENCE_PERIOD - 1e-9  # the 5th control step at 250 Hz
         p = c.params
         bad, predicted = None, False
         if c.armed and c.landed is not LandedState.ON_GROUND and e.horizontal_valid:
@@ -169,7 +173,7 @@ class GeofenceBreach:
             if bad is None and p.get_int("GF_PREDICT"):
                 ref = c.navigator.reference  # its acceleration: what Hold brakes from
                 stop = predicted_position(e.position, e.velocity, p["MPC_ACC_HOR"], p["MPC_ACC_VERT"], p["MPC_JERK_MAX"],
-                                          ref.acceleration if ref is not None else (0.0, 0.0, 0.0))
+                                          ref.acceleration if ref is not None else (0.0, 0.0, 0.0), GEOFENCE_PERIOD)
                 bad, predicted = fence.breach(stop), True
         if bad is None:
             self.breach = self._condition = None
@@ -200,7 +204,7 @@ class GeofenceBreach:
         for (_, a), (label, b) in zip(points, points[1:]):
             bad = fence.path_breach(a, b)
             if bad is not None:
-                return f"{what}: {label} crosses the geofence ({bad.what})"
+                return f"{what}: the leg to {label} crosses the geofence: {bad.what}"
         return None
 
     def mission_refusal(self, c) -> str | None:
