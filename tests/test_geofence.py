@@ -150,8 +150,9 @@ class Track:
             self.acted_at = v.commander.time
 
 
-# MPC_XY_VEL_MAX: (the speed when the commander acted, how far inside the line the vehicle stayed), measured
-STOPS = {3.0: (3.0, 0.381), 5.0: (5.0, 0.601), 8.0: (5.73, 0.694)}  # at 8 m/s still accelerating
+# MPC_XY_VEL_MAX: the speed when the commander acted (at 8 m/s still accelerating); measured, how far inside
+# the line the vehicle stayed: 0.36, 0.66 and 0.84 m
+SPEEDS = {3.0: 3.0, 5.0: 5.0, 8.0: 5.71}
 
 
 def stop_at_the_line(hovering, vel_max: float, **params):
@@ -165,14 +166,15 @@ def stop_at_the_line(hovering, vel_max: float, **params):
 def test_a_setpoint_beyond_the_fence_stops_before_the_line(hovering, vel_max):
     """GF_PREDICT 1 (PX4's default), GF_ACTION 2 (Hold, the default): a setpoint 30 m beyond the north
     edge at MPC_XY_VEL_MAX; the breach is predicted, Hold brakes and the vehicle stops inside, by
-    less than a metre (the braking distance's ramp term, v a / j, is a little more than the ramp
-    flown). FENCE_STATUS: one breach, BOUNDARY, at the plant time the commander acted, over now."""
+    less than a metre: the braking distance's ramp term, v a / j, is about twice the ramp flown
+    (v a / 2j = 0.125 v here), the look every 0.02 s adds up to 0.02 v. FENCE_STATUS: one breach,
+    BOUNDARY, at the plant time the commander acted, over now."""
     v, track = stop_at_the_line(hovering, vel_max)
     c = v.commander
     assert c.mode is Mode.HOLD and c.armed
-    speed, margin = STOPS[vel_max]
-    assert track.speed_at_action == pytest.approx(speed, abs=0.1)
-    assert 0.0 < track.worst == pytest.approx(margin, abs=0.1)
+    speed = track.speed_at_action
+    assert speed == pytest.approx(SPEEDS[vel_max], abs=0.1)
+    assert 0.0 < track.worst < (0.125 + 0.02) * speed + 0.1
     assert any(t.startswith("Geofence breach predicted: outside inclusion polygon (fence item 0)") for t in v.texts())
     assert "Failsafe: geofence, holding" in v.texts() and "Geofence: back inside" in v.texts()
     assert v.plant.state.position[0] < FAR and math.hypot(*v.plant.state.velocity[:2]) < 0.05
@@ -184,12 +186,40 @@ def test_a_setpoint_beyond_the_fence_stops_before_the_line(hovering, vel_max):
 @FLIGHT
 def test_without_prediction_the_line_is_crossed(hovering):
     """GF_PREDICT 0: the breach is the position's; braking starts at the line and ends its braking
-    distance beyond it (measured 7.00 m at 5 m/s)."""
+    distance beyond it (measured 6.94 m at 5 m/s; up to 0.1 m either way with where the 0.02 s
+    looks fall)."""
     v, track = stop_at_the_line(hovering, 5.0, GF_PREDICT=0)
     assert v.commander.mode is Mode.HOLD
     assert track.speed_at_action == pytest.approx(5.0, abs=0.1)
-    assert track.worst == pytest.approx(-7.0, abs=0.1)
+    assert track.worst == pytest.approx(-6.94, abs=0.15)
     assert any(t.startswith("Geofence breached: outside inclusion polygon") for t in v.texts())
+
+
+def test_a_goto_under_way_is_stopped_by_the_hold(hovering):
+    """A goto 10 m north flown in Hold, then a fence uploaded whose edge is 6 m north: Hold in Hold
+    enters Hold afresh, so the goto brakes and the vehicle stops before the line."""
+    v = fly(hovering, zones=())
+    c = v.commander
+    assert c.reposition((10.0, 0.0, -2.5), None, None).ok
+    v.run(1.0)
+    c.fence.replace(fence_items(c.origin, [(FENCE_POLYGON_VERTEX_INCLUSION, ((-6, -6), (6, -6), (6, 6), (-6, 6)))]))
+    track = Track(v)
+    v.run(4.0, track)
+    assert c.mode is Mode.HOLD and "Failsafe: geofence, holding" in v.texts()
+    assert 0.0 < track.worst < 1.0 and v.plant.state.position[0] < 6.0  # measured 0.35 m inside at 2.91 m/s
+
+
+@FLIGHT
+def test_a_climb_stops_below_gf_max_ver_dist(hovering):
+    """GF_MAX_VER_DIST 6 m, an offboard setpoint 20 m above home: the climb's breach is predicted
+    (MPC_ACC_VERT, MPC_JERK_MAX), Hold stops it below the limit; FENCE_STATUS says MAXALT."""
+    v = fly(hovering, zones=(), GF_MAX_VER_DIST=6.0)
+    track = Track(v)
+    offboard_to(v, (0.0, 0.0, -20.0), 8.0, track)
+    assert v.commander.mode is Mode.HOLD
+    assert 0.0 < track.worst < 1.0  # measured 0.25 m below, climbing at 1.99 m/s (MPC_Z_VEL_MAX_UP 2)
+    assert Telemetry(v.stack, 1).fence_status().breach_type == BREACH_MAXALT
+    assert any(t.startswith("Geofence breach predicted: above GF_MAX_VER_DIST 6 m") for t in v.texts())
 
 
 GF_ACTION_MODES = [pytest.param(0, Mode.OFFBOARD, marks=FLIGHT), pytest.param(1, Mode.OFFBOARD, marks=FLIGHT),

@@ -60,7 +60,7 @@ class Commander:
         self.data_link = next(m for m in self.monitors if isinstance(m, DataLinkLoss))
         self.manual_link = next(m for m in self.monitors if isinstance(m, ManualControlLoss))
         self.geofence = next(m for m in self.monitors if isinstance(m, GeofenceBreach))
-        self._deadline = math.inf  # the earliest plant time a timed monitor could see its condition
+        self._deadline = -math.inf  # the earliest plant time a timed monitor could see its condition (-inf: ask now)
         self.armed = False
         self.mode = Mode.HOLD
         self.home: Vec3 | None = None  # local NED of home
