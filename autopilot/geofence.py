@@ -205,18 +205,32 @@ def braking_distance(speed: float, accel: float, jerk: float, a0: float = 0.0) -
     return ramp + speed * (speed / (2.0 * accel) + accel / jerk)
 
 
+def shaped_braking_distance(speed: float, accel: float, omega: float) -> float:
+    """The stop of the shaped reference (``autopilot/setpoint_shaper.py``) that Return and Land
+    fly from a speed: its trapezoid's ``v^2 / 2a``, and the ``2 v / omega`` its reference model's
+    output runs behind the trapezoid, which a reset puts ahead of the vehicle (m)."""
+    return speed * (speed / (2.0 * accel) + 2.0 / omega)
+
+
 def predicted_position(p: Vec3, v: Vec3, acc_hor: float, acc_vert: float, jerk: float, a: Vec3 = (0.0, 0.0, 0.0),
-                       lead: float = 0.0) -> Vec3:
+                       lead: float = 0.0, omega: float = 0.0) -> Vec3:
     """Where braking from velocity ``v`` (and acceleration ``a``) at ``p`` would stop: along the
     horizontal velocity by its braking distance (MPC_ACC_HOR), up or down by the vertical one
     (MPC_ACC_VERT), each plus what ``lead`` seconds at ``v`` fly (PX4 adds its check interval so:
-    the distance flown before the next check)."""
+    the distance flown before the next check). ``omega`` > 0: the shaped reference's stop, whichever
+    is longer, (Return and Land brake on it), else Hold's jerk-limited one."""
+    def stop(speed: float, accel: float, a0: float) -> float:
+        d = braking_distance(speed, accel, jerk, a0)
+        if omega > 0.0:
+            d = max(d, shaped_braking_distance(speed, accel, omega))
+        return d + lead * speed
+
     h = math.hypot(v[0], v[1])
     n, e = p[0], p[1]
     if h > 1e-6:
         ux, uy = v[0] / h, v[1] / h
-        k = braking_distance(h, acc_hor, jerk, a[0] * ux + a[1] * uy) + lead * h
+        k = stop(h, acc_hor, a[0] * ux + a[1] * uy)
         n, e = n + ux * k, e + uy * k
     vz = v[2]
-    d = p[2] + math.copysign(braking_distance(abs(vz), acc_vert, jerk, math.copysign(a[2], vz)) + lead * abs(vz), vz)
+    d = p[2] + math.copysign(stop(abs(vz), acc_vert, math.copysign(a[2], vz)), vz)
     return n, e, d

@@ -21,7 +21,7 @@ from autopilot.commander.monitors import GEOFENCE
 from autopilot.fence_rally import (FENCE_CIRCLE_EXCLUSION, FENCE_CIRCLE_INCLUSION, FENCE_POLYGON_VERTEX_EXCLUSION,
                                    FENCE_POLYGON_VERTEX_INCLUSION)
 from autopilot.geofence import (BREACH_BOUNDARY, BREACH_MAXALT, Fence, Zone, braking_distance, fence_from_items,
-                                predicted_position)
+                                predicted_position, shaped_braking_distance)
 from autopilot.mavlink.telemetry import Telemetry
 from autopilot.mission import FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT, MissionItem
 from autopilot.modes import Mode
@@ -84,6 +84,12 @@ def test_braking_distance_is_px4s():
     assert (n, e) == pytest.approx((1.0 + 0.6 * 7.5, 2.0 + 0.8 * 7.5))
     assert d == pytest.approx(-3.0 - braking_distance(1.0, 2.0, 8.0))
     assert predicted_position((1.0, 2.0, -3.0), (0.0, 0.0, 0.0), 2.0, 2.0, 8.0) == (1.0, 2.0, -3.0)
+    # the lead (the next look's distance) and the shaped reference's stop (Return, Land): v^2 / 2a + 2 v / omega
+    assert predicted_position((0.0, 0.0, 0.0), (5.0, 0.0, 0.0), 2.0, 2.0, 8.0, lead=0.02)[0] == pytest.approx(7.6)
+    assert shaped_braking_distance(5.0, 2.0, 4.0) == pytest.approx(8.75)
+    assert predicted_position((0.0, 0.0, 0.0), (5.0, 0.0, 0.0), 2.0, 2.0, 8.0, omega=4.0)[0] == pytest.approx(8.75)
+    # a speed still growing at 2 m/s^2: its ramp to zero first (0.25 s, +0.25 m/s)
+    assert braking_distance(5.0, 2.0, 8.0, a0=2.0) == pytest.approx(5 * 0.25 + 8 / 192 + 5.25 * (5.25 / 4 + 0.25))
 
 
 # ============================================================== in flight
@@ -176,11 +182,21 @@ def test_a_setpoint_beyond_the_fence_stops_before_the_line(hovering, vel_max):
     assert speed == pytest.approx(SPEEDS[vel_max], abs=0.1)
     assert 0.0 < track.worst < (0.125 + 0.02) * speed + 0.1
     assert any(t.startswith("Geofence breach predicted: outside inclusion polygon (fence item 0)") for t in v.texts())
-    assert "Failsafe: geofence, holding" in v.texts() and "Geofence: back inside" in v.texts()
+    assert "Failsafe: geofence, holding" in v.texts() and "Geofence breach cleared" in v.texts()
     assert v.plant.state.position[0] < FAR and math.hypot(*v.plant.state.velocity[:2]) < 0.05
     m = Telemetry(v.stack, 1).fence_status()
     assert (m.breach_status, m.breach_count, m.breach_type) == (0, 1, BREACH_BOUNDARY)
     assert m.breach_time == int(track.acted_at * 1000)  # ms of plant time
+
+
+@FLIGHT
+@pytest.mark.parametrize("action,mode", [(3, Mode.RTL), (5, Mode.LAND)])
+def test_return_and_land_stop_before_the_line_too(hovering, action, mode):
+    """Return and Land brake on the shaped reference (a longer stop than Hold's: v^2 / 2a + 2 v / omega),
+    and the prediction takes that one for them: measured 0.17 m (Return) and 0.04 m (Land) inside at
+    5 m/s; without it they crossed by 1.0 and 1.15 m."""
+    v, track = stop_at_the_line(hovering, 5.0, GF_ACTION=action)
+    assert v.commander.mode is mode and 0.0 < track.worst < 0.5
 
 
 @FLIGHT

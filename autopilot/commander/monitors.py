@@ -124,6 +124,7 @@ class ManualControlLoss(LinkLoss):
 GEOFENCE = "geofence breached"
 GF_ACTIONS = {1: Action.WARN, 2: Action.HOLD, 3: Action.RTL, 4: Action.TERMINATE, 5: Action.LAND}  # GF_ACTION 0: none
 GEOFENCE_PERIOD = 0.02  # s (plant), between checks (PX4: 0.2 s); the prediction adds what it flies in one
+SHAPED_ACTIONS = (Action.RTL, Action.LAND)  # they brake on the shaped reference, Hold on its tracker
 GEOFENCE_IDLE_PERIOD = 0.1  # s (plant): how often a disabled geofence looks whether it has been enabled
 FLOWN_ITEMS = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_TAKEOFF, NAV_LAND)  # the points a mission flies to
 
@@ -171,9 +172,12 @@ class GeofenceBreach:
         if c.armed and c.landed is not LandedState.ON_GROUND and e.horizontal_valid:
             bad = fence.breach(e.position)
             if bad is None and p.get_int("GF_PREDICT"):
-                ref = c.navigator.reference  # its acceleration: what Hold brakes from
+                nav = c.navigator
+                ref = nav.reference  # its acceleration: what the action's mode brakes from
+                shaped = GF_ACTIONS.get(p.get_int("GF_ACTION")) in SHAPED_ACTIONS
                 stop = predicted_position(e.position, e.velocity, p["MPC_ACC_HOR"], p["MPC_ACC_VERT"], p["MPC_JERK_MAX"],
-                                          ref.acceleration if ref is not None else (0.0, 0.0, 0.0), GEOFENCE_PERIOD)
+                                          ref.acceleration if ref is not None else (0.0, 0.0, 0.0), GEOFENCE_PERIOD,
+                                          nav.shaper.omega if shaped else 0.0)
                 bad, predicted = fence.breach(stop), True
         if bad is None:
             self.breach = self._condition = None
@@ -193,7 +197,7 @@ class GeofenceBreach:
         return Condition(GEOFENCE, action, f"Failsafe: geofence, {ACTION_NAMES.get(action, 'warning only')}", CRITICAL,
                          user_can_override=action is not Action.TERMINATE,
                          appeared_message=f"Geofence {'breach predicted' if predicted else 'breached'}: {bad.what}",
-                         cleared_message="Geofence: back inside")
+                         cleared_message="Geofence breach cleared")
 
     def path_refusal(self, c, what: str, points: list) -> str | None:
         """Why the straight lines through ``points`` ((label, NED) pairs, from where the vehicle is)
