@@ -134,9 +134,9 @@ class GeofenceBreach:
     ``autopilot/geofence.py``) outside the fence: GF_ACTION. Looked at every GEOFENCE_PERIOD while a
     fence is enabled (fence items, GF_MAX_HOR_DIST or GF_MAX_VER_DIST), every
     GEOFENCE_IDLE_PERIOD otherwise (to see an upload or a parameter set); between looks, what the
-    last one saw. The user may leave the
-    Hold, Return or Land it chose (PX4: "ensure the user can escape again"), not a Terminate.
-    Keeps FENCE_STATUS's fields: the breach now, how many, the last one's type and plant time."""
+    last one saw. The user may leave the Hold, Return or Land it chose (PX4: "ensure the user can
+    escape again"), not a Terminate. Keeps FENCE_STATUS's fields: the breach now, how many, the
+    last one's type and plant time."""
 
     def __init__(self):
         self.deadline = -math.inf
