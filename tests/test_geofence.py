@@ -406,7 +406,7 @@ def test_sitl_fence_uploaded_with_pymavlink_is_breached(sitl):
     v.pump(3.0)  # braked and still
     m = v.wait("LOCAL_POSITION_NED")
     farthest = max(farthest, math.hypot(m.x, m.y))
-    assert farthest < radius  # stopped inside the circle: measured 9.46 to 9.49 m in three runs (EKF estimate)
+    assert farthest < radius  # stopped inside the circle: measured 9.46 and 9.49 m in two runs (EKF estimate)
     assert any(t.startswith("Geofence breach predicted: outside inclusion circle (fence item 0)") for t in v.statustexts)
     assert "Failsafe: geofence, holding" in v.statustexts
     last = v.wait("FENCE_STATUS", timeout=10)
