@@ -319,6 +319,19 @@ def test_a_mission_crossing_the_fence_is_refused_naming_the_item(hovering):
     assert r.result is Result.DENIED and "Reposition denied: the leg to the target crosses the geofence" in r.reason
 
 
+def test_arming_outside_the_fence_is_refused(airframe):
+    """PX4's pre-arm check: outside the fence (unless GF_ACTION is 0), arming is denied and says why."""
+    v = SimulatedVehicle(airframe)
+    v.run(0.2)
+    c = v.commander
+    c.fence.replace(fence_items(c.origin, [(FENCE_CIRCLE_INCLUSION, (30.0, 0.0), 10.0)]))
+    r = c.arm()
+    assert r.result is Result.DENIED
+    assert r.reason == "Arming denied: outside the geofence (outside inclusion circle (fence item 0))"
+    v.params.set("GF_ACTION", 0)
+    assert c.arm().ok
+
+
 def test_fence_items_in_local_ned():
     """fence_from_items: polygons of param1 vertices and circles of radius param1, around the origin."""
     origin = (47.397742, 8.545594, 488.0)

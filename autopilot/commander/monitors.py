@@ -199,6 +199,14 @@ class GeofenceBreach:
                          appeared_message=f"Geofence {'breach predicted' if predicted else 'breached'}: {bad.what}",
                          cleared_message="Geofence breach cleared")
 
+    def arming_problem(self, c) -> str | None:
+        """PX4's pre-arm check: the vehicle outside the fence (a GF_ACTION other than none)."""
+        e = c.estimate
+        if e is None or not c.params.get_int("GF_ACTION") or not self.current_fence(c).enabled:
+            return None
+        bad = self.fence.breach(e.position)
+        return f"outside the geofence ({bad.what})" if bad is not None else None
+
     def path_refusal(self, c, what: str, points: list) -> str | None:
         """Why the straight lines through ``points`` ((label, NED) pairs, from where the vehicle is)
         leave the fence, or None."""
