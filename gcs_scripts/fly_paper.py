@@ -87,7 +87,8 @@ from gcs_scripts.mission_files import (
     FRAME_MISSION,
     MissionItem,
 )
-from gcs_scripts.vehicle import Deadline, GcsError, Vehicle, decode_param, mavlink, mode_name
+from gcs_scripts.vehicle import (Deadline, GcsError, Vehicle, add_signing_argument, decode_param, mavlink, mode_name,
+                                  signing_key_of)
 from trisitl.foundation.geodesy import geodetic_to_ned, ned_to_geodetic
 from trisitl.foundation.paper_trajectory import PAPER_WAYPOINTS, SEGMENT_DURATION_S
 
@@ -415,6 +416,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"waypoint acceptance radius (default {ACCEPTANCE_M:g} m)")
     p.add_argument("--keep-params", action="store_true",
                    help="leave TRI_KI and TRI_MIS_REF as set (default: put the old values back)")
+    add_signing_argument(p)
 
 
 def _say(text: str) -> None:
@@ -449,8 +451,9 @@ def run(args) -> int:
     restore: list[tuple[str, float, int]] = []
     code = 1
     try:
+        key = signing_key_of(args)
         try:
-            v = Vehicle(args.url, timeout=30.0)
+            v = Vehicle(args.url, timeout=30.0, signing_key=key)
         except Exception as exc:  # noqa: BLE001
             raise GcsError(f"cannot open {args.url}: {exc}") from None
         try:

@@ -59,7 +59,8 @@ from gcs_scripts.mission_files import (
     read_mission,
     write_mission,
 )
-from gcs_scripts.vehicle import Deadline, GcsError, Vehicle, mavlink, mode_name, px4_custom_mode
+from gcs_scripts.vehicle import (Deadline, GcsError, Vehicle, add_signing_argument, mavlink, mode_name, px4_custom_mode,
+                                  signing_key_of)
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 MISSION_TYPE_MISSION = 0  # MAV_MISSION_TYPE_MISSION
@@ -512,6 +513,7 @@ def _common(p: argparse.ArgumentParser, timeout: float = 30.0) -> None:
     p.add_argument("--url", default=DEFAULT_URL, help=f"MAVLink connection (default {DEFAULT_URL})")
     p.add_argument("--timeout", type=float, default=timeout, metavar="S",
                    help=f"wall-clock seconds for the whole operation (default {timeout:g})")
+    add_signing_argument(p)
 
 
 def _say(text: str) -> None:
@@ -535,7 +537,9 @@ def _main(args, body) -> int:
         pre = getattr(args, "_pre", None)
         loaded = pre() if pre is not None else None
         try:
-            v = Vehicle(args.url, timeout=args.timeout)
+            v = Vehicle(args.url, timeout=args.timeout, signing_key=signing_key_of(args))
+        except GcsError:
+            raise
         except Exception as exc:  # noqa: BLE001 - pymavlink: OSError, serial errors, ...
             raise GcsError(f"cannot open {args.url}: {exc}") from None
         deadline = Deadline(args.timeout)

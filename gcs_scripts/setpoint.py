@@ -40,7 +40,8 @@ import sys
 import threading
 import time
 
-from gcs_scripts.vehicle import LANDED_IN_AIR, Deadline, GcsError, Vehicle, mavlink, mode_name, px4_custom_mode
+from gcs_scripts.vehicle import (LANDED_IN_AIR, Deadline, GcsError, Vehicle, add_signing_argument, mavlink, mode_name,
+                                  px4_custom_mode, signing_key_of)
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 EPILOG = """\
@@ -60,8 +61,8 @@ class Failure(GcsError):
 class _Link(Vehicle):
     """The shared client plus thread-safe sends and the vehicle-clock bookkeeping."""
 
-    def __init__(self, url: str):
-        super().__init__(url)
+    def __init__(self, url: str, signing_key: bytes | None = None):
+        super().__init__(url, signing_key=signing_key)
         self._send_lock = threading.Lock()
         mav = self.master.mav
         raw_send = mav.send
@@ -157,6 +158,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=20.0, metavar="HZ",
                    help="setpoint rate in wall-clock Hz (default 20; >= 50 against trisitl run --speed max)")
     p.add_argument("--no-land", action="store_true", help="switch to Hold at the end instead of landing")
+    add_signing_argument(p)
     p.add_argument("x", type=float, metavar="X", help="north (m, local NED)")
     p.add_argument("y", type=float, metavar="Y", help="east (m)")
     p.add_argument("z", type=float, metavar="Z", help="down (m; negative is up)")
@@ -190,8 +192,9 @@ def run(args) -> int:
     link = None
     streamer = None
     try:
+        key = signing_key_of(args)
         try:
-            link = _Link(args.url)
+            link = _Link(args.url, key)
         except Exception as exc:  # noqa: BLE001 - pymavlink: OSError, serial errors, ImportError, ...
             raise Failure(f"cannot open {args.url}: {exc}") from None
         streamer = _fly(link, args, deadline)

@@ -26,6 +26,7 @@ if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
 mavlink = mavutil.mavlink
 
 from trisitl.foundation import px4_modes  # noqa: E402
+from trisitl.foundation import signing  # noqa: E402
 
 POSITION_YAW_MASK = 0b100111111000  # position + yaw (MAVSDK's set_position_ned)
 LANDED_IN_AIR = 2  # MAV_LANDED_STATE_IN_AIR
@@ -59,14 +60,38 @@ def _said(v: "Vehicle") -> str:
     return f" (vehicle says: {v.statustexts[-1]!r})" if v.statustexts else ""
 
 
+def add_signing_argument(p) -> None:
+    """``--signing-key FILE`` on a ``trisitl gcs`` command."""
+    p.add_argument("--signing-key", metavar="FILE", default=None,
+                   help="sign with the key in FILE (64 hex digits, or a passphrase as MAVProxy's 'signing key'): "
+                   "for a vehicle started with trisitl run --signing-key")
+
+
+def signing_key_of(args) -> bytes | None:
+    """The key ``--signing-key`` names (None without it); GcsError when the file cannot be read."""
+    path = getattr(args, "signing_key", None)
+    if not path:
+        return None
+    try:
+        return signing.read_key_file(path)
+    except signing.SigningKeyError as exc:
+        raise GcsError(str(exc)) from None
+
+
 class Vehicle:
-    """One connection (default ``udpin:127.0.0.1:14550``, what QGroundControl listens on)."""
+    """One connection (default ``udpin:127.0.0.1:14550``, what QGroundControl listens on). ``signing_key``:
+    MAVLink 2 signing (pymavlink's ``setup_signing``), every frame sent signed, frames received checked under
+    the accept rules of :mod:`trisitl.foundation.signing` (``signing_counters`` counts the refused)."""
 
     def __init__(self, url: str = "udpin:127.0.0.1:14550", source_system: int = 255, source_component: int = 190,
-                 timeout: float = 30.0):
+                 timeout: float = 30.0, signing_key: bytes | None = None):
         self.url = url
         self.master = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
                                                  autoreconnect=True)
+        self.signing_counters = None
+        if signing_key is not None:
+            self.master.setup_signing(signing_key, sign_outgoing=True)
+            self.signing_counters = signing.StreamGuard(self.master.mav).counters
         self.timeout = timeout
         self.target_system = 0
         self.target_component = 1

@@ -59,6 +59,9 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=0, metavar="N",
                    help="seed of the sensor noise and, unless --wind-seed, of the turbulence (default 0)")
     add_wind_arguments(p)
+    p.add_argument("--signing-key", metavar="FILE", default=None,
+                   help="MAVLink 2 signing on the ground-station links with the key in FILE (64 hex digits, or a "
+                   "passphrase as MAVProxy's 'signing key'); kept in the state dir; docs/safety.md")
     p.add_argument("--quiet", action="store_true", help="only errors")
     p.add_argument("--exit-with", type=int, default=None, metavar="PID",
                    help="stop the pair when process PID is gone (test harnesses pass their own: a killed "
@@ -106,6 +109,8 @@ def commands(args, instance: int | None = None, home: str | None = None,
         auto += ["--estimator", args.estimator]
     for item in args.param:
         auto += ["--param", item]
+    if getattr(args, "signing_key", None):
+        auto += ["--signing-key", os.path.abspath(args.signing_key)]
     if args.quiet:
         plant.append("--quiet")
         auto.append("--quiet")
@@ -200,6 +205,10 @@ def run(args) -> int:
         noise_config(sensor_noise(args))
         check_wind(args)
         homes = fleet_homes(args)
+        if getattr(args, "signing_key", None):
+            from trisitl.foundation.signing import read_key_file
+
+            read_key_file(args.signing_key)  # a missing or empty key file is refused before any process starts
         gcs_port = getattr(args, "gcs_port", GCS_REMOTE_PORT)
         vehicles = []  # (instance, plant command, autopilot command)
         for i in range(count):

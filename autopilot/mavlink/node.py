@@ -22,6 +22,7 @@ from pathlib import Path
 from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.hil import AUTOPILOT_COMPONENT_ID, GCS_REMOTE_PORT, LOOPBACK, ports_for
 from trisitl.foundation.mavlink_io import PeerWait, UdpLink, mavlink
+from trisitl.foundation.signing import SigningKeyError, read_key_file
 
 from autopilot.ekf import Ekf
 from autopilot.estimator import GroundTruthEstimator
@@ -36,12 +37,15 @@ from autopilot.mavlink.mission_protocol import MissionProtocol
 from autopilot.mavlink.manual_control import ManualControlInput
 from autopilot.mavlink.offboard_input import OffboardInput
 from autopilot.mavlink.params_protocol import ParamsProtocol
+from autopilot.mavlink.signing import SigningControl, carries_key
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
 from autopilot.mission import MissionStore
 from autopilot.params import ParamError, ParamStore
+from autopilot.storage import remove_stale_temps
 from autopilot.tlog import TlogWriter
 
 INTERNALS_PERIOD = 0.02  # s: controller internals into the log at 50 Hz
+HOUSEKEEPING_PERIOD = 1.0  # s of wall time: the flight log flushed (a crash loses at most this), signing upkeep
 
 
 def default_state_dir(instance: int) -> Path:
@@ -52,13 +56,16 @@ def default_state_dir(instance: int) -> Path:
 class AutopilotNode:
     def __init__(self, airframe: Airframe, instance: int = 0, state_dir: Path | None = None,
                  param_overrides: dict | None = None, log_path: Path | None = None, busy_poll: bool = False,
-                 bind: str = LOOPBACK, quiet: bool = False, gcs_port: int = GCS_REMOTE_PORT):
+                 bind: str = LOOPBACK, quiet: bool = False, gcs_port: int = GCS_REMOTE_PORT,
+                 signing_key: bytes | None = None):
         self.af = airframe
         self.ports = ports_for(instance, gcs_port)
         self.sysid = self.ports.system_id
         self.quiet = quiet
         self.busy_poll = busy_poll
         self.state_dir = Path(state_dir) if state_dir is not None else default_state_dir(instance)
+        for p in remove_stale_temps(self.state_dir):  # what writes killed midway left behind
+            self._log(f"removed {p.name}, left by an interrupted write")
         self.params = ParamStore(airframe.mass, self.state_dir / "params.json", param_overrides,
                                  on_change=self._param_changed)
         self.estimator = Ekf() if self.params.get_int("TRI_ESTIMATOR") == 1 else GroundTruthEstimator()
@@ -81,7 +88,7 @@ class AutopilotNode:
                              AUTOPILOT_COMPONENT_ID, on_traffic=traffic, remember_peers=False)
         gcs_remotes = tuple((LOOPBACK, port) for port in self.ports.gcs_remotes)
         self.gcs = UdpLink((bind, self.ports.gcs_local), gcs_remotes[0], self.sysid, AUTOPILOT_COMPONENT_ID,
-                           on_traffic=traffic, also=gcs_remotes[1:])
+                           on_traffic=self._traffic_no_key if traffic else None, also=gcs_remotes[1:])
         self.api = UdpLink((bind, self.ports.api_local), (LOOPBACK, self.ports.api_remote), self.sysid,
                            AUTOPILOT_COMPONENT_ID, on_traffic=self._traffic_in_only if traffic else None)
         if isinstance(self.estimator, Ekf):  # the truth is not read, only logged: leave it undecoded
@@ -100,6 +107,9 @@ class AutopilotNode:
         self.offboard = OffboardInput(self.stack, self.links)
         self.manual = ManualControlInput(self.stack, self.links)
         self.missions = MissionProtocol(self.fc, self.links.reply, self.links.say_to)
+        self.signing = SigningControl(self.state_dir, self.links, lambda: self.fc.armed, self.fc.say, self._log,
+                                      signing_key)
+        self.signing.register()
         self.links.route("HEARTBEAT", self._on_heartbeat, addressed=False)
         self.links.route("TIMESYNC", self._on_timesync, addressed=False)
         self.commands.register()
@@ -121,8 +131,12 @@ class AutopilotNode:
     def _traffic(self, raw: bytes, incoming: bool) -> None:
         self.tlog.write(raw)
 
+    def _traffic_no_key(self, raw: bytes, incoming: bool) -> None:
+        if not carries_key(raw):  # a SETUP_SIGNING: the key stays out of the log
+            self.tlog.write(raw)
+
     def _traffic_in_only(self, raw: bytes, incoming: bool) -> None:
-        if incoming:
+        if incoming and not carries_key(raw):
             self.tlog.write(raw)
 
     def _log(self, text: str) -> None:
@@ -149,6 +163,8 @@ class AutopilotNode:
         waiter = PeerWait([self.plant.sock, *self.links.sockets()], busy=self.busy_poll)
         self.waiter = waiter
         plant_fd = self.plant.sock.fileno()
+        clock = time.monotonic
+        next_housekeeping = clock() + HOUSEKEEPING_PERIOD
         try:
             while self.running:
                 plant_ready = gcs_ready = False
@@ -165,6 +181,10 @@ class AutopilotNode:
                 files.pump()
                 if not got:
                     self.hil.silent()
+                now = clock()
+                if now >= next_housekeeping:
+                    next_housekeeping = now + HOUSEKEEPING_PERIOD
+                    self.housekeeping(now)
         finally:
             waiter.close()
             self.close()
@@ -173,7 +193,14 @@ class AutopilotNode:
     def stop(self, *_args) -> None:
         self.running = False
 
+    def housekeeping(self, now: float) -> None:
+        """Every HOUSEKEEPING_PERIOD of wall time: the flight log to the file, the signing timestamp's upkeep."""
+        if self.tlog is not None:
+            self.tlog.flush()
+        self.signing.tick(now)
+
     def close(self) -> None:
+        self.signing.close()
         self.plant.close()
         self.links.close()
         if self.tlog is not None:
@@ -265,6 +292,9 @@ def add_arguments(p) -> None:
                    help="state estimator (sets TRI_ESTIMATOR for this run; default: the parameter, the EKF)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a parameter for this run (not persisted); repeatable")
+    p.add_argument("--signing-key", metavar="FILE", default=None,
+                   help="MAVLink 2 signing of the GCS and API links with this key (64 hex digits, or a passphrase "
+                   "as MAVProxy's 'signing key'), stored in the state dir; docs/safety.md")
     p.add_argument("--quiet", action="store_true")
 
 
@@ -287,10 +317,11 @@ def run(args) -> int:
         overrides["TRI_ESTIMATOR"] = 1 if args.estimator == "ekf" else 0
     log_path = None if args.no_log else Path(args.log) / log_file_name(args.instance)
     try:
+        key = read_key_file(args.signing_key) if args.signing_key else None
         node = AutopilotNode(airframe, args.instance, Path(args.state_dir) if args.state_dir else None, overrides,
                              log_path, busy_poll=args.busy_poll, bind=args.bind, quiet=args.quiet,
-                             gcs_port=args.gcs_port)
-    except ParamError as exc:
+                             gcs_port=args.gcs_port, signing_key=key)
+    except (ParamError, SigningKeyError) as exc:
         print(f"trisitl autopilot: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:

@@ -120,6 +120,7 @@ class UdpLink:
         # their frames are not decoded, only handed to on_traffic as they came (a .tlog keeps them)
         self.undecoded: frozenset[int] = frozenset()
         self._raw: list[bytes] = []
+        self.signing_guard = None  # a StreamGuard once sign() set a key (trisitl.foundation.signing)
 
     # ------------------------------------------------------------------ send
     def pack(self, msg: MAVLinkMessage) -> bytes:
@@ -151,17 +152,35 @@ class UdpLink:
         self._dests = tuple(out)
         return self._dests
 
+    def sign(self, key: bytes | None, timestamp: int = 0, link_id: int = 0) -> None:
+        """MAVLink 2 signing with ``key`` (32 bytes; None: off): every frame sent is signed (``link_id``,
+        timestamps from ``timestamp`` on), every frame received is checked by pymavlink under the accept rules
+        of :mod:`trisitl.foundation.signing` (its ``signing_guard`` counts the refusals). Sender and parser
+        share one signing state, so an accepted frame's newer timestamp moves ours, as the guide asks."""
+        from trisitl.foundation import signing
+
+        self._parser.signing = self.mav.signing
+        if key is None:
+            signing.disable(self.mav)
+            return
+        signing.enable(self.mav, key, timestamp, link_id)
+        if self.signing_guard is None:
+            self.signing_guard = signing.StreamGuard(self._parser)
+
     # --------------------------------------------------------------- receive
     def parse_datagram(self, data: bytes) -> list[MAVLinkMessage]:
         """The messages of one datagram. Fast path: split the datagram at the frame
         lengths its headers give and let pymavlink decode (and CRC-check) each frame,
         which skips the byte-by-byte parser state machine (30 us -> 21 us for the
-        plant's three messages); anything unusual goes the robust way."""
+        plant's three messages); anything unusual goes the robust way. A signed link
+        parses robustly only: each frame's signature is checked once (a second pass
+        would see its own timestamp again and call it a replay)."""
+        if not self._fast_ok:
+            return self._parse_robust(data)
         try:
             out = []
             i, n = 0, len(data)
             decode = self._parser.decode
-            fast = self._fast_ok
             while i < n:
                 magic = data[i]
                 if magic == 0xFD and i + 10 <= n:
@@ -174,7 +193,7 @@ class UdpLink:
                         self._raw.append(data[i:i + size])
                         i += size
                         continue
-                    layout = _LAYOUTS.get(msgid) if fast else None
+                    layout = _LAYOUTS.get(msgid)
                     if layout is not None and flags == 0:
                         out.append(self._decode_fast(layout, data, i, size))
                     else:
