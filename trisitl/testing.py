@@ -260,8 +260,9 @@ class SitlPair:
     def __init__(self, tmp: Path, speed: str = "max", preset: str = "default", instance: int | None = None,
                  params: dict | None = None, state_dir: Path | None = None, link: str = "gcs",
                  airframe: str | None = None, home: str | None = None, extra_args: list[str] | tuple = (),
-                 output: Path | None = None, count: int = 1):
+                 output: Path | None = None, count: int = 1, signing_key: Path | None = None):
         self.instance = free_instance() if instance is None else instance
+        self.signing_key = signing_key  # a key file: the vehicle signs (run --signing-key), and start()'s client
         self.count = count
         self.tmp = Path(tmp)
         self.state_dir = state_dir or self.tmp / f"state{self.instance}"
@@ -290,6 +291,8 @@ class SitlPair:
             cmd.append(f"--home={self.home}")  # "=": a southern latitude starts with "-"
         for k, v in self.params.items():
             cmd += ["--param", f"{k}={v}"]
+        if self.signing_key is not None:
+            cmd += ["--signing-key", str(self.signing_key)]
         return cmd + ["--exit-with", str(os.getpid())] + self.extra_args  # a killed test run leaves no vehicle
 
     def launch(self) -> subprocess.Popen:
@@ -306,8 +309,10 @@ class SitlPair:
 
     def start(self, timeout: float = 30.0):
         from gcs_scripts.vehicle import Vehicle
+        from trisitl.foundation.signing import read_key_file
 
-        self.vehicle = Vehicle(self.url, timeout=timeout)  # listen before the vehicle starts sending
+        key = read_key_file(self.signing_key) if self.signing_key is not None else None
+        self.vehicle = Vehicle(self.url, timeout=timeout, signing_key=key)  # listen before the vehicle sends
         self.launch()
         try:
             self.vehicle.connect(timeout)

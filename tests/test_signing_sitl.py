@@ -1,0 +1,163 @@
+"""MAVLink 2 signing over the wire: a vehicle started with ``trisitl run --signing-key``, a signed
+pymavlink client that flies it, an unsigned one that is refused, a replay and a forgery that change nothing
+for the signed client; MAVProxy's ``signing setup`` against a vehicle without a key (docs/safety.md)."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from gcs_scripts.vehicle import Deadline, GcsError, Vehicle, mavlink
+from trisitl.foundation import signing
+from trisitl.foundation.hil import ports_for
+from trisitl.testing import SitlPair
+
+pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)
+
+PASSPHRASE = "trisitl-signing-test"
+KEY = signing.passphrase_key(PASSPHRASE)
+
+
+def _wait_text(v: Vehicle, needle: str, seconds: float) -> str:
+    deadline = Deadline(seconds)
+    while True:
+        for text in v.statustexts:
+            if needle in text:
+                return text
+        v.recv(["__none__"], min(deadline.left(f"a STATUSTEXT with {needle!r}; got {v.statustexts[-5:]}"), 0.5))
+
+
+def _refused(v: Vehicle, name: str, value: float) -> bool:
+    """A PARAM_SET from ``v`` got no answer at all (the vehicle dropped it)."""
+    try:
+        v.param_set(name, value, timeout=1.0)
+    except GcsError:
+        return True
+    return False
+
+
+@pytest.mark.timeout(300)
+def test_signed_client_flies_unsigned_replayed_and_forged_frames_refused(tmp_path):
+    key_file = tmp_path / "key"
+    key_file.write_text(PASSPHRASE + "\n")
+    pair = SitlPair(tmp_path, speed="max", signing_key=key_file)
+    v = pair.start(timeout=60)
+    ports = ports_for(pair.instance)
+    plain = Vehicle(f"udpout:127.0.0.1:{ports.gcs_local}", source_system=254, timeout=10)
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        assert signing.was_signed(v.last["HEARTBEAT"])  # the vehicle signs what it sends
+        before = v.param_get("MIS_TAKEOFF_ALT")
+        # an unsigned ground station: nothing it sends gets through, not even an answer comes back
+        plain.hello()
+        assert _refused(plain, "MIS_TAKEOFF_ALT", before + 1.0)
+        plain.master.mav.command_long_send(v.target_system, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                           1, 21196, 0, 0, 0, 0, 0)
+        # a replay: one signed frame (a PARAM_SET) sent twice; a forgery far ahead on the signed client's stream
+        replayer = mavlink.MAVLink(None, 253, 190)
+        signing.enable(replayer, KEY, signing.now_timestamp(), link_id=9)
+        frame = mavlink.MAVLink_param_set_message(v.target_system, 1, b"MIS_TAKEOFF_ALT", before + 0.5,
+                                                  mavlink.MAV_PARAM_TYPE_REAL32).pack(replayer)
+        dest = ("127.0.0.1", ports.gcs_local)
+        raw.sendto(frame, dest)
+        raw.sendto(frame, dest)
+        own = v.master.mav.signing
+        forger = mavlink.MAVLink(None, 255, 190)
+        signing.enable(forger, bytes(32 * [7]), own.timestamp + 3600 * signing.TICKS_PER_S, link_id=own.link_id)
+        raw.sendto(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3).pack(forger), dest)
+        report = _wait_text(v, "Signing: refused", 30)
+        assert "1 replayed" in _wait_text(v, "1 replayed", 30), report
+        assert "1 forged" in _wait_text(v, "1 forged", 30)
+        assert v.param_get("MIS_TAKEOFF_ALT") == pytest.approx(before + 0.5, abs=1e-6)  # the first copy counted
+        assert not v.armed
+        # the signed client, after all that: arm, take off, land
+        v.arm()
+        v.takeoff(math.nan)
+        v.wait_takeoff(90, altitude=before + 0.5)
+        v.land()
+        v.wait_disarmed(120)
+        assert v.signing_counters.refused() == 0  # and nothing the vehicle sent it was refused
+        stored = (pair.state_dir / "signing.json").read_text()
+        assert KEY.hex() in stored
+    finally:
+        raw.close()
+        plain.close()
+        out = pair.stop()
+    assert "Traceback" not in out, out
+
+
+def _mavproxy(master: str, cwd, out: list[str]) -> subprocess.Popen:
+    exe = shutil.which("mavproxy.py")
+    if exe is None:
+        pytest.skip("MAVProxy is not installed (pip install MAVProxy==1.8.75, the test extra)")
+    proc = subprocess.Popen([sys.executable, "-u", exe, f"--master={master}", "--no-state",
+                             "--default-modules=signing,param", "--source-system=250"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            cwd=cwd, bufsize=1)
+
+    def read():
+        for line in proc.stdout:
+            out.append(line.rstrip())
+
+    threading.Thread(target=read, daemon=True).start()
+    return proc
+
+
+def _say(proc, text: str) -> None:
+    proc.stdin.write(text + "\n")
+    proc.stdin.flush()
+
+
+def _until(out: list[str], needle: str, proc, seconds: float, v: Vehicle) -> None:
+    """Until MAVProxy says ``needle``; ``v`` reads meanwhile (a socket left unread at --speed max overflows)."""
+    deadline = Deadline(seconds)
+    while needle not in "\n".join(out):
+        assert proc.poll() is None, "\n".join(out[-30:])
+        deadline.left(f"MAVProxy to say {needle!r}")
+        v.pump(0.2)
+
+
+@pytest.mark.timeout(240)
+def test_mavproxy_signing_setup_then_only_signed_clients_count(tmp_path):
+    pair = SitlPair(tmp_path, speed="max")
+    v = pair.start(timeout=60)  # unsigned, listening on the vehicle's own ground-station port
+    ports = ports_for(pair.instance)
+    out: list[str] = []
+    proc = _mavproxy(f"udpout:127.0.0.1:{ports.gcs_local}", tmp_path, out)
+    signed = None
+    try:
+        _until(out, f"Detected vehicle {v.target_system}:1", proc, 60, v)
+        _say(proc, f"signing setup {PASSPHRASE}")
+        _until(out, "Setup signing key", proc, 30, v)
+        _wait_text(v, "Signing: key set", 30)
+        assert KEY.hex() in (pair.state_dir / "signing.json").read_text()
+        _until(out, " parameters", proc, 60, v)  # MAVProxy has the parameter list (it knows the names)
+        _say(proc, "param set MIS_TAKEOFF_ALT 3.7")  # MAVProxy, now signing, is obeyed
+        signed = Vehicle(f"udpout:127.0.0.1:{ports.gcs_local}", source_system=253, timeout=10, signing_key=KEY)
+        signed.hello()
+        signed.connect(30, hello=True)
+        deadline = Deadline(30)
+        while abs(signed.param_get("MIS_TAKEOFF_ALT") - 3.7) > 1e-6:
+            deadline.left("MIS_TAKEOFF_ALT set by MAVProxy")
+            signed.pump(0.2)
+        assert _refused(v, "MIS_TAKEOFF_ALT", 4.2)  # the unsigned client no longer is
+        assert signed.param_get("MIS_TAKEOFF_ALT") == pytest.approx(3.7, abs=1e-6)
+    except Exception as exc:
+        raise AssertionError(f"{exc}\nMAVProxy said:\n" + "\n".join(out[-40:])) from exc
+    finally:
+        if signed is not None:
+            signed.close()
+        if proc.poll() is None:
+            try:
+                _say(proc, "exit")
+                proc.wait(10)
+            except (OSError, subprocess.TimeoutExpired):
+                proc.kill()
+                proc.wait(5)
+        pair.stop()
