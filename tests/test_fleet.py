@@ -6,15 +6,12 @@ from __future__ import annotations
 
 import asyncio
 import math
-import shutil
 import socket
-import subprocess
-import sys
-import threading
 import time
 
 import pytest
 
+from mavproxy_helpers import say, start_mavproxy, stop_mavproxy
 from trisitl import launcher
 from trisitl.foundation.geodesy import geodetic_to_ned, ned_to_geodetic
 from trisitl.foundation.hil import DEFAULT_HOME, ports_for
@@ -222,28 +219,6 @@ def test_mavsdk_flies_three_vehicles_to_three_points_at_once(tmp_path):
         sitl.stop()
 
 
-def _mavproxy(port: int, cwd, lines: list[str], out: list[str], pause: float = 0.3) -> subprocess.Popen:
-    exe = shutil.which("mavproxy.py")
-    if exe is None:
-        pytest.skip("MAVProxy is not installed (pip install MAVProxy==1.8.75, the test extra)")
-    proc = subprocess.Popen([sys.executable, "-u", exe, f"--master=udpin:127.0.0.1:{port}", "--no-state",
-                             "--default-modules=cmdlong,arm,mode", "--source-system=250"],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            cwd=cwd, bufsize=1)
-
-    def read():
-        for line in proc.stdout:
-            out.append(line.rstrip())
-
-    threading.Thread(target=read, daemon=True).start()
-    return proc
-
-
-def _say(proc, text: str) -> None:
-    proc.stdin.write(text + "\n")
-    proc.stdin.flush()
-
-
 @pytest.mark.sitl
 @pytest.mark.timeout(300)
 def test_mavproxy_flies_three_vehicles_to_three_points_at_once(tmp_path):
@@ -254,22 +229,22 @@ def test_mavproxy_flies_three_vehicles_to_three_points_at_once(tmp_path):
     proc = None
     try:
         targets = _targets(sitl)
-        proc = _mavproxy(sitl.ports.gcs_own, tmp_path, [], out)
+        proc = start_mavproxy(f"udpin:127.0.0.1:{sitl.ports.gcs_own}", tmp_path, out)
         deadline = Deadline(60)
         while not all(f"Detected vehicle {v.system_id}:1" in "\n".join(out) for v in sitl.vehicles):
             assert proc.poll() is None, "\n".join(out)
             deadline.left("MAVProxy to see every vehicle")
             time.sleep(0.2)
         for v in sitl.vehicles:  # each addressed by its system id: arm, take off
-            _say(proc, f"vehicle {v.system_id}")
-            _say(proc, "arm throttle")
-            _say(proc, f"takeoff {ALT:g}")
+            say(proc, f"vehicle {v.system_id}")
+            say(proc, "arm throttle")
+            say(proc, f"takeoff {ALT:g}")
         for v in sitl.vehicles:  # MAVProxy's 'takeoff 3' sends 3 m AMSL: below home, so MIS_TAKEOFF_ALT
             v.gcs.vehicle.wait("HEARTBEAT", lambda m: m.base_mode & 128, 60, f"vehicle {v.system_id} armed")
             v.gcs.vehicle.wait_takeoff(90)  # in the air, in Hold
         for v, (lat, lon, alt) in zip(sitl.vehicles, targets):  # PX4's reposition: where to go now
-            _say(proc, f"vehicle {v.system_id}")
-            _say(proc, f"long DO_REPOSITION -1 1 0 nan {lat:.7f} {lon:.7f} {alt:.2f}")
+            say(proc, f"vehicle {v.system_id}")
+            say(proc, f"long DO_REPOSITION -1 1 0 nan {lat:.7f} {lon:.7f} {alt:.2f}")
         # COMMAND_LONG carries latitude and longitude as float32 (about 0.4 m here): reached within that
         distances = []
         for v, t in zip(sitl.vehicles, targets):
@@ -281,13 +256,7 @@ def test_mavproxy_flies_three_vehicles_to_three_points_at_once(tmp_path):
     except Exception as exc:
         raise AssertionError(f"{exc}\nMAVProxy said:\n" + "\n".join(out[-40:]) + f"\nvehicles:\n{_output(sitl)}") from exc
     finally:
-        if proc is not None and proc.poll() is None:
-            try:
-                _say(proc, "exit")
-                proc.wait(10)
-            except (OSError, subprocess.TimeoutExpired):
-                proc.kill()
-                proc.wait(5)
+        stop_mavproxy(proc)
         sitl.stop()
 
 

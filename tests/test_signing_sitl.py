@@ -5,15 +5,12 @@ for the signed client; MAVProxy's ``signing setup`` against a vehicle without a 
 from __future__ import annotations
 
 import math
-import shutil
 import socket
-import subprocess
-import sys
-import threading
 
 import pytest
 
 from gcs_scripts.vehicle import Deadline, GcsError, Vehicle, mavlink
+from mavproxy_helpers import say, start_mavproxy, stop_mavproxy
 from trisitl.foundation import signing
 from trisitl.foundation.hil import ports_for
 from trisitl.testing import SitlPair
@@ -92,28 +89,6 @@ def test_signed_client_flies_unsigned_replayed_and_forged_frames_refused(tmp_pat
     assert "Traceback" not in out, out
 
 
-def _mavproxy(master: str, cwd, out: list[str]) -> subprocess.Popen:
-    exe = shutil.which("mavproxy.py")
-    if exe is None:
-        pytest.skip("MAVProxy is not installed (pip install MAVProxy==1.8.75, the test extra)")
-    proc = subprocess.Popen([sys.executable, "-u", exe, f"--master={master}", "--no-state",
-                             "--default-modules=signing,param", "--source-system=250"],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            cwd=cwd, bufsize=1)
-
-    def read():
-        for line in proc.stdout:
-            out.append(line.rstrip())
-
-    threading.Thread(target=read, daemon=True).start()
-    return proc
-
-
-def _say(proc, text: str) -> None:
-    proc.stdin.write(text + "\n")
-    proc.stdin.flush()
-
-
 def _until(out: list[str], needle: str, proc, seconds: float, v: Vehicle) -> None:
     """Until MAVProxy says ``needle``; ``v`` reads meanwhile (a socket left unread at --speed max overflows)."""
     deadline = Deadline(seconds)
@@ -129,16 +104,16 @@ def test_mavproxy_signing_setup_then_only_signed_clients_count(tmp_path):
     v = pair.start(timeout=60)  # unsigned, listening on the vehicle's own ground-station port
     ports = ports_for(pair.instance)
     out: list[str] = []
-    proc = _mavproxy(f"udpout:127.0.0.1:{ports.gcs_local}", tmp_path, out)
+    proc = start_mavproxy(f"udpout:127.0.0.1:{ports.gcs_local}", tmp_path, out, modules="signing,param")
     signed = None
     try:
         _until(out, f"Detected vehicle {v.target_system}:1", proc, 60, v)
-        _say(proc, f"signing setup {PASSPHRASE}")
+        say(proc, f"signing setup {PASSPHRASE}")
         _until(out, "Setup signing key", proc, 30, v)
         _wait_text(v, "Signing: key set", 30)
         assert KEY.hex() in (pair.state_dir / "signing.json").read_text()
         _until(out, " parameters", proc, 60, v)  # MAVProxy has the parameter list (it knows the names)
-        _say(proc, "param set MIS_TAKEOFF_ALT 3.7")  # MAVProxy, now signing, is obeyed
+        say(proc, "param set MIS_TAKEOFF_ALT 3.7")  # MAVProxy, now signing, is obeyed
         signed = Vehicle(f"udpout:127.0.0.1:{ports.gcs_local}", source_system=253, timeout=10, signing_key=KEY)
         signed.hello()
         signed.connect(30, hello=True)
@@ -153,11 +128,5 @@ def test_mavproxy_signing_setup_then_only_signed_clients_count(tmp_path):
     finally:
         if signed is not None:
             signed.close()
-        if proc.poll() is None:
-            try:
-                _say(proc, "exit")
-                proc.wait(10)
-            except (OSError, subprocess.TimeoutExpired):
-                proc.kill()
-                proc.wait(5)
+        stop_mavproxy(proc)
         pair.stop()

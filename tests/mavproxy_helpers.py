@@ -1,0 +1,48 @@
+"""MAVProxy driven from a test: started on a master link, its output collected, commands typed, stopped."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import threading
+
+import pytest
+
+
+def start_mavproxy(master: str, cwd, out: list[str], modules: str = "cmdlong,arm,mode",
+                   source_system: int = 250) -> subprocess.Popen:
+    """``mavproxy.py --master=MASTER`` with only ``modules``; every line it prints is appended to ``out``.
+    Skips the test when MAVProxy is not installed."""
+    exe = shutil.which("mavproxy.py")
+    if exe is None:
+        pytest.skip("MAVProxy is not installed (pip install MAVProxy==1.8.75, the test extra)")
+    proc = subprocess.Popen([sys.executable, "-u", exe, f"--master={master}", "--no-state",
+                             f"--default-modules={modules}", f"--source-system={source_system}"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            cwd=cwd, bufsize=1)
+
+    def read():
+        for line in proc.stdout:
+            out.append(line.rstrip())
+
+    threading.Thread(target=read, daemon=True).start()
+    return proc
+
+
+def say(proc: subprocess.Popen, text: str) -> None:
+    """Type one command."""
+    proc.stdin.write(text + "\n")
+    proc.stdin.flush()
+
+
+def stop_mavproxy(proc: subprocess.Popen | None) -> None:
+    """``exit``, else kill."""
+    if proc is None or proc.poll() is not None:
+        return
+    try:
+        say(proc, "exit")
+        proc.wait(10)
+    except (OSError, subprocess.TimeoutExpired):
+        proc.kill()
+        proc.wait(5)
