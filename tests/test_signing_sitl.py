@@ -130,3 +130,64 @@ def test_mavproxy_signing_setup_then_only_signed_clients_count(tmp_path):
             signed.close()
         stop_mavproxy(proc)
         pair.stop()
+
+
+@pytest.mark.timeout(300)
+def test_mavsdk_through_mavproxy_flies_a_signed_vehicle(tmp_path):
+    """MAVSDK does not sign: MAVProxy in between signs what it forwards (its mavfwd_signing, on by default)."""
+    pytest.importorskip("mavsdk", minversion="4.0")
+    import asyncio
+
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+    from mavsdk_support import until
+    from trisitl.testing import free_instance
+
+    key_file = tmp_path / "key"
+    key_file.write_text(PASSPHRASE + "\n")
+    pair = SitlPair(tmp_path, speed="4", signing_key=key_file)
+    v = pair.start(timeout=60)
+    ports = ports_for(pair.instance)
+    sdk_port = ports_for(free_instance()).api_remote  # a port of no vehicle
+    out: list[str] = []
+    # MAVProxy re-signs a forwarded frame by packing it anew under its own ids: give it MAVSDK's (245/190),
+    # or the vehicle's answers go to MAVProxy's system id and MAVSDK ignores them (an arm() that times out)
+    proc = start_mavproxy(f"udpout:127.0.0.1:{ports.gcs_local}", tmp_path, out, modules="signing", source_system=245,
+                          extra=(f"--out=udpout:127.0.0.1:{sdk_port}", "--source-component=190"))
+    steps: list[str] = []
+
+    async def fly():
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(cfg) as sdk:
+            await asyncio.wait_for(sdk.add_any_connection(f"udpin://0.0.0.0:{sdk_port}"), 10)
+            drone = await asyncio.wait_for(sdk.first_autopilot(timeout_s=30.0), 35)
+            assert drone is not None, "no autopilot found by MAVSDK"
+            telemetry, action = TelemetryAsync(drone), ActionAsync(drone)
+
+            async def healthy():
+                h = await telemetry.health()
+                return h.is_global_position_ok and h.is_home_position_ok
+
+            await until("health", healthy, 60)
+            steps.append("healthy")
+            await asyncio.wait_for(action.arm(), 20)
+            steps.append("armed")
+            await asyncio.wait_for(action.takeoff(), 20)
+            await until("in air", telemetry.in_air, 60)
+            steps.append("in air")
+            await asyncio.wait_for(action.land(), 20)
+            steps.append("landing")
+
+    try:
+        say(proc, f"signing key {PASSPHRASE}")  # first: the vehicle answers no unsigned heartbeat
+        _until(out, "Setup signing key", proc, 30, v)
+        _until(out, f"Detected vehicle {v.target_system}:1", proc, 60, v)
+        asyncio.run(asyncio.wait_for(fly(), 240))
+        assert steps == ["healthy", "armed", "in air", "landing"]
+        assert signing.was_signed(v.wait("HEARTBEAT", timeout=10))
+    except Exception as exc:
+        raise AssertionError(f"{exc}\nsteps {steps}\nMAVProxy said:\n" + "\n".join(out[-40:])) from exc
+    finally:
+        stop_mavproxy(proc)
+        pair.stop()
