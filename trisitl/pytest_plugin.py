@@ -25,7 +25,7 @@ dict given to ``sitl`` by indirect parametrisation; the nearest wins, and
     @pytest.mark.sitl(params={"RTL_RETURN_ALT": 8}, preset="default", airframe="my.toml",
                       home=(47.3977, 8.5456, 488.0) | "LAT,LON,ALT" | "missions/x.plan",
                       speed="max", sensor_noise="off" | "default" | "noise.toml", seed=0, startup_timeout=60,
-                      count=1, spacing=5.0)
+                      count=1, spacing=5.0, signing_key="key.txt")
     @pytest.mark.parametrize("sitl", [{"preset": "paper"}], indirect=True)
 
 Command-line options: ``--trisitl-speed`` (default ``max``), ``--trisitl-log-dir
@@ -43,7 +43,7 @@ from pathlib import Path
 import pytest
 
 OPTION_NAMES = ("speed", "preset", "airframe", "home", "params", "sensor_noise", "seed", "startup_timeout",
-                "instance", "count", "spacing")
+                "instance", "count", "spacing", "signing_key")
 _STARTED = "_trisitl_started"  # item attribute: the Sitl objects of the running test
 _REPORT = "_trisitl_report_"  # item attribute prefix: the setup / call reports
 

@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 from trisitl.foundation.hil import ports_for
+from trisitl.foundation.signing import read_key_file
 
 try:
     import fcntl
@@ -431,11 +432,11 @@ class GroundStation:
     It talks to the autopilot's own GCS port (``udpout``; the autopilot answers every peer that talks to
     it), so the ports ground stations listen on (``gcs_url``, ``mavsdk_url``) stay free for yours."""
 
-    def __init__(self, url: str, timeout: float = 30.0):
+    def __init__(self, url: str, timeout: float = 30.0, signing_key: bytes | None = None):
         from gcs_scripts.mission import MissionClient
         from gcs_scripts.vehicle import Vehicle
 
-        self.vehicle = Vehicle(url, timeout=timeout)
+        self.vehicle = Vehicle(url, timeout=timeout, signing_key=signing_key)
         self.missions = MissionClient(self.vehicle)
         self.items = None  # the last mission uploaded
 
@@ -646,8 +647,9 @@ class Sitl:
                  params: dict | None = None, sensor_noise=None, seed: int | None = None,
                  instance: int | None = None, startup_timeout: float = DEFAULT_STARTUP_TIMEOUT,
                  instance_range: tuple[int, int] = (20, 199), retries: int = 4, count: int = 1,
-                 spacing: float | None = None):
+                 spacing: float | None = None, signing_key=None):
         self.workdir = Path(workdir)
+        self.signing_key = None if signing_key is None else Path(signing_key)  # a key file (docs/safety.md)
         self.count = int(count)
         if not 1 <= self.count <= 10:
             raise SitlOptionError(f"count must be 1..10, got {count!r}")
@@ -751,10 +753,13 @@ class Sitl:
             run_dir = self.workdir / f"instance{n}-{attempt}" if attempt else self.workdir / f"instance{n}"
             self.pair = SitlPair(run_dir, speed=self.speed, preset=self.preset, instance=n, params=self.params,
                                  state_dir=run_dir / "state", airframe=self.airframe, home=self.home_arg,
-                                 extra_args=self.extra_args, output=run_dir / "trisitl-run.log", count=self.count)
+                                 extra_args=self.extra_args, output=run_dir / "trisitl-run.log", count=self.count,
+                                 signing_key=self.signing_key)
             self.pair.log_dir = run_dir / "logs"
             try:
-                self.vehicles = [FleetVehicle(self, m, GroundStation(f"udpout:127.0.0.1:{ports_for(m).gcs_local}"))
+                key = None if self.signing_key is None else read_key_file(self.signing_key)
+                self.vehicles = [FleetVehicle(self, m, GroundStation(f"udpout:127.0.0.1:{ports_for(m).gcs_local}",
+                                                                     signing_key=key))
                                  for m in range(n, n + self.count)]
                 self.gcs = self.vehicles[0].gcs
                 self.pair.vehicle = self.gcs  # SitlPair.stop() closes it (the others: _stop_pair)
