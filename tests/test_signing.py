@@ -232,13 +232,24 @@ def test_timestamp_saved_regularly_and_restored_ahead(tmp_path):
         assert saved == signing.timestamp_at(v.clock)
     finally:
         v.links.close()
-    # a restart (after a crash) with the clock behind what was saved: ahead of the saved value
+    # a restart (after a crash) with the clock behind what was saved: ahead of the saved value, kept at once
     w = _Vehicle(tmp_path, clock=UNIX0)
     try:
         assert w.control.key == KEY
         assert w.control.timestamp() == saved + RESTORE_AHEAD
+        assert SigningStore(tmp_path / "signing.json").load()[1] == saved + RESTORE_AHEAD
+        gcs = w.links.links["gcs"].mav
+        mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(gcs)  # one frame sent: ours moved on
+        w.control.tick(0.0)  # ahead of the clock: saved at every tick that finds it moved
+        assert SigningStore(tmp_path / "signing.json").load()[1] == saved + RESTORE_AHEAD + 1
     finally:
         w.links.close()
+    # with the clock past the saved value (it follows the clock): the clock, no lead that quick restarts pile up
+    x = _Vehicle(tmp_path, clock=UNIX0 + 100.0)
+    try:
+        assert x.control.timestamp() == signing.timestamp_at(UNIX0 + 100.0)
+    finally:
+        x.links.close()
 
 
 def test_refusals_are_reported(vehicle):

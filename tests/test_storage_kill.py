@@ -26,6 +26,7 @@ from autopilot.mavlink.signing import SigningStore
 from autopilot.mission import FRAME_GLOBAL_INT, FRAME_LOCAL_NED, NAV_WAYPOINT, MissionStore, validate_mission
 from autopilot.params import ParamStore
 from autopilot.storage import remove_stale_temps, stale_temps, write_json_atomic
+from trisitl.foundation import signing
 
 ROOT = Path(__file__).resolve().parents[1]
 KILLS = int(os.environ.get("TRISITL_KILLS", "50"))
@@ -209,3 +210,69 @@ def test_autopilot_killed_while_setting_parameters_restarts_clean_and_its_log_is
             last_ms = max(last_ms, t)
     print(f"ground station saw t={seen_ms} ms, the log reaches t={last_ms} ms")
     assert last_ms >= seen_ms - 1500
+
+
+@pytest.mark.sitl
+@pytest.mark.timeout(900)
+def test_the_autopilot_killed_in_a_loop_while_parameters_missions_fence_rally_and_key_are_written(tmp_path):
+    """The autopilot process itself (no plant: its ground-station links serve alone), killed at a random
+    moment while a signed ground station sets parameters, uploads the mission, fence and rally points and
+    sends SETUP_SIGNING; each start must find whole files and remove the previous kill's temporaries."""
+    import threading
+    from dataclasses import astuple
+
+    from gcs_scripts.mission import MissionClient
+    from gcs_scripts.mission_files import MissionItem as WireItem
+    from gcs_scripts.vehicle import GcsError, Vehicle, mavlink
+    from trisitl.foundation.hil import ports_for
+    from trisitl.testing import reserve_instance
+
+    kills = int(os.environ.get("TRISITL_AUTOPILOT_KILLS", "10"))
+    rng = random.Random(41)
+    d = tmp_path / "state"
+    key_file = tmp_path / "key"
+    key_file.write_text(KEYS[0].hex())
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    left_before: list[Path] = []
+    writes = inside = 0
+    with reserve_instance() as lease:
+        n = lease.instance
+        ports = ports_for(n)
+        for k in range(kills):
+            proc = subprocess.Popen([sys.executable, "-m", "trisitl.cli", "autopilot", "--instance", str(n),
+                                     "--state-dir", str(d), "--no-log", "--quiet", "--gcs-port", "0",
+                                     "--signing-key", str(key_file)], cwd=ROOT, env=env,
+                                    stdout=subprocess.DEVNULL, stderr=(tmp_path / "autopilot.err").open("a"))
+            v = Vehicle(f"udpout:127.0.0.1:{ports.gcs_local}", source_system=250, timeout=5, signing_key=KEYS[0])
+            v.target_system = v.master.target_system = ports.system_id
+            killer = threading.Timer(rng.uniform(1.0, 4.0), lambda p=proc: p.send_signal(signal.SIGKILL))
+            try:
+                up = v.param_value("MIS_TAKEOFF_ALT", timeout=2.0, tries=30)  # the autopilot is serving
+                assert up is not None, "the autopilot did not answer: " + (tmp_path / "autopilot.err").read_text()[-2000:]
+                assert not [p for p in left_before if p.exists()], "a killed write's temporary survived a start"
+                killer.start()
+                i = 0
+                while proc.poll() is None:
+                    i += 1
+                    for _ in range(5):
+                        v.master.mav.param_set_send(ports.system_id, 1, b"MIS_TAKEOFF_ALT", 2.0 + (i % 10) * 0.5,
+                                                    mavlink.MAV_PARAM_TYPE_REAL32)
+                    v.master.mav.setup_signing_send(ports.system_id, 1, list(KEYS[0]), signing.now_timestamp())
+                    for kind, items in ((mavlink.MAV_MISSION_TYPE_MISSION, mission), (mavlink.MAV_MISSION_TYPE_FENCE, fence),
+                                        (mavlink.MAV_MISSION_TYPE_RALLY, rally)):
+                        try:
+                            MissionClient(v, 0.3, 1, kind).upload([WireItem(*astuple(it)) for it in items(i)])
+                            writes += 1
+                        except GcsError:
+                            break
+            finally:
+                killer.cancel()
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGKILL)
+                proc.wait(30)
+                v.close()
+            check_state(d)
+            left_before = stale_temps(d)
+            inside += bool(left_before)
+    assert writes > kills  # uploads were completing while the kills came
+    print(f"{kills} kills of the autopilot, {inside} inside a write (a temporary left), {writes} uploads acknowledged")

@@ -8,9 +8,12 @@ unsigned frames refused but for PX4's short allowlist).
 
 Timestamps follow the wall clock (10 us since 2015; the MAVLink signing guide): every
 HOUSEKEEPING period ours is raised to the clock (an idle link must not fall behind: a peer refuses a new
-stream more than a minute behind its own), saved once it has moved SAVE_EVERY since the last save, and at
-start restored to the later of the clock and the saved value plus RESTORE_AHEAD, so that a restart after a
-crash never signs with a timestamp it may already have used.
+stream more than a minute behind its own) and saved once it has moved SAVE_EVERY since the last save, or at
+once while it runs ahead of the clock (a peer's newer timestamp raised it, or a restart with the clock
+behind the saved value). At start it is restored to the later of the clock and the saved value plus
+RESTORE_AHEAD: while ours follows the clock, the clock alone is past every timestamp used before a crash;
+while it is ahead, the last save is at most one period and its messages behind. A fixed lead added at every
+start would pile up over quick crash-restarts until ground stations refused the vehicle as a stale stream.
 
 SETUP_SIGNING (the key in, as MAVProxy's ``signing setup``) is honoured only while disarmed; once a key is
 set only a frame signed with it gets through the link, so neither an unsigned message nor a wrong key can
@@ -30,8 +33,8 @@ from trisitl.foundation.mavlink_io import mavlink
 from autopilot.events import NOTICE, WARNING
 from autopilot.storage import write_json_atomic
 
-SAVE_EVERY = 10 * signing.TICKS_PER_S  # the stored timestamp is never further behind ours than this (+ 1 s)
-RESTORE_AHEAD = 2 * SAVE_EVERY  # at start: the stored timestamp plus this, if the clock is behind it
+SAVE_EVERY = 10 * signing.TICKS_PER_S  # saved when ours has moved this far since the last save
+RESTORE_AHEAD = signing.TICKS_PER_S  # at start: the saved value plus this (one housekeeping period), if the clock is behind
 REPORT_PERIOD = 5.0  # s of wall time between two reports of refused frames
 SIGNING_FILE = "signing.json"
 
@@ -83,6 +86,9 @@ class SigningControl:
         ts = max(self._now(), saved + RESTORE_AHEAD if saved else 0)
         if start_key is not None and start_key != key:
             key, ts = start_key, self._now()  # a new key: its own timestamps, from the clock
+            self.store.save(key, ts)
+            self.saved = ts
+        elif key is not None and ts > self._now():  # the clock is behind: what we start from, kept at once
             self.store.save(key, ts)
             self.saved = ts
         if key is not None:
@@ -161,7 +167,7 @@ class SigningControl:
             if s.timestamp < now:
                 s.timestamp = now
         ts = self.timestamp()
-        if ts - self.saved >= SAVE_EVERY:
+        if ts - self.saved >= SAVE_EVERY or (ts > now and ts > self.saved):
             self.store.save(self.key, ts)
             self.saved = ts
         if monotonic_now >= self._next_report:
