@@ -108,36 +108,24 @@ def test_unsigned_frames_refused_but_for_the_allowlist():
             mavlink.MAVLINK_MSG_ID_COLLISION} == signing.ALLOW_UNSIGNED  # PX4's mavlink_sign_control.cpp
 
 
-def test_udp_links_signed_both_ways_and_an_unsigned_peer_refused():
-    a = UdpLink(("127.0.0.1", 0), None, 1, 1)
-    b = UdpLink(("127.0.0.1", 0), a.local, 255, 190)
-    c = UdpLink(("127.0.0.1", 0), a.local, 254, 190)  # no key
+def test_a_signed_udp_link_checks_each_frame_once():
+    """UdpLink.sign: the frames of a datagram are checked once each (a second, robust pass over a datagram
+    with one bad frame would see the good frame's timestamp again and call it a replay); what it sends is
+    signed. No datagram crosses a socket: parse_datagram is fed directly."""
+    link = UdpLink(("127.0.0.1", 0), None, 1, 1)
     try:
-        a.sign(KEY, signing.now_timestamp(), 0)
-        b.sign(KEY, signing.now_timestamp(), 0)
-        hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 0, 0, 0, 0, 3)
-        b.send(hb)
-        c.send(hb)
-        got = []
-        for _ in range(200):
-            a.wait(0.05)
-            got += a.poll()
-            if got and a.signing_guard.counters.unsigned:
-                break
-        assert [m.get_srcSystem() for m, _ in got] == [255]
-        assert signing.was_signed(got[0][0])
-        assert a.signing_guard.counters.unsigned == 1
-        a.send(hb, b.local)
-        back = []
-        for _ in range(100):
-            b.wait(0.05)
-            back += b.poll()
-            if back:
-                break
-        assert back and signing.was_signed(back[0][0])
+        link.sign(KEY, T0, 0)
+        tx, plain = _sender(), _sender(key=None, sysid=254)
+        got = link.parse_datagram(_heartbeat(tx) + _heartbeat(plain) + _heartbeat(tx))
+        assert [m.get_srcSystem() for m in got] == [255, 255]
+        c = link.signing_guard.counters
+        assert (c.replayed, c.forged, c.unsigned) == (0, 0, 1)
+        out = mavlink.MAVLink(None)
+        assert signing.was_signed(out.decode(bytearray(link.pack(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))))
+        link.sign(None)
+        assert link.parse_datagram(_heartbeat(plain))  # off: unsigned frames pass again
     finally:
-        for link in (a, b, c):
-            link.close()
+        link.close()
 
 
 # ------------------------------------------------------------ the vehicle's key
