@@ -181,10 +181,13 @@ class SigningControl:
                 self.log(f"signing: {c.summary()}")
 
     def close(self) -> None:
-        """At a clean stop: the timestamp reached, saved."""
+        """At a clean stop: the timestamp reached, saved (a failure to is only logged: the links still close)."""
         if self.key is not None and self.timestamp() > self.saved:
-            self.store.save(self.key, self.timestamp())
-            self.saved = self.timestamp()
+            try:
+                self.store.save(self.key, self.timestamp())
+                self.saved = self.timestamp()
+            except OSError as exc:
+                self.log(f"signing: timestamp not saved: {exc}")
 
 
 def carries_key(raw: bytes) -> bool:
