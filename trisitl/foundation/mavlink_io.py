@@ -166,6 +166,8 @@ class UdpLink:
                 magic = data[i]
                 if magic == 0xFD and i + 10 <= n:
                     flags = data[i + 2]
+                    if flags & ~mavlink.MAVLINK_IFLAG_SIGNED:  # a flag we do not understand: the spec says drop it
+                        raise ValueError("unknown incompat_flags")
                     size = 12 + data[i + 1] + (13 if flags & 0x01 else 0)
                     if i + size > n:
                         raise ValueError("truncated")
