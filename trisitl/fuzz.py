@@ -308,8 +308,9 @@ COMMANDING = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MANUAL_CONTROL", "SET_
 
 @dataclass
 class CampaignReport:
-    """What a campaign sent and saw. ``refused``: the vehicle's answers to the fuzz senders (COMMAND_ACK
-    results by name, MISSION_ACK types, refusal STATUSTEXTs by their first words)."""
+    """What a campaign sent and saw. ``refused``: the refusals the fuzz senders got (COMMAND_ACK and
+    MISSION_ACK results other than accepted, by name); ``said``: the STATUSTEXTs they got (refusals'
+    reasons and what every peer hears), by their first two words."""
 
     seed: int
     sent: dict[str, int] = field(default_factory=dict)  # datagrams per port
@@ -321,7 +322,8 @@ class CampaignReport:
     disarmed_in_air: int = 0
     modes: set = field(default_factory=set)
     refused: dict[str, int] = field(default_factory=dict)
-    replies: int = 0
+    said: dict[str, int] = field(default_factory=dict)
+    replies: int = 0  # datagrams the vehicle sent the fuzz senders (answers and the telemetry every peer gets)
     handler_errors: list = field(default_factory=list)  # "error handling ..." STATUSTEXTs: a handler raised
 
     @property
@@ -333,13 +335,14 @@ class CampaignReport:
         return self.frames / self.seconds if self.seconds > 0 else 0.0
 
     def lines(self) -> list[str]:
-        top = sorted(self.refused.items(), key=lambda kv: -kv[1])[:12]
+        top = sorted(self.refused.items(), key=lambda kv: -kv[1])
+        said = sorted(self.said.items(), key=lambda kv: -kv[1])[:8]
         return [f"seed {self.seed}: {self.frames} datagrams in {self.seconds:.1f} s ({self.rate:.0f}/s), "
                 f"{self.sim_seconds:.1f} s of flight; per port {self.sent}",
                 f"process alive: {self.alive}; handler errors: {len(self.handler_errors)} {self.handler_errors[:3]}",
                 f"peak tilt {self.peak_tilt:.1f} deg, lowest {self.min_height:.1f} m above home in the air, "
                 f"disarmed in the air {self.disarmed_in_air} times, modes {sorted(self.modes)}",
-                f"{self.replies} replies to the fuzz senders; refused: {top}"]
+                f"{self.replies} datagrams back to the fuzz senders; refused: {top}; said: {said}"]
 
 
 class _Watcher:
@@ -389,8 +392,11 @@ class _Watcher:
                 r.handler_errors.append(v.statustexts[-1])
 
 
+ANSWERS = frozenset((mavlink.MAVLINK_MSG_ID_COMMAND_ACK, mavlink.MAVLINK_MSG_ID_MISSION_ACK,
+                     mavlink.MAVLINK_MSG_ID_STATUSTEXT))
+
+
 def _note_reply(report: CampaignReport, m) -> None:
-    report.replies += 1
     t = m.get_type()
     if t == "COMMAND_ACK" and m.result != mavlink.MAV_RESULT_ACCEPTED:
         entry = mavlink.enums["MAV_RESULT"].get(m.result)
@@ -399,7 +405,9 @@ def _note_reply(report: CampaignReport, m) -> None:
         entry = mavlink.enums["MAV_MISSION_RESULT"].get(m.type)
         key = f"MISSION_ACK {entry.name if entry else m.type}"
     elif t == "STATUSTEXT":
-        key = "STATUSTEXT " + " ".join(str(m.text).split()[:2])
+        key = " ".join(str(m.text).split()[:2])
+        report.said[key] = report.said.get(key, 0) + 1
+        return
     else:
         return
     report.refused[key] = report.refused.get(key, 0) + 1
@@ -466,8 +474,10 @@ def run_campaign(sitl, frames: int, seed: int = 0, ports=PORTS, fuzzer: FrameFuz
                         break
                     except OSError:
                         continue
-                    for m in _messages(parser, data):
-                        _note_reply(report, m)
+                    report.replies += 1
+                    if len(data) > 10 and data[0] == 0xFD and data[7] in ANSWERS and not data[8] and not data[9]:
+                        for m in _messages(parser, data):  # only the answers are decoded (telemetry comes too)
+                            _note_reply(report, m)
                 watcher.drain()
             report.alive = sitl.alive()
             if progress is not None:
@@ -499,10 +509,15 @@ def tracebacks(text: str) -> list[str]:
     return [line for line in text.splitlines() if line.startswith("Traceback") or "Error:" in line[:40]]
 
 
+def _stop(signum, _frame):
+    raise SystemExit(128 + signum)
+
+
 def main(argv=None) -> int:
     """``python3 -m trisitl.fuzz``: a campaign against a SITL pair hovering at 10 m (docs/safety.md)."""
     import argparse
     import json
+    import signal
     import tempfile
     from pathlib import Path
 
@@ -529,6 +544,8 @@ def main(argv=None) -> int:
     params = ParamStore(1.0)
     ranges = {d.name: (d.minimum, d.maximum) for d in params.defs}
     workdir = Path(args.workdir or tempfile.mkdtemp(prefix="trisitl-fuzz-"))
+    for sig in (signal.SIGTERM, signal.SIGINT):  # stop the pair on the way out, also in the background
+        signal.signal(sig, _stop)
     sitl = Sitl(workdir, startup_timeout=90).start()
     try:
         sitl.gcs.takeoff_to(args.altitude, timeout=120)
