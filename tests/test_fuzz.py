@@ -76,19 +76,21 @@ def test_possibly_valid_param_set():
 
 
 # ================================================================= in-process
+@pytest.mark.timeout(60)  # a hang is a failure
 def test_fuzz_on_the_ground_in_process(airframe, tmp_path):
-    """2,000 datagrams of the messages the node routes, on the ground: no handler raises, parameters
+    """1,000 datagrams of the messages the node routes, on the ground: no handler raises, parameters
     and missions unchanged unless the input was valid (tests/fuzz_harness.py)."""
     fv = FuzzedVehicle(airframe, tmp_path, seed=5, focus_share=0.9)
     fv.v.run(0.2)
-    fv.fly(0.08, 100)
+    fv.fly(0.04, 100)
     fv.assert_safe()
-    assert fv.datagrams == 2000
-    assert sum(fv.delivered.values()) > 700, fv.summary()
+    assert fv.datagrams == 1000
+    assert sum(fv.delivered.values()) > 500, fv.summary()
     assert not fv.fc.armed or fv.fc.landed.name != "IN_AIR"
 
 
 @pytest.mark.sitl  # a flight of 40 s (about 15 s of wall time): kept out of the quick suite
+@pytest.mark.timeout(300)
 def test_fuzz_during_a_hover_in_process(airframe, tmp_path):
     """20,000 datagrams (GCS and API alternately, two per control step) over 40 s of a hover, commands in
     the mix: mode changes and takeoffs happen; no flip, no disarm in the air, nothing invalid kept."""

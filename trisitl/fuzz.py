@@ -241,6 +241,8 @@ class FrameFuzzer:
         if kind == "frames":
             return b"".join(self.pack(self.message()) for _ in range(int(rng.integers(2, 6))))
         frame = bytearray(self.pack(self.message()))
+        if kind == "frame":
+            return bytes(frame)
         if kind == "truncated":
             return bytes(frame[:int(rng.integers(0, len(frame)))])
         if kind == "bitflip":
@@ -426,12 +428,12 @@ def _messages(parser, data: bytes) -> list:
 
 
 def run_campaign(sitl, frames: int, seed: int = 0, ports=PORTS, fuzzer: FrameFuzzer | None = None,
-                 burst: int = 100, progress=None, accept=None) -> CampaignReport:
+                 burst: int = 100, progress=None, accept=None, max_seconds: float = math.inf) -> CampaignReport:
     """Send ``frames`` fuzzed datagrams, round-robin over ``ports`` (the vehicle's GCS and API sockets,
     the plant's port), in bursts of ``burst`` per port with the monitoring ground station (``sitl.vehicle``)
     read between them; the fuzz senders' replies are read and counted. ``accept(msg)``: a message the
     fuzzer made is sent only if it says so (e.g. no possibly valid PARAM_SET); ``progress(report)`` after
-    every burst. Stops early when the vehicle's process exits."""
+    every burst. Stops early when the vehicle's process exits, or after ``max_seconds`` of wall time."""
     import socket
 
     p = sitl.ports
@@ -453,7 +455,7 @@ def run_campaign(sitl, frames: int, seed: int = 0, ports=PORTS, fuzzer: FrameFuz
     t0 = time.monotonic()
     try:
         left = frames
-        while left > 0 and report.alive:
+        while left > 0 and report.alive and time.monotonic() - t0 < max_seconds:
             for name in ports:
                 s, addr = socks[name], addrs[name]
                 for _ in range(min(burst, left)):
@@ -529,6 +531,8 @@ def main(argv=None) -> int:
     ap.add_argument("--ports", default="gcs,api,plant", help="comma-separated: gcs, api, plant (default all)")
     ap.add_argument("--no-commands", action="store_true", help=f"leave out what flies the vehicle ({', '.join(COMMANDING)})")
     ap.add_argument("--altitude", type=float, default=10.0, help="hover height above home, m (default 10)")
+    ap.add_argument("--max-seconds", type=float, default=math.inf, metavar="S",
+                    help="stop sending after S s of wall time (the report says how many went)")
     ap.add_argument("--report-every", type=int, default=50_000, metavar="N", help="a progress line every N datagrams")
     ap.add_argument("--json", metavar="FILE", help="write the report as JSON here")
     ap.add_argument("--workdir", metavar="DIR", help="where the pair's logs and state go (default: a temporary one)")
@@ -562,7 +566,8 @@ def main(argv=None) -> int:
                       f"{r.peak_tilt:.1f} deg, disarmed in the air {r.disarmed_in_air}, alive {r.alive}", flush=True)
 
         report = run_campaign(sitl, args.frames, args.seed, ports, fz, progress=progress,
-                              accept=lambda m: not possibly_valid_param_set(ranges, sitl.system_id, m))
+                              accept=lambda m: not possibly_valid_param_set(ranges, sitl.system_id, m),
+                              max_seconds=args.max_seconds)
         answered = None
         try:
             answered = health_check(sitl)
