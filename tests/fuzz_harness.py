@@ -28,7 +28,7 @@ from autopilot.mavlink import node as node_module
 from autopilot.mavlink.commands import COMMANDS
 from autopilot.mavlink.gcs_links import Peer
 from autopilot.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, validate_mission
-from autopilot.modes import LandedState, Mode
+from flight_helpers import take_off
 from trisitl.foundation.mavlink_io import UdpLink, mavlink
 from trisitl.fuzz import FrameFuzzer, possibly_valid_param_set
 from trisitl.headless import SimulatedVehicle
@@ -109,11 +109,7 @@ class FuzzedVehicle:
 
     # ------------------------------------------------------------ flying
     def take_off(self) -> None:
-        v = self.v
-        v.run(0.2)
-        assert self.fc.arm().ok and self.fc.takeoff().ok
-        v.run(6.0)
-        assert self.fc.mode is Mode.HOLD and self.fc.landed is LandedState.IN_AIR
+        take_off(self.v)  # the node's commander: the vehicle's is swapped for it
 
     def watch(self, v) -> None:
         w, x, y, z = v.plant.state.quaternion

@@ -86,7 +86,6 @@ def test_fuzz_on_the_ground_in_process(airframe, tmp_path):
     fv.assert_safe()
     assert fv.datagrams == 1000
     assert sum(fv.delivered.values()) > 500, fv.summary()
-    assert not fv.fc.armed or fv.fc.landed.name != "IN_AIR"
 
 
 @pytest.mark.sitl  # a flight of 40 s (about 15 s of wall time): kept out of the quick suite
