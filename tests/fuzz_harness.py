@@ -30,7 +30,7 @@ from autopilot.mavlink.gcs_links import Peer
 from autopilot.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, validate_mission
 from flight_helpers import take_off
 from trisitl.foundation.mavlink_io import UdpLink, mavlink
-from trisitl.fuzz import FrameFuzzer, possibly_valid_param_set
+from trisitl.fuzz import FrameFuzzer, withheld
 from trisitl.headless import SimulatedVehicle
 
 TILT_MARGIN = 5.0  # deg over MPC_TILTMAX_AIR (tests/test_no_flip.py's)
@@ -53,15 +53,7 @@ class RecordingLink(UdpLink):
     def __init__(self, bind, remote=None, system_id: int = 1, component_id: int = 1, on_traffic=None,
                  remember_peers: bool = True, also=(), **_):
         self.sock = _NoSocket()
-        self.local, self.remote, self.also = bind, remote, tuple(also)
-        self.peers, self._dests, self.remember_peers = {}, None, remember_peers
-        self.mav = mavlink.MAVLink(None, system_id, component_id)
-        self._parser = mavlink.MAVLink(None, 0, 0)
-        self.mav.robust_parsing = self._parser.robust_parsing = True
-        self.on_traffic = on_traffic
-        self.bad_datagrams = self.sent = 0
-        self.undecoded = frozenset()
-        self._raw = []
+        self._init_state(bind, remote, system_id, component_id, on_traffic, remember_peers, also)
         self.outbox: list = []
 
     def send(self, msg, addr=None) -> bytes:
@@ -158,7 +150,7 @@ class FuzzedVehicle:
         handler = self.node.links.handlers.get(kind)
         if handler is None:
             return
-        if kind == "PARAM_SET" and possibly_valid_param_set(self.ranges, self.node.sysid, msg):
+        if kind in ("PARAM_SET", "SETUP_SIGNING") and withheld(self.ranges, self.node.sysid, msg):
             self.withheld_param_sets += 1
             return
         self.delivered[kind] = self.delivered.get(kind, 0) + 1
@@ -194,6 +186,6 @@ class FuzzedVehicle:
 
     def summary(self) -> str:
         return (f"{self.datagrams} datagrams, {sum(self.delivered.values())} messages handled, "
-                f"{self.withheld_param_sets} possibly valid PARAM_SET withheld, {self.mission_changes} mission "
+                f"{self.withheld_param_sets} possibly valid PARAM_SET or SETUP_SIGNING withheld, {self.mission_changes} mission "
                 f"changes, peak tilt {self.peak_tilt:.1f} deg, modes {sorted(m.name for m in self.modes)}, "
                 f"arms {self.takeoffs}, last texts {self.v.texts()[-5:]}")

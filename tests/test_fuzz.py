@@ -23,7 +23,7 @@ import pytest
 
 from fuzz_harness import FuzzedVehicle, RecordingLink
 from trisitl.foundation.mavlink_io import mavlink
-from trisitl.fuzz import ALL_CLASSES, COMMANDING, FOCUS, FrameFuzzer, _recrc, possibly_valid_param_set, \
+from trisitl.fuzz import ALL_CLASSES, COMMANDING, FOCUS, FrameFuzzer, _recrc, possibly_valid_param_set, withheld, \
     run_campaign, tracebacks
 
 
@@ -107,7 +107,7 @@ def _params(sitl) -> dict:
 
 
 def _accept(sitl, names_ranges):
-    return lambda m: not possibly_valid_param_set(names_ranges, sitl.system_id, m)
+    return lambda m: not withheld(names_ranges, sitl.system_id, m)
 
 
 def _ranges():

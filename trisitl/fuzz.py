@@ -302,6 +302,15 @@ def possibly_valid_param_set(ranges: dict, system_id: int, msg) -> bool:
     return any(r[0] <= c <= r[1] for c in ((v, as_int) if math.isfinite(v) else (as_int,)))
 
 
+def withheld(ranges: dict, system_id: int, msg) -> bool:
+    """What a fuzz run that must keep the vehicle as it is does not send: a PARAM_SET that might be
+    valid, and a SETUP_SIGNING for this vehicle (with no key set the first one is accepted unsigned, as
+    PX4 does: a random key would lock every later unsigned frame out, a valid input that ends the run)."""
+    if msg.get_type() == "SETUP_SIGNING":
+        return msg.target_system in (0, system_id)
+    return possibly_valid_param_set(ranges, system_id, msg)
+
+
 # ================================================================ over the wire
 PORTS = ("gcs", "api", "plant")
 COMMANDING = ("COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MANUAL_CONTROL", "SET_POSITION_TARGET_LOCAL_NED",
@@ -566,7 +575,7 @@ def main(argv=None) -> int:
                       f"{r.peak_tilt:.1f} deg, disarmed in the air {r.disarmed_in_air}, alive {r.alive}", flush=True)
 
         report = run_campaign(sitl, args.frames, args.seed, ports, fz, progress=progress,
-                              accept=lambda m: not possibly_valid_param_set(ranges, sitl.system_id, m),
+                              accept=lambda m: not withheld(ranges, sitl.system_id, m),
                               max_seconds=args.max_seconds)
         answered = None
         try:

@@ -98,7 +98,14 @@ class UdpLink:
             self.sock.close()
             raise OSError(exc.errno, f"cannot bind UDP {bind[0]}:{bind[1]}: {exc.strerror}") from exc
         self.sock.setblocking(False)
-        self.local = self.sock.getsockname()
+        self._init_state(self.sock.getsockname(), remote, system_id, component_id, on_traffic, remember_peers, also,
+                         peer_timeout, max_peers)
+
+    def _init_state(self, local: Address, remote: Address | None, system_id: int, component_id: int,
+                    on_traffic, remember_peers: bool, also: tuple, peer_timeout: float = PEER_TIMEOUT_S,
+                    max_peers: int = MAX_PEERS) -> None:
+        """Everything but the socket (a socket-less link in a test starts here)."""
+        self.local = local
         self.remote = remote  # the default destination; ``also``: more of them (a fleet's shared GCS port)
         self.also = tuple(a for a in also if a != remote)
         self.peers: dict[Address, float] = {}
