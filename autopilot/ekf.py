@@ -4,7 +4,11 @@ accelerometer biases from HIL_SENSOR and HIL_GPS (pure: data and time in).
 Nominal state: position p and velocity v (local NED), attitude q (body FRD
 to NED), gyro bias b_g, accelerometer bias b_a, and the barometer's height
 offset b_baro (the baro's zero is set from a noisy first GPS height, and
-drifts with the weather; GPS heights make it observable). Error state (16):
+drifts with the weather; GPS heights make it observable). That is GPS as the
+height reference (``height_reference`` 1, PX4's EKF2_HGT_REF, the default);
+with the barometer as the reference (0) the same state is the GPS height's
+offset from the baro's, and the filter's height follows the barometer (PX4's
+"baro" height mode). Error state (16):
 ``dx = [dp, dv, dtheta, db_g, db_a, db_baro]`` with the attitude error in
 the body frame, ``R_true = R Exp(dtheta)``.
 
@@ -39,6 +43,7 @@ from trisitl.foundation.rotations import Vec3, quat_to_rot
 from autopilot.estimator import Estimate, Estimator, EstimatorHealth
 
 G = 9.81
+HGT_REF_BARO, HGT_REF_GPS = 0, 1  # EkfConfig.height_reference: PX4's EKF2_HGT_REF values
 N = 16  # error-state size: dp, dv, dtheta, db_g, db_a, db_baro
 # chi-square thresholds at 99.99 % for 1 and 3 degrees of freedom
 CHI2 = {1: 15.14, 3: 21.11}
@@ -73,7 +78,13 @@ class EkfConfig:
     #                           downsampled data too; a fusion costs ~14 us, too much for every sample)
     reset_after: float = 2.0  # s of rejected GPS before a reset to it
     no_aid_timeout: float = 5.0  # s without GPS before horizontal position is invalid
+    height_reference: int = 1  # PX4's EKF2_HGT_REF: 0 the barometer, 1 GPS (the height b_baro is relative to)
     mag_field_ned: Vec3 | None = None  # gauss, NED; None: the world model's field at the origin (trisitl/foundation/earth.py)
+
+
+def ekf_from_params(params) -> "Ekf":
+    """The EKF as the parameters configure it (EKF2_HGT_REF; the rest is EkfConfig's defaults)."""
+    return Ekf(EkfConfig(height_reference=params.get_int("EKF2_HGT_REF")))
 
 
 def _quat_mul(a, b):
@@ -157,6 +168,7 @@ class Ekf(Estimator):
         self.test_ratio = {"gps_pos": 0.0, "gps_vel": 0.0, "baro": 0.0, "mag": 0.0}
         self.fused = {"gps_pos": 0, "gps_vel": 0, "baro": 0, "mag": 0}
         self.resets = 0
+        self._baro_ref = self.cfg.height_reference == HGT_REF_BARO
 
     @property
     def P(self) -> np.ndarray:
@@ -400,10 +412,15 @@ class Ekf(Estimator):
         # position of a fix taken d ago: h = p - v d, H = [I, -d I, 0]
         PHt = P[:, 0:3] - d * P[:, 3:6]
         S = PHt[0:3] - d * PHt[3:6]
+        pred = np.array(self._p) - d * np.array(self._v)
+        if self._baro_ref:  # the GPS height is offset from the filter's (the baro's): h_z = p_z - d v_z + b
+            PHt[:, 2] += P[:, 15]
+            S = PHt[0:3] - d * PHt[3:6]
+            S[2] += PHt[15]
+            pred[2] += self.b_baro
         S[0, 0] += sh * sh
         S[1, 1] += sh * sh
         S[2, 2] += sv * sv
-        pred = np.array(self._p) - d * np.array(self._v)
         ok_p = self._fuse("gps_pos", pos - pred, PHt, S)
         P = self.P
         PHt = P[:, 3:6].copy()
@@ -421,6 +438,8 @@ class Ekf(Estimator):
     def _reset_to_gps(self, pos, vel, t, eph=None, epv=None) -> None:
         c = self.cfg
         self.p, self.v = pos + vel * c.gps_delay, vel
+        if self._baro_ref:  # the filter's height is the baro's: the GPS height less its offset
+            self._p[2] -= self.b_baro
         self.P[0:6, :] = 0.0
         self.P[:, 0:6] = 0.0
         self._set_position_covariance(eph, epv)
@@ -439,7 +458,10 @@ class Ekf(Estimator):
             return
         if self._baro_origin is None:  # baro height offset: its altitude where the filter's height is p_z
             self._baro_origin = altitude + self._p[2]
-        self._baro_sum += (self._baro_origin - altitude) - self._p[2] - self.b_baro
+        if self._baro_ref:  # the reference: no offset
+            self._baro_sum += (self._baro_origin - altitude) - self._p[2]
+        else:
+            self._baro_sum += (self._baro_origin - altitude) - self._p[2] - self.b_baro
         self._baro_n += 1
         if t - self._t_baro_fused < self.cfg.baro_period - 1e-9:
             return
@@ -447,8 +469,12 @@ class Ekf(Estimator):
         innovation = self._baro_sum / n
         self._baro_sum, self._baro_n, self._t_baro_fused = 0.0, 0, t
         P = self.P
-        PHt = P[:, 2] + P[:, 15]  # H = e_2 + e_15
-        S = float(PHt[2] + PHt[15]) + self.cfg.baro_noise ** 2 / n
+        if self._baro_ref:
+            PHt = P[:, 2].copy()  # H = e_2
+            S = float(PHt[2]) + self.cfg.baro_noise ** 2 / n
+        else:
+            PHt = P[:, 2] + P[:, 15]  # H = e_2 + e_15
+            S = float(PHt[2] + PHt[15]) + self.cfg.baro_noise ** 2 / n
         self._fuse("baro", innovation, PHt, S)
 
     def update_mag(self, t, mag):

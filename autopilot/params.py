@@ -114,6 +114,9 @@ def _defs() -> list[ParamDef]:
         ParamDef("MPC_THR_MIN", 0.12, 0.05, 0.5, f, "minimum collective thrust, fraction of the maximum (upward, never negative)"),
         ParamDef("MPC_THR_MAX", 1.0, 0.5, 1.0, f, "maximum collective thrust, fraction of the maximum"),
         ParamDef("TRI_OMEGA_D_MAX", 220.0, 30.0, 1000.0, f, "bound of the desired-rate feedforward |Omega_d| (deg/s)"),
+        # --- EKF height reference (autopilot/ekf.py; PX4's EKF2_HGT_REF values, 2 range and 3 vision not fitted)
+        ParamDef("EKF2_HGT_REF", 1, 0, 1, i, "EKF height reference: 0 barometer, 1 GPS (the baro's offset estimated)",
+                 reboot=True),
     ]
 
 

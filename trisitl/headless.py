@@ -218,7 +218,7 @@ class SimulatedVehicle:
     def __init__(self, airframe: Airframe, params=None, home=None, plant_config: PlantConfig | None = None,
                  param_overrides: dict | None = None, mission_store=None, estimator: str = "groundtruth",
                  sensor_noise="off", seed: int = 0, truth: Airframe | None = None):
-        from autopilot.ekf import Ekf
+        from autopilot.ekf import ekf_from_params
         from autopilot.estimator import GroundTruthEstimator
         from autopilot.flight_stack import FlightStack
         from autopilot.params import ParamStore
@@ -231,7 +231,7 @@ class SimulatedVehicle:
         if estimator not in ("groundtruth", "ekf"):
             raise ValueError(f"estimator must be groundtruth or ekf, got {estimator!r}")
         self.use_ekf = estimator == "ekf"
-        self.estimator = Ekf() if self.use_ekf else GroundTruthEstimator()
+        self.estimator = ekf_from_params(self.params) if self.use_ekf else GroundTruthEstimator()
         self.stack = FlightStack(airframe, self.params, self.estimator, mission_store)
         self.commander = self.stack.commander
         self.frame = LocalFrame(home or DEFAULT_HOME)

@@ -23,7 +23,7 @@ from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.hil import AUTOPILOT_COMPONENT_ID, GCS_REMOTE_PORT, LOOPBACK, ports_for
 from trisitl.foundation.mavlink_io import PeerWait, UdpLink, mavlink
 
-from autopilot.ekf import Ekf
+from autopilot.ekf import Ekf, ekf_from_params
 from autopilot.estimator import GroundTruthEstimator
 from autopilot.events import HOME_CHANGED, NOTICE, WARNING, MissionItemReached, StatusText
 from autopilot.fence_rally import validate_fence, validate_rally
@@ -61,7 +61,8 @@ class AutopilotNode:
         self.state_dir = Path(state_dir) if state_dir is not None else default_state_dir(instance)
         self.params = ParamStore(airframe.mass, self.state_dir / "params.json", param_overrides,
                                  on_change=self._param_changed)
-        self.estimator = Ekf() if self.params.get_int("TRI_ESTIMATOR") == 1 else GroundTruthEstimator()
+        self.estimator = ekf_from_params(self.params) if self.params.get_int("TRI_ESTIMATOR") == 1 \
+            else GroundTruthEstimator()
         store = MissionStore(self.state_dir / "mission.json")
         fence = MissionStore(self.state_dir / "fence.json", validate=validate_fence)
         rally = MissionStore(self.state_dir / "rally.json", validate=validate_rally)
