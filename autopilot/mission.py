@@ -42,9 +42,11 @@ NAV_LAND = 21
 NAV_TAKEOFF = 22
 DO_JUMP = 177
 DO_CHANGE_SPEED = 178
+COMPONENT_ARM_DISARM = 400  # as a mission item (PX4): param1 1 arm, 0 disarm; param2 21196 force
+DO_ITEMS = (DO_JUMP, DO_CHANGE_SPEED, COMPONENT_ARM_DISARM)  # carried out on the way, no flight time
 COMMAND_NAMES = {NAV_WAYPOINT: "NAV_WAYPOINT", NAV_LOITER_UNLIM: "NAV_LOITER_UNLIM", NAV_LOITER_TIME: "NAV_LOITER_TIME",
                  NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH", NAV_LAND: "NAV_LAND", NAV_TAKEOFF: "NAV_TAKEOFF",
-                 DO_JUMP: "DO_JUMP", DO_CHANGE_SPEED: "DO_CHANGE_SPEED"}
+                 DO_JUMP: "DO_JUMP", DO_CHANGE_SPEED: "DO_CHANGE_SPEED", COMPONENT_ARM_DISARM: "COMPONENT_ARM_DISARM"}
 NAV_COMMANDS = {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF}
 PROGRESS_COMMANDS = NAV_COMMANDS - {NAV_TAKEOFF}  # items that take flight time even when flown in the air
 PROGRESS_WRITE_PERIOD = 1.0  # s of plant time between writes of the current item (a loop must not wear the disk)
@@ -120,6 +122,8 @@ def validate_item(item: MissionItem) -> tuple[int, str] | None:
         return MISSION_INVALID_PARAM2, f"item {item.seq} {item.name}: acceptance radius must be >= 0"
     if cmd == DO_CHANGE_SPEED and not (math.isfinite(item.param2) and -2.0 <= item.param2 <= 20.0):
         return MISSION_INVALID_PARAM2, f"item {item.seq} DO_CHANGE_SPEED: speed {item.param2} out of range"
+    if cmd == COMPONENT_ARM_DISARM and item.param1 not in (0.0, 1.0):
+        return MISSION_INVALID_PARAM1, f"item {item.seq} COMPONENT_ARM_DISARM: param1 must be 0 or 1"
     if cmd == DO_JUMP and not (math.isfinite(item.param1) and item.param1 >= 0 and math.isfinite(item.param2)):
         return MISSION_INVALID_PARAM1, f"item {item.seq} DO_JUMP: target and repeat count must be numbers"
     return None
@@ -280,6 +284,7 @@ class MissionProgress:
         self.jumps: dict[int, int] = {}
         self.jumps_done = 0  # DO_JUMPs carried out, all told (the mission mode watches for loops)
         self.speed: float | None = None
+        self.arm_request: tuple[float, float] | None = None  # a COMPONENT_ARM_DISARM item's (param1, param2)
         self.unsaved = False  # the current item moved since the last write
         self._saved_t = -math.inf
 
@@ -347,12 +352,16 @@ class MissionProgress:
         """Make ``seq`` current, first carrying out the DO items from there on."""
         items = self.store.items
         guard = 0
-        while seq < len(items) and items[seq].command in (DO_JUMP, DO_CHANGE_SPEED) and guard < 10 * len(items):
+        while seq < len(items) and items[seq].command in DO_ITEMS and guard < 10 * len(items):
             guard += 1
             it = items[seq]
             self.events.put(MissionItemReached(seq))
             if it.command == DO_CHANGE_SPEED:
                 self.speed = it.param2 if it.param2 > 0 else None
+                seq += 1
+                continue
+            if it.command == COMPONENT_ARM_DISARM:  # the commander carries it out (Commander.step)
+                self.arm_request = (it.param1, it.param2)
                 seq += 1
                 continue
             done = self.jumps.get(seq, 0)  # DO_JUMP: param1 target, param2 repeats (-1: forever)

@@ -316,9 +316,23 @@ class Commander:
             self.say(INFO, "Landing detected")
         if ld.state is LandedState.ON_GROUND:
             nav.on_ground(e, ld.took_off)
+            if self.mission.arm_request is not None:
+                self._mission_arming()
             self._auto_disarm(t)
             return None
+        if self.mission.arm_request is not None:
+            self._mission_arming()
         return ref
+
+    def _mission_arming(self) -> None:
+        """A COMPONENT_ARM_DISARM mission item reached: arm (already armed: nothing) or disarm, as the command
+        would (a disarm in the air is refused unless forced); a refusal is said, the mission goes on."""
+        arm, p2 = self.mission.arm_request
+        self.mission.arm_request = None
+        force = math.isfinite(p2) and int(round(p2)) == arming.FORCE_ARM_MAGIC
+        r = self.arm(force) if arm == 1.0 else self.disarm(force, "mission item")
+        if not r.ok:
+            self.say(WARNING, f"Mission: {r.reason}")
 
     def _conditions(self, e: Estimate) -> list[Condition]:
         """The failsafe conditions that hold now (an empty tuple, not a new list, when none do)."""
