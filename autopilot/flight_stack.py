@@ -95,6 +95,8 @@ class FlightStack:
         self._was_armed = False
         self._sample = None
         self._fields = 0
+        self.last_sample = None  # the last sample and its fields as taken (after failures), for telemetry
+        self.last_fields = 0
         self.apply_params()
 
     def apply_params(self) -> None:
@@ -134,6 +136,7 @@ class FlightStack:
                 est.update_mag(t, (m.xmag, m.ymag, m.zmag))
             if f & FIELDS_BARO:
                 est.update_baro(t, m.abs_pressure, m.pressure_alt)
+            self.last_sample, self.last_fields = m, f
             self._sample = None
         if gps is not None:
             self.gps_fix(gps)

@@ -296,7 +296,7 @@ class Vehicle:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             m = self.recv("PARAM_VALUE", 1.0)
-            if m is None:
+            if m is None or m.param_index == 65535:  # PX4's _HASH_CHECK (index -1) is no parameter
                 continue
             params[m.param_id] = m
             count = m.param_count

@@ -37,7 +37,9 @@ def test_request_message_answers_after_the_ack():
     assert out.reply.get_type() == "AUTOPILOT_VERSION"
     out = _run(s, mavlink.MAV_CMD_GET_HOME_POSITION, [])
     assert out.result.result is Result.TEMPORARILY_REJECTED and out.reply is None  # no home before a fix
-    out = _run(s, mavlink.MAV_CMD_REQUEST_MESSAGE, [99999])
+    out = _run(s, mavlink.MAV_CMD_REQUEST_MESSAGE, [99999])  # a message not served: UNSUPPORTED, no text
+    assert out.result.result is Result.UNSUPPORTED and out.reply is None and out.result.reason == ""
+    out = _run(s, mavlink.MAV_CMD_REQUEST_MESSAGE, [-3])  # no message id at all
     assert out.result.result is Result.DENIED and out.reply is None
 
 

@@ -16,6 +16,7 @@ from typing import Callable
 from trisitl.foundation import px4_modes
 from trisitl.foundation.geodesy import geodetic_to_ned
 from trisitl.foundation.mavlink_io import mavlink
+from trisitl.foundation.mavlink_protocol_version import MAVLINK_MSG_ID_PROTOCOL_VERSION
 
 from autopilot.command_result import CommandResult, Result
 from autopilot.commander.arming import FORCE_ARM_MAGIC
@@ -35,7 +36,7 @@ MAV_RESULT = {
     Result.UNSUPPORTED: mavlink.MAV_RESULT_UNSUPPORTED,
     Result.FAILED: mavlink.MAV_RESULT_FAILED,
 }
-NOT_STREAMABLE = "AUTOPILOT_VERSION"
+NOT_STREAMABLE = frozenset({"AUTOPILOT_VERSION", "PROTOCOL_VERSION"})  # sent on request only
 
 
 @dataclass(frozen=True)
@@ -203,7 +204,7 @@ def set_message_interval(c: CommandContext) -> CommandOutcome:
     p = c.p
     msg_id = int(p[0]) if math.isfinite(p[0]) else -1
     name = c.services.telemetry.ids.get(msg_id)
-    if name is None or name == NOT_STREAMABLE:
+    if name is None or name in NOT_STREAMABLE:
         return _done(CommandResult(Result.UNSUPPORTED, f"Message {msg_id} cannot be streamed"))
     interval = p[1]
     if not math.isfinite(interval) or (interval < 0 and interval != -1):
@@ -214,12 +215,31 @@ def set_message_interval(c: CommandContext) -> CommandOutcome:
     return _done(CommandResult(Result.ACCEPTED))
 
 
+def get_message_interval(c: CommandContext) -> CommandOutcome:
+    """The ACK, then MESSAGE_INTERVAL: the interval on this link (us), -1 not streamed, 0 not available here."""
+    msg_id = int(c.p[0]) if math.isfinite(c.p[0]) and 0 <= c.p[0] < 1 << 24 else -1
+    if msg_id < 0:
+        return _done(CommandResult(Result.DENIED, "Get message interval: bad message id"))
+    name = c.services.telemetry.ids.get(msg_id)
+    if name is None or name in NOT_STREAMABLE:
+        interval = 0
+    else:
+        seconds = c.services.streams[c.link].interval.get(name)
+        interval = -1 if seconds is None else int(round(seconds * 1e6))
+    return CommandOutcome(CommandResult(Result.ACCEPTED), mavlink.MAVLink_message_interval_message(msg_id, interval))
+
+
 def _send_message(c: CommandContext, msg_id: int) -> CommandOutcome:
-    """The ACK, then the message itself (REQUEST_MESSAGE and the older requests for one message)."""
+    """The ACK, then the message itself (REQUEST_MESSAGE and the older requests for one message). A message
+    this vehicle does not serve (COMPONENT_METADATA, CAMERA_INFORMATION, GIMBAL_MANAGER_INFORMATION, ... that
+    QGroundControl asks for at every connect) is UNSUPPORTED, without a STATUSTEXT; a param1 that cannot be a
+    message id (negative, not finite, beyond 24 bits) is DENIED."""
+    if not 0 <= msg_id < 1 << 24:
+        return _done(CommandResult(Result.DENIED, f"Request message: {msg_id} is not a message id"))
     telemetry = c.services.telemetry
     name = telemetry.ids.get(msg_id)
     if name is None:
-        return _done(CommandResult(Result.DENIED, f"Message {msg_id} not available"))
+        return _done(CommandResult(Result.UNSUPPORTED))
     out = telemetry.builders[name]()
     if out is None:  # e.g. HOME_POSITION before the first fix: MAVSDK asks every 2 s, no text needed
         return _done(CommandResult(Result.TEMPORARILY_REJECTED))
@@ -232,6 +252,21 @@ def request_message(c: CommandContext) -> CommandOutcome:
 
 def request_capabilities(c: CommandContext) -> CommandOutcome:
     return _send_message(c, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+
+
+def request_protocol_version(c: CommandContext) -> CommandOutcome:
+    return _send_message(c, MAVLINK_MSG_ID_PROTOCOL_VERSION)
+
+
+def set_actuator(c: CommandContext) -> CommandOutcome:
+    """DO_SET_ACTUATOR: PX4 sets the outputs configured as "Offboard Actuator Set 1..6" (param7 the set).
+    Every output of this tri-rotor (three rotors, the tail servo) is the controller's: nothing to set.
+    Accepted when it asks nothing (every value NaN: "no change"), else DENIED."""
+    values = c.p[:6]
+    if all(math.isnan(v) for v in values):
+        return _done(CommandResult(Result.ACCEPTED))
+    return _done(CommandResult(Result.DENIED, "Set actuator: no offboard actuator (rotors and tail servo are "
+                                              "the controller's)"))
 
 
 def get_home_position(c: CommandContext) -> CommandOutcome:
@@ -280,6 +315,9 @@ COMMANDS: dict[int, Callable[[CommandContext], CommandOutcome]] = {
     mavlink.MAV_CMD_REQUEST_MESSAGE: request_message,
     mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: request_capabilities,
     mavlink.MAV_CMD_GET_HOME_POSITION: get_home_position,
+    mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: get_message_interval,
+    mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION: request_protocol_version,
+    mavlink.MAV_CMD_DO_SET_ACTUATOR: set_actuator,
     mavlink.MAV_CMD_MISSION_START: mission_start,
     mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: set_mission_current,
     mavlink.MAV_CMD_INJECT_FAILURE: inject_failure,

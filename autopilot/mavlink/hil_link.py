@@ -53,6 +53,7 @@ class HilLink:
         self.log = log
         self.connected = False
         self.steps = 0
+        self._truth = None
         self._last_hello = -math.inf
         self._last_sensor_wall = -math.inf
         self._silence_reported = False
@@ -80,7 +81,19 @@ class HilLink:
         return bool(msgs)
 
     def on_hil_state_quaternion(self, m) -> None:
+        self._truth = m
         self.stack.ground_truth(m)
+
+    def truth(self):
+        """The plant's last HIL_STATE_QUATERNION (None before one): decoded here, after the answer, when the
+        link leaves it undecoded (the EKF does not read it)."""
+        raw = self.link.latest_raw.pop(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, None)
+        if raw is not None:
+            try:
+                self._truth = self.link.mav.decode(bytearray(raw))
+            except Exception:  # a bad frame: keep the last good one
+                pass
+        return self._truth
 
     def on_hil_gps(self, m) -> None:
         self.stack.gps_fix(m)

@@ -91,6 +91,7 @@ class AutopilotNode:
                               self.drain_events, self._log)
         self.hil = HilLink(self.plant, self.stack, airframe, self.tlog, self._after_step, self.links.broadcast,
                            self.telemetry.heartbeat, self.drain_events, self._log)
+        self.telemetry.sensors.truth = self.hil.truth  # HIL_STATE_QUATERNION, for a link that asks for it
 
         # what arrives on the ground-station links
         self.streams = {name: Streams(DEFAULT_RATES[name]) for name in self.links.links}

@@ -14,6 +14,7 @@ import struct
 from trisitl.foundation.mavlink_io import mavlink
 
 from autopilot.events import WARNING
+from autopilot.mavlink.ftp import crc32_px4
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 from autopilot.params import INT32, ParamError, ParamStore
 
@@ -52,6 +53,22 @@ def decode_param(d, value: float, ptype: int) -> float:
     return value
 
 
+HASH_CHECK = "_HASH_CHECK"  # PX4's pseudo-parameter: a hash of every value, for a ground station's cache
+NO_INDEX = 65535  # param_index -1 on the wire (uint16)
+
+
+def param_hash(params: ParamStore) -> int:
+    """PX4's ``param_hash_check()``, which QGroundControl compares with its cache's: CRC-32 (PX4's: reflected
+    0xEDB88320, from 0, no final inversion) over every parameter in name order, its name's bytes then its
+    value's four (int32 or float32, little-endian)."""
+    def chunks():
+        for name in sorted(params.names()):
+            v = params[name]
+            yield name.encode()
+            yield struct.pack("<i", int(v)) if params.definition(name).kind == INT32 else struct.pack("<f", v)
+    return crc32_px4(chunks())
+
+
 class ParamsProtocol:
     def __init__(self, params: ParamStore, links: GcsLinks, log):
         self.params = params
@@ -73,7 +90,15 @@ class ParamsProtocol:
         return mavlink.MAVLink_param_value_message(name.encode(), v, mavlink.MAV_PARAM_TYPE_REAL32,
                                                    len(params), params.index[name])
 
+    def hash_value(self):
+        h = struct.unpack("<f", struct.pack("<I", param_hash(self.params)))[0]
+        return mavlink.MAVLink_param_value_message(HASH_CHECK.encode(), h, mavlink.MAV_PARAM_TYPE_UINT32,
+                                                   len(self.params), NO_INDEX)
+
     def on_request_list(self, msg, peer: Peer) -> None:
+        """As PX4: _HASH_CHECK first (index -1: MAVSDK and MAVProxy skip it; QGroundControl loads its cache when
+        the hash matches), then every parameter."""
+        self.links.reply(peer, self.hash_value())
         for name in self.params.names():
             self.links.reply(peer, self.param_value(name))
 
@@ -86,6 +111,9 @@ class ParamsProtocol:
             name = names[msg.param_index]
         else:
             name = param_name(msg.param_id)
+            if name == HASH_CHECK:
+                self.links.reply(peer, self.hash_value())
+                return
             if name not in self.params.index:
                 self.links.say_to(peer, WARNING, f"Unknown parameter {name}")
                 return
@@ -93,6 +121,8 @@ class ParamsProtocol:
 
     def on_set(self, msg, peer: Peer) -> None:
         name = param_name(msg.param_id)
+        if name == HASH_CHECK:  # QGroundControl's "my cache matched": PX4 stops the list stream; ours is sent
+            return
         if name not in self.params.index:
             self.links.say_to(peer, WARNING, f"Param set: unknown parameter {name}")
             return

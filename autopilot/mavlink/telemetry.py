@@ -17,6 +17,7 @@ from trisitl.foundation.rotations import euler_from_rot, rot_to_quat
 
 from autopilot.controller import AttitudeReference
 from autopilot.flight_stack import FlightStack
+from autopilot.mavlink.sensor_streams import SensorStreams
 from autopilot.modes import Mode, custom_mode
 
 CAPABILITIES = (
@@ -82,6 +83,8 @@ class Telemetry:
             "AUTOPILOT_VERSION": self.autopilot_version, "ESTIMATOR_STATUS": self.estimator_status,
             "ORBIT_EXECUTION_STATUS": self.orbit_execution_status,
         }
+        self.sensors = SensorStreams(stack)  # HIGHRES_IMU, ODOMETRY, SYSTEM_TIME, ground truth, ...
+        self.builders.update(self.sensors.builders())
         self.ids = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in self.builders}
 
     @property
@@ -207,8 +210,13 @@ class Telemetry:
         g = self.stack.gps
         if g is None:
             return None
+        # the extensions: alt_ellipsoid (the model's altitudes are ellipsoidal: trisitl/foundation/geodesy.py),
+        # h_acc / v_acc in mm from the fix's eph / epv (cm, PX4's reading of HIL_GPS); HIL_GPS carries no speed
+        # or heading accuracy, and no GPS yaw: 0, unknown
+        h_acc = g.eph * 10 if g.eph != 65535 else 0
+        v_acc = g.epv * 10 if g.epv != 65535 else 0
         return mavlink.MAVLink_gps_raw_int_message(g.time_usec, g.fix_type, g.lat, g.lon, g.alt, g.eph, g.epv,
-                                                   g.vel, g.cog, g.satellites_visible)
+                                                   g.vel, g.cog, g.satellites_visible, g.alt, h_acc, v_acc)
 
     def home_position(self):
         fc = self.fc

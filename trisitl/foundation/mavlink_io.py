@@ -120,6 +120,7 @@ class UdpLink:
         # their frames are not decoded, only handed to on_traffic as they came (a .tlog keeps them)
         self.undecoded: frozenset[int] = frozenset()
         self._raw: list[bytes] = []
+        self.latest_raw: dict[int, bytes] = {}  # the last undecoded frame of each such id (decoded if wanted)
 
     # ------------------------------------------------------------------ send
     def pack(self, msg: MAVLinkMessage) -> bytes:
@@ -171,7 +172,8 @@ class UdpLink:
                         raise ValueError("truncated")
                     msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
                     if msgid in self.undecoded:
-                        self._raw.append(data[i:i + size])
+                        self._raw.append(frame := data[i:i + size])
+                        self.latest_raw[msgid] = frame
                         i += size
                         continue
                     layout = _LAYOUTS.get(msgid) if fast else None
