@@ -4,27 +4,21 @@ message requests, GET_MESSAGE_INTERVAL, DO_SET_ACTUATOR, PX4's _HASH_CHECK and t
 import math
 import struct
 
-from trisitl.foundation.airframe import load_airframe
 from trisitl.foundation.mavlink_io import mavlink
 from trisitl.foundation.mavlink_protocol_version import MAVLINK_MSG_ID_PROTOCOL_VERSION
 
 from autopilot.command_result import Result
-from autopilot.estimator import GroundTruthEstimator
-from autopilot.flight_stack import FlightStack, GpsSample, SensorSample
-from autopilot.mavlink.commands import CommandContext, NodeServices, run_command
+from autopilot.flight_stack import GpsSample, SensorSample
+from autopilot.mavlink.commands import CommandContext, run_command
 from autopilot.mavlink.params_protocol import HASH_CHECK, ParamsProtocol, float_bytes_to_int32, param_hash
-from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
 from autopilot.params import INT32, ParamStore
+from test_node_commands import _services as node_services
 
 NAN = math.nan
 
 
 def _services():
-    af = load_airframe()
-    params = ParamStore(af.mass)
-    stack = FlightStack(af, params, GroundTruthEstimator())
-    streams = {name: Streams(rates) for name, rates in DEFAULT_RATES.items()}
-    return NodeServices(stack, params, Telemetry(stack, 1), streams, lambda: None)
+    return node_services()[0]  # test_node_commands's, without its drain record
 
 
 def _run(s, command, p, link="gcs"):
