@@ -144,6 +144,8 @@ def test_qgroundcontrols_connect_sequence_is_answered(pair):
     st = r.request_message("SYSTEM_TIME", mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, "SYSTEM_TIME")
     assert st is None or abs(st.time_unix_usec * 1e-6 - time.time()) < 3600  # the host's clock, not the plant's
     v.master.mav.system_time_send(int(time.time() * 1e6), 0)  # QGroundControl sends its time: nothing to answer
+    # MAVProxy's stream-rate request (no answer is defined; ignored: streams go by SET_MESSAGE_INTERVAL)
+    v.master.mav.request_data_stream_send(v.target_system, 1, mavlink.MAV_DATA_STREAM_ALL, 4, 1)
     ts1 = 123_456_789
     v.master.mav.timesync_send(0, ts1)
     sync = r.message("TIMESYNC", "TIMESYNC", lambda m: m.ts1 == ts1)
