@@ -10,7 +10,7 @@ from trisitl.foundation.mavlink_protocol_version import MAVLINK_MSG_ID_PROTOCOL_
 from autopilot.command_result import Result
 from autopilot.flight_stack import GpsSample, SensorSample
 from autopilot.mavlink.commands import CommandContext, run_command
-from autopilot.mavlink.params_protocol import HASH_CHECK, ParamsProtocol, float_bytes_to_int32, param_hash
+from autopilot.mavlink.params_protocol import HASH_CHECK, HashValue, ParamsProtocol, float_bytes_to_int32, param_hash
 from autopilot.params import INT32, ParamStore
 from test_node_commands import _services as node_services
 
@@ -105,6 +105,11 @@ def test_hash_check_is_px4s_and_answers_read_and_list():
     assert sent == []  # QGroundControl's "cache matched": nothing to answer, no warning
     params.set("MIS_TAKEOFF_ALT", 3.0)
     assert param_hash(params) != reg
+    # a hash whose bits are a signalling NaN goes out bit for bit (a float round trip would quieten it)
+    buf = HashValue(0x7F800001, 54).pack(mavlink.MAVLink(None, 1, 1))
+    assert struct.unpack("<I", buf[10:14])[0] == 0x7F800001  # the payload's first field, after the 10-byte header
+    back = mavlink.MAVLink(None, 255, 190).parse_char(bytearray(buf))  # and it decodes (CRC good)
+    assert back.param_id == HASH_CHECK and back.param_index == 65535
 
 
 def test_sensor_streams_build_from_the_sample_taken():

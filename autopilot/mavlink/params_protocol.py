@@ -69,6 +69,24 @@ def param_hash(params: ParamStore) -> int:
     return crc32_px4(chunks())
 
 
+_RAW_PARAM_VALUE = struct.Struct("<IHH16sB")  # PARAM_VALUE's wire layout with the value as its four raw bytes
+
+
+class HashValue(mavlink.MAVLink_param_value_message):
+    """PARAM_VALUE ``_HASH_CHECK`` packed from the hash's bits: a float round trip would turn a hash whose
+    bits read as a signalling NaN (1 in 512) into a quiet one, and QGroundControl's compare would miss."""
+
+    def __init__(self, hash_bits: int, count: int):
+        super().__init__(HASH_CHECK.encode(), struct.unpack("<f", struct.pack("<I", hash_bits))[0],
+                         mavlink.MAV_PARAM_TYPE_UINT32, count, NO_INDEX)
+        self.hash_bits = hash_bits
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, _RAW_PARAM_VALUE.pack(self.hash_bits, self.param_count,
+                                                                     self.param_index, self._param_id_raw,
+                                                                     self.param_type), force_mavlink1=force_mavlink1)
+
+
 class ParamsProtocol:
     def __init__(self, params: ParamStore, links: GcsLinks, log):
         self.params = params
@@ -91,9 +109,7 @@ class ParamsProtocol:
                                                    len(params), params.index[name])
 
     def hash_value(self):
-        h = struct.unpack("<f", struct.pack("<I", param_hash(self.params)))[0]
-        return mavlink.MAVLink_param_value_message(HASH_CHECK.encode(), h, mavlink.MAV_PARAM_TYPE_UINT32,
-                                                   len(self.params), NO_INDEX)
+        return HashValue(param_hash(self.params), len(self.params))
 
     def on_request_list(self, msg, peer: Peer) -> None:
         """As PX4: _HASH_CHECK first (index -1: MAVSDK and MAVProxy skip it; QGroundControl loads its cache when
