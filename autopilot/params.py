@@ -150,6 +150,9 @@ def _defs() -> list[ParamDef]:
                                               "(flat here: as 0), 2 above the target"),
         ParamDef("FLW_TGT_MAX_VEL", 5.0, 0.0, 20.0, f,
                  "follow-me: the largest tangential speed round the target when the follow angle changes (m/s)"),
+        # --- EKF height reference (autopilot/ekf.py; PX4's EKF2_HGT_REF values, 2 range and 3 vision not fitted)
+        ParamDef("EKF2_HGT_REF", 1, 0, 1, i, "EKF height reference: 0 barometer, 1 GPS (the baro's offset estimated)",
+                 reboot=True),
     ]
 
 

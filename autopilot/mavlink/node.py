@@ -24,7 +24,7 @@ from trisitl.foundation.hil import AUTOPILOT_COMPONENT_ID, GCS_REMOTE_PORT, LOOP
 from trisitl.foundation.mavlink_io import PeerWait, UdpLink, mavlink
 from trisitl.foundation.signing import SigningKeyError, read_key_file
 
-from autopilot.ekf import Ekf
+from autopilot.ekf import Ekf, ekf_from_params
 from autopilot.estimator import GroundTruthEstimator
 from autopilot.events import HOME_CHANGED, NOTICE, WARNING, FailsafeEvent, MissionItemReached, StatusText
 from autopilot.fence_rally import validate_fence, validate_rally
@@ -70,7 +70,8 @@ class AutopilotNode:
             self._log(f"removed {p.name}, left by an interrupted write")
         self.params = ParamStore(airframe.mass, self.state_dir / "params.json", param_overrides,
                                  on_change=self._param_changed)
-        self.estimator = Ekf() if self.params.get_int("TRI_ESTIMATOR") == 1 else GroundTruthEstimator()
+        self.estimator = ekf_from_params(self.params) if self.params.get_int("TRI_ESTIMATOR") == 1 \
+            else GroundTruthEstimator()
         store = MissionStore(self.state_dir / "mission.json")
         fence = MissionStore(self.state_dir / "fence.json", validate=validate_fence)
         rally = MissionStore(self.state_dir / "rally.json", validate=validate_rally)
@@ -99,6 +100,7 @@ class AutopilotNode:
                               self.drain_events, self._log)
         self.hil = HilLink(self.plant, self.stack, airframe, self.tlog, self._after_step, self.links.broadcast,
                            self.telemetry.heartbeat, self.drain_events, self._log)
+        self.telemetry.sensors.truth = self.hil.truth  # HIL_STATE_QUATERNION, for a link that asks for it
 
         # what arrives on the ground-station links
         self.streams = {name: Streams(DEFAULT_RATES[name]) for name in self.links.links}

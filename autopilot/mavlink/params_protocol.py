@@ -14,6 +14,7 @@ import struct
 from trisitl.foundation.mavlink_io import mavlink
 
 from autopilot.events import WARNING
+from autopilot.mavlink.ftp import crc32_px4
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 from autopilot.params import INT32, ParamError, ParamStore
 
@@ -52,6 +53,40 @@ def decode_param(d, value: float, ptype: int) -> float:
     return value
 
 
+HASH_CHECK = "_HASH_CHECK"  # PX4's pseudo-parameter: a hash of every value, for a ground station's cache
+NO_INDEX = 65535  # param_index -1 on the wire (uint16)
+
+
+def param_hash(params: ParamStore) -> int:
+    """PX4's ``param_hash_check()``, which QGroundControl compares with its cache's: CRC-32 (PX4's: reflected
+    0xEDB88320, from 0, no final inversion) over every parameter in name order, its name's bytes then its
+    value's four (int32 or float32, little-endian)."""
+    def chunks():
+        for name in sorted(params.names()):
+            v = params[name]
+            yield name.encode()
+            yield struct.pack("<i", int(v)) if params.definition(name).kind == INT32 else struct.pack("<f", v)
+    return crc32_px4(chunks())
+
+
+_RAW_PARAM_VALUE = struct.Struct("<IHH16sB")  # PARAM_VALUE's wire layout with the value as its four raw bytes
+
+
+class HashValue(mavlink.MAVLink_param_value_message):
+    """PARAM_VALUE ``_HASH_CHECK`` packed from the hash's bits: a float round trip would turn a hash whose
+    bits read as a signalling NaN (1 in 512) into a quiet one, and QGroundControl's compare would miss."""
+
+    def __init__(self, hash_bits: int, count: int):
+        super().__init__(HASH_CHECK.encode(), struct.unpack("<f", struct.pack("<I", hash_bits))[0],
+                         mavlink.MAV_PARAM_TYPE_UINT32, count, NO_INDEX)
+        self.hash_bits = hash_bits
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, _RAW_PARAM_VALUE.pack(self.hash_bits, self.param_count,
+                                                                     self.param_index, self._param_id_raw,
+                                                                     self.param_type), force_mavlink1=force_mavlink1)
+
+
 class ParamsProtocol:
     def __init__(self, params: ParamStore, links: GcsLinks, log):
         self.params = params
@@ -73,7 +108,13 @@ class ParamsProtocol:
         return mavlink.MAVLink_param_value_message(name.encode(), v, mavlink.MAV_PARAM_TYPE_REAL32,
                                                    len(params), params.index[name])
 
+    def hash_value(self):
+        return HashValue(param_hash(self.params), len(self.params))
+
     def on_request_list(self, msg, peer: Peer) -> None:
+        """As PX4: _HASH_CHECK first (index -1: MAVSDK and MAVProxy skip it; QGroundControl loads its cache when
+        the hash matches), then every parameter."""
+        self.links.reply(peer, self.hash_value())
         for name in self.params.names():
             self.links.reply(peer, self.param_value(name))
 
@@ -86,6 +127,9 @@ class ParamsProtocol:
             name = names[msg.param_index]
         else:
             name = param_name(msg.param_id)
+            if name == HASH_CHECK:
+                self.links.reply(peer, self.hash_value())
+                return
             if name not in self.params.index:
                 self.links.say_to(peer, WARNING, f"Unknown parameter {name}")
                 return
@@ -93,6 +137,8 @@ class ParamsProtocol:
 
     def on_set(self, msg, peer: Peer) -> None:
         name = param_name(msg.param_id)
+        if name == HASH_CHECK:  # QGroundControl's "my cache matched": PX4 stops the list stream; ours is sent
+            return
         if name not in self.params.index:
             self.links.say_to(peer, WARNING, f"Param set: unknown parameter {name}")
             return

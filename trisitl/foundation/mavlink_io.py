@@ -128,6 +128,7 @@ class UdpLink:
         self.undecoded: frozenset[int] = frozenset()
         self._raw: list[bytes] = []
         self.signing_guard = None  # a StreamGuard once sign() set a key (trisitl.foundation.signing)
+        self.latest_raw: dict[int, bytes] = {}  # the last undecoded frame of each such id (decoded if wanted)
 
     # ------------------------------------------------------------------ send
     def pack(self, msg: MAVLinkMessage) -> bytes:
@@ -199,7 +200,8 @@ class UdpLink:
                         raise ValueError("truncated")
                     msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
                     if msgid in self.undecoded:
-                        self._raw.append(data[i:i + size])
+                        self._raw.append(frame := data[i:i + size])
+                        self.latest_raw[msgid] = frame
                         i += size
                         continue
                     layout = _LAYOUTS.get(msgid)
