@@ -30,6 +30,7 @@ from trisitl.foundation import signing  # noqa: E402
 
 POSITION_YAW_MASK = 0b100111111000  # position + yaw (MAVSDK's set_position_ned)
 LANDED_IN_AIR = 2  # MAV_LANDED_STATE_IN_AIR
+HEARTBEAT_PERIOD_S = 1.0  # wall seconds between our HEARTBEATs (QGroundControl, MAVProxy and MAVSDK send 1 Hz)
 px4_custom_mode = px4_modes.custom_mode  # HEARTBEAT.custom_mode of a mode name ("HOLD", "AUTO_MISSION", ...)
 mode_name = px4_modes.name  # the PX4 name of a HEARTBEAT.custom_mode ("AUTO_LOITER", or "main M sub S")
 
@@ -98,6 +99,7 @@ class Vehicle:
         self.last: dict[str, object] = {}
         self.statustexts: list[str] = []
         self._chunks: dict[int, str] = {}
+        self._hello_at = -math.inf  # monotonic time of our last HEARTBEAT
 
     # ------------------------------------------------------------ receiving
     def _record(self, msg) -> None:
@@ -123,6 +125,8 @@ class Vehicle:
             left = deadline - time.monotonic()
             if left <= 0:
                 return None
+            if self.target_system and time.monotonic() - self._hello_at >= HEARTBEAT_PERIOD_S:
+                self.hello()  # 1 Hz, as every ground station: the vehicle keeps us as a peer and its data link alive
             msg = self.master.recv_match(blocking=True, timeout=min(left, 0.2))
             if msg is None:
                 continue
@@ -158,6 +162,7 @@ class Vehicle:
 
     def hello(self) -> None:
         """One ground-station HEARTBEAT (a vehicle behind ``udpout`` learns our address from it)."""
+        self._hello_at = time.monotonic()
         self.master.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
     def connect(self, timeout: float | Deadline | None = None, alive=None, hello: bool = False):
