@@ -122,6 +122,9 @@ _F_FLAT = _F_ROWS * 16 + _F_COLS  # the same entries in F.ravel() (a view: F is 
 class Ekf(Estimator):
     def __init__(self, config: EkfConfig | None = None):
         self.cfg = config or EkfConfig()
+        self.reset()
+
+    def reset(self) -> None:
         self.origin = None
         self._frame: LocalFrame | None = None
         self.field: Vec3 | None = None  # the Earth's field at the origin, NED, gauss

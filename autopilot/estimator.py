@@ -95,12 +95,20 @@ class Estimator:
         keeps no covariance."""
         return None
 
+    def reset(self) -> None:
+        """Forget everything, keep the configuration (a restarted simulator: a new vehicle state).
+        In place: the shell's parts hold on to this object."""
+        raise NotImplementedError
+
 
 class GroundTruthEstimator(Estimator):
     """The simulator's truth, made stale after ``timeout`` s without an update."""
 
     def __init__(self, timeout: float = 0.5):
         self.timeout = timeout
+        self.reset()
+
+    def reset(self) -> None:
         self.origin = None
         self._est: Estimate | None = None
         self._t_sensor = {"imu": -math.inf, "mag": -math.inf, "baro": -math.inf, "gps": -math.inf}

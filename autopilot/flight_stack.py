@@ -113,6 +113,16 @@ class FlightStack:
         self.control_period = 1.0 / p["TRI_CTRL_RATE"]
         self.commander.navigator.apply_params()
 
+    def new_plant_session(self) -> None:
+        """A restarted simulator: disarm, a fresh estimator (same configuration), no home, no command."""
+        self.commander.new_plant_session()
+        self.estimator.reset()
+        self.controller.reset()
+        self.output = STOPPED
+        self.control = None
+        self.gps = None
+        self._sample = None
+
     # ============================================================ per sample
     def sensor_sample(self, m) -> ActuatorOutputs:
         """The critical path of one sample: what the answer to the plant needs."""

@@ -9,9 +9,16 @@ Split in two so the step logic can be tested and timed without sockets:
 
 Wire behaviour (PX4 lockstep, ``docs/sitl.md``, "The HIL link"):
 
-- The autopilot's address is learnt from its first valid MAVLink datagram
-  (and follows the sender of HIL_ACTUATOR_CONTROLS and HEARTBEAT, so a
-  restarted autopilot is picked up). Until then the physics free-runs at real time, sending nothing.
+- Pairing: the HIL link is a pair, not an open port. Until an autopilot
+  answers, the sensor stream goes to the sender of the latest HEARTBEAT (the
+  first valid MAVLink datagram before that); the first sender of
+  HIL_ACTUATOR_CONTROLS becomes the paired autopilot (``--autopilot
+  HOST:PORT``: that address only, from the start). Once paired, controls
+  and HEARTBEATs from anyone else are refused and counted (``foreign``),
+  never flown and never a reason to redirect the stream; only when the
+  paired autopilot has been silent for ``SILENCE_S`` (a restarted
+  autopilot comes back on a new port) may another one pair, unless pinned.
+  Until then the physics free-runs at real time.
 - Each step goes out as ONE datagram: [HIL_GPS at ``--gps-rate``],
   HIL_STATE_QUATERNION, HIL_SENSOR. HIL_SENSOR comes last so that everything
   the autopilot needs for a ``time_usec`` is there when HIL_SENSOR triggers
@@ -27,13 +34,19 @@ Wire behaviour (PX4 lockstep, ``docs/sitl.md``, "The HIL link"):
 - ``time_usec`` = 1 s + step * round(1e6 / rate) us: integer, never wall time.
 - Lockstep starts with the first HIL_ACTUATOR_CONTROLS. Then each step waits
   for the answer to the HIL_SENSOR just sent: a HIL_ACTUATOR_CONTROLS whose
-  ``time_usec`` is >= that HIL_SENSOR's (PX4 stamps it with the lockstep
-  clock), or 0. An older stamp is a stale answer: its controls are applied
-  (zero-order hold of the latest) but it does not release the step.
-- No answer within 1 s of wall time: one line on stderr, and the step is
-  sent again every second until it is answered (a lost datagram or a
-  restarted autopilot); the physics never advances unanswered once in
-  lockstep, so a stall cannot change the flight. One line when it resumes.
+  ``time_usec`` is that HIL_SENSOR's (PX4 stamps it with the lockstep
+  clock), or 0. Anything else is not flown: an answer one step old is
+  ``stale`` (a re-sent step answered twice), any other time (ahead of the
+  step, or older) a ``time jump``; both are counted.
+- Loss: no answer within ``RESEND_STEPS`` step periods of wall time (at the
+  pacing speed, at least ``RESEND_MIN_S``): the step is sent again (a lost
+  datagram either way; the autopilot answers a repeated step with the
+  answer it gave). After ``SILENCE_S`` without an answer: one line on
+  stderr, and the step is re-sent every ``RESEND_SILENT_S`` until it is
+  answered (a stalled or restarted autopilot); the physics never advances
+  unanswered once in lockstep, so a stall cannot change the flight. One
+  line when it resumes; re-sends are reported at most every
+  ``LOSS_REPORT_S`` and in the summary.
 """
 
 from __future__ import annotations
@@ -56,7 +69,11 @@ from sitl_plant.sensors import NoiseConfig, NoiseConfigError, SensorModel, clamp
 from sitl_plant.wind import Gust, TurbulenceConfig, parse_vector
 
 EPOCH_USEC = 1_000_000  # time_usec of the first step: fixed, non-zero (0 reads as "unset" to some consumers)
-SILENCE_S = 1.0  # wall seconds without an answer before the plant says so and re-sends the step
+SILENCE_S = 1.0  # wall seconds without an answer before the plant says so (and another autopilot may pair)
+RESEND_STEPS = 3  # step periods (of wall time, at the pacing speed) without an answer before the step is re-sent
+RESEND_MIN_S = 0.01  # ... but at least this long (at --speed max a step period is no time at all)
+RESEND_SILENT_S = 0.25  # re-send period once the autopilot is silent
+LOSS_REPORT_S = 10.0  # wall seconds between two lines about re-sends
 MAX_LAG_S = 0.1  # pacing: when this far behind the target wall time, re-anchor instead of bursting to catch up
 
 _MG = 1000.0 / 9.80665  # m/s^2 -> milli-g
@@ -183,7 +200,8 @@ class PlantBridge:
     """The plant process: :class:`PlantCore` + a UDP link + the lockstep loop."""
 
     def __init__(self, core: PlantCore, instance: int = 0, bind: str = "127.0.0.1", speed: float = 1.0,
-                 duration: float | None = None, quiet: bool = False, out=None, err=None, busy_poll: bool = False):
+                 duration: float | None = None, quiet: bool = False, out=None, err=None, busy_poll: bool = False,
+                 autopilot: tuple[str, int] | None = None):
         if not speed > 0.0:
             raise ValueError(f"speed must be > 0 or max, got {speed}")
         self.core = core
@@ -196,13 +214,22 @@ class PlantBridge:
         self.link = UdpLink((bind, self.ports.plant), None, self.ports.system_id, PLANT_COMPONENT_ID,
                             remember_peers=False)
         self._peer_wait = PeerWait([self.link.sock], busy=busy_poll)
-        self.peer = None  # the autopilot's address
+        self.peer = autopilot  # where the sensor stream goes: the autopilot's address
+        self.pinned = autopilot is not None  # --autopilot: pair with that address only
+        self.paired = False  # the peer has answered: nobody else is heard (until it falls silent)
         self.lockstep = False  # answers are being waited for
         self.silent = False  # lockstep was lost to a silent autopilot
         self.answered = False  # the HIL_SENSOR just sent has been answered
-        self.stale_answers = 0
+        self.stale_answers = 0  # answers one step old (a re-sent step answered twice): not flown
+        self.time_jumps = 0  # answers stamped ahead of the step or older than one step: not flown
+        self.foreign = 0  # datagrams from a sender other than the paired autopilot: refused
+        self.resends = 0  # steps sent again for want of an answer
+        self.pairings = 0  # autopilots paired with (a restarted one pairs again)
         self.answers = 0
         self.unknown_messages = 0
+        self._since = 0  # time_usec from which an answer is one to a step sent to this peer
+        self._resend_after = max(RESEND_STEPS * core.dt / speed, RESEND_MIN_S)
+        self._loss_reported = (-math.inf, 0)  # (wall, resends) of the last line about re-sends
         self._stop = False
         self._anchor = (0.0, 0, 1.0)  # (wall, step, speed) the pacing counts from
         self.lockstep_from: tuple[float, int] | None = None  # (monotonic wall, step) when lockstep began
@@ -212,18 +239,39 @@ class PlantBridge:
         if isinstance(msg, _UNKNOWN):  # pymavlink passes unknown ids through as messages: ignore, count
             self.unknown_messages += 1
             return
-        if self.peer is None or msg.get_msgId() == _HEARTBEAT:
-            self.peer = addr  # a (re)started autopilot announces itself with HEARTBEATs
+        if addr != self.peer and not self._take_peer(msg, addr):
+            self.foreign += 1
+            return
         if msg.get_msgId() != _HIL_ACTUATOR_CONTROLS:  # not msg.id: a field of that name shadows it in some messages
             return  # HEARTBEAT and anything else: only the address matters
-        self.peer = addr
+        ts, now = msg.time_usec, self.core.time_usec
+        if ts != now and ts != 0:
+            if self.lockstep or not self._since <= ts < now:  # free-run: an answer to any step sent to it
+                if ts == now - self.core.dt_us:
+                    self.stale_answers += 1
+                else:
+                    self.time_jumps += 1
+                return
+        if not self.paired:
+            self.paired = True
+            self.pairings += 1
         self.answers += 1
         self.core.apply_controls(msg.controls)
-        ts = msg.time_usec
-        if ts == 0 or ts >= self.core.time_usec or not (self.lockstep or self.silent):
-            self.answered = True
-        else:
-            self.stale_answers += 1
+        self.answered = True
+
+    def _take_peer(self, msg, addr) -> bool:
+        """A datagram from someone other than the peer: does it become the peer? Before the pairing the
+        latest HEARTBEAT's sender (or the first valid datagram's) gets the stream; once paired, only when
+        the paired autopilot has fallen silent (a restarted one), never when pinned by ``--autopilot``."""
+        if self.pinned or (self.paired and not self.silent):
+            return False
+        if self.peer is not None and msg.get_msgId() not in (_HEARTBEAT, _HIL_ACTUATOR_CONTROLS):
+            return False
+        if self.paired:
+            self._say(f"plant: autopilot {addr[0]}:{addr[1]} takes over from the silent {self.peer[0]}:{self.peer[1]}",
+                      err=True)
+        self.peer, self.paired, self._since = addr, False, self.core.time_usec
+        return True
 
     def _drain(self) -> None:
         for msg, addr in self.link.poll():
@@ -252,10 +300,10 @@ class PlantBridge:
             time.sleep(min(rest, 0.05))
 
     # ----------------------------------------------------------------- waits
-    def _await_answer(self) -> int:
-        """Lockstep: wait for the answer to the HIL_SENSOR just sent, at most SILENCE_S of wall time.
+    def _await_answer(self, timeout: float) -> int:
+        """Lockstep: wait for the answer to the HIL_SENSOR just sent, at most ``timeout`` s of wall time.
         At max speed a short adaptive spin, then a blocking wait (:class:`PeerWait`); paced, blocking."""
-        deadline = time.monotonic() + SILENCE_S
+        deadline = time.monotonic() + timeout
         poll, handle, mono = self.link.poll, self._handle, time.monotonic
         wait = self._peer_wait.wait if self.speed == math.inf else self.link.wait
         while True:
@@ -303,26 +351,36 @@ class PlantBridge:
                   f"{1.0 / core.dt:g} Hz, speed {'max' if self.speed == math.inf else f'{self.speed:g}'}; "
                   f"waiting for the autopilot")
         pack = link.pack
+        datagram = None  # the current step's, kept for a re-send
+        unanswered_since = None  # wall time of the first send of the current step, while it waits for an answer
         try:
             while not self._stop:
                 if self.duration_steps is not None and core.step_index >= self.duration_steps:
                     break
                 if self.peer is not None:
                     self.answered = False
-                    link.send_bytes(b"".join([pack(m) for m in core.wire_messages()]), self.peer)
+                    if unanswered_since is None:
+                        datagram = b"".join([pack(m) for m in core.wire_messages()])
+                    link.send_bytes(datagram, self.peer)
                 if self.lockstep:
-                    r = self._await_answer()
+                    r = self._await_answer(RESEND_SILENT_S if self.silent else self._resend_after)
                     if r == _STOPPED:
                         break
                     if r == _TIMEOUT:
-                        # hold the lockstep (a stalled or restarting autopilot must not change the flight):
-                        # say so once, then send this step again every SILENCE_S until someone answers it
-                        if not self.silent:
+                        # hold the lockstep (a lost datagram, a stalled or restarting autopilot must not change
+                        # the flight): send this step again; after SILENCE_S say so once
+                        now = time.monotonic()
+                        if unanswered_since is None:
+                            unanswered_since = now
+                        self.resends += 1
+                        if not self.silent and now - unanswered_since >= SILENCE_S:
                             self.silent = True
                             self._say(f"plant: autopilot silent for {SILENCE_S:g} s at t={core.sim_seconds:.3f} s; "
-                                      f"holding lockstep, re-sending HIL_SENSOR every {SILENCE_S:g} s", err=True)
+                                      f"holding lockstep, re-sending HIL_SENSOR every {RESEND_SILENT_S:g} s", err=True)
+                        self._report_loss(now)
                         continue
                     else:
+                        unanswered_since = None
                         if self.silent:
                             self.silent = False
                             self._say(f"plant: lockstep resumed at t={core.sim_seconds:.3f} s", err=True)
@@ -338,6 +396,7 @@ class PlantBridge:
                     target = self._target(core.step_index + 1)
                     self._catch_up_limit(target, time.monotonic())
                     if self._free_wait(self._target(core.step_index + 1)):
+                        unanswered_since = None
                         if self.silent:
                             self._say(f"plant: lockstep resumed at t={core.sim_seconds:.3f} s", err=True)
                         else:
@@ -362,9 +421,22 @@ class PlantBridge:
             lock = f" (in lockstep {ls:.3f} s in {lw:.3f} s, {ls / lw if lw > 0 else 0.0:.2f}x)"
         self._say(f"plant: {sim:.3f} s simulated in {wall:.3f} s wall ({sim / wall if wall > 0 else 0.0:.2f}x){lock}, "
                   f"{link.bad_datagrams} datagrams dropped, {self.unknown_messages} unknown messages ignored, "
-                  f"{self.stale_answers} stale answers; waits {self._peer_wait.spun} spun, {self._peer_wait.blocked} blocked, "
+                  f"{self.link_counts()}; waits {self._peer_wait.spun} spun, {self._peer_wait.blocked} blocked, "
                   f"contended {self._peer_wait.contended} of {self._peer_wait.looks} looks")
         return 0
+
+    def link_counts(self) -> str:
+        """The HIL link's loss and refusal counters, one phrase (the summary's and the loss reports')."""
+        return (f"{self.resends} re-sends, {self.stale_answers} stale answers, {self.time_jumps} time jumps refused, "
+                f"{self.foreign} foreign datagrams refused")
+
+    def _report_loss(self, now: float) -> None:
+        """At most every LOSS_REPORT_S of wall time, when steps had to be sent again: one line."""
+        wall, resends = self._loss_reported
+        if now - wall >= LOSS_REPORT_S:
+            self._loss_reported = (now, self.resends)
+            self._say(f"plant: HIL link at t={self.core.sim_seconds:.3f} s: {self.resends - resends} re-sends since "
+                      f"the last report; {self.link_counts()}", err=True)
 
     def progress(self, *_args) -> None:
         """One line: the step count, the simulated time and the monotonic wall clock (SIGUSR1; the fleet
@@ -410,6 +482,17 @@ def _positive(text: str) -> float:
 
 def _non_negative(text: str) -> float:
     return _number(text, 0.0, inclusive=True)
+
+
+def _address(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        number = -1
+    if not sep or not host or not 0 < number < 65536:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host, number
 
 
 def _sensor_noise(text: str) -> NoiseConfig:
@@ -518,6 +601,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "the same seed gives the same samples")
     add_wind_arguments(p)
     p.add_argument("--bind", default="127.0.0.1", metavar="ADDR", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--autopilot", type=_address, default=None, metavar="HOST:PORT",
+                   help="pair with the autopilot at this address only (its plant link's own end, `trisitl autopilot "
+                   "--hil-port`); default: the first autopilot that answers, and the next one once it falls silent")
     p.add_argument("--duration", type=_non_negative, default=None, metavar="S",
                    help="stop after S simulated seconds (default: run until SIGINT/SIGTERM)")
     p.add_argument("--quiet", action="store_true", help="no start-up and summary lines")
@@ -535,7 +621,7 @@ def run(args: argparse.Namespace) -> int:
         core = PlantCore(airframe, args.home, args.rate, args.gps_rate, args.ideal_actuators,
                          seed=getattr(args, "seed", 0), noise=noise, wind=mean, turbulence=turbulence, gusts=gusts)
         bridge = PlantBridge(core, args.instance, args.bind, args.speed, args.duration, args.quiet,
-                             busy_poll=getattr(args, "busy_poll", False))
+                             busy_poll=getattr(args, "busy_poll", False), autopilot=getattr(args, "autopilot", None))
     except (ValueError, OSError) as exc:
         print(f"plant: error: {exc}", file=sys.stderr)
         return 2 if isinstance(exc, ValueError) else 1

@@ -223,7 +223,7 @@ class FakeAutopilot:
             n = len(self.sensors)
             self.answer()
             self.collect(0.08)
-            if len(self.sensors) - n <= 3:  # free-run would have sent ~20
+            if len({m.time_usec for m in self.sensors[n:]}) <= 1:  # free-run would have sent ~20 steps
                 return
 
     def state(self):
@@ -329,19 +329,20 @@ def test_lockstep_waits_for_answers_and_holds_when_silent(plant_proc):
     ap.lock()
     waiting = ap.last.time_usec
     n = len(ap.sensors)
-    ap.collect(0.5)  # no answer: the plant must not advance (well inside its 1 s silence timeout)
-    assert len(ap.sensors) == n and ap.last.time_usec == waiting
+    ap.collect(0.5)  # no answer: the plant must not advance (well inside its 1 s silence timeout), only re-send
+    assert len(ap.sensors) > n and all(m.time_usec == waiting for m in ap.sensors[n:])
     for _ in range(100):  # each answer releases exactly one step of 4000 us
         prev = ap.last.time_usec
         assert ap.step().time_usec == prev + 4000
     ap.collect(0.05)
     waiting = waiting + 100 * 4000
     assert ap.last.time_usec == waiting
-    # silence > 1 s: the plant keeps the lockstep and re-sends the same step once a second
+    # silence > 1 s: the plant keeps the lockstep and re-sends the same step: after 3 steps of wall time
+    # (12 ms) for the first second, then every 0.25 s
     n = len(ap.sensors)
     ap.collect(2.5)
     resent = ap.sensors[n:]
-    assert 1 <= len(resent) <= 3 and all(m.time_usec == waiting for m in resent)
+    assert 6 <= len(resent) <= 1.0 / 0.012 + 1.5 / 0.25 + 1 and all(m.time_usec == waiting for m in resent)
     assert ap.step().time_usec == waiting + 4000  # an answer to the re-sent step releases it
     assert all(b.time_usec - a.time_usec in (0, 4000) for a, b in zip(ap.sensors, ap.sensors[1:]))
     rc, out, err = p.stop()
@@ -361,7 +362,7 @@ def test_stale_answers_do_not_release_a_step(plant_proc):
     assert ap.last.time_usec == waiting
     assert ap.step().time_usec == waiting + 4000
     rc, out, _ = p.stop()
-    assert rc == 0 and "1 stale answers" in out
+    assert rc == 0 and "1 stale answers" in out and "0 time jumps refused" in out
 
 
 @pytest.mark.sitl

@@ -105,7 +105,7 @@ def test_vehicle_refuses_to_arm_without_estimate_but_force_arms(tmp_path):
         assert any("Waiting for the simulator" in s for s in v.statustexts)
         ack = v.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, check=False)
         assert ack.result == mavlink.MAV_RESULT_DENIED
-        assert any("estimate" in s for s in v.statustexts)
+        assert any("Arming denied: no data from the simulator" in s for s in v.statustexts)
         ack = v.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196, check=False)
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
     finally:

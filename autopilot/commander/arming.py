@@ -8,6 +8,8 @@ FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: arm or disarm wh
 def preflight_problems(commander) -> list[str]:
     """Every reason the vehicle may not arm now, most basic first (empty: ready)."""
     problems = []
+    if commander.sensor_link_problem:  # the simulator is silent (the HIL link's report)
+        problems.append(commander.sensor_link_problem)
     if not commander.estimate_valid():
         problems.append("no valid state estimate")
     if commander.home is None:

@@ -68,6 +68,7 @@ class Commander:
         self.time = 0.0
         self.estimate: Estimate | None = None
         self.failsafe: str | None = None  # the failsafe in effect, by name
+        self.sensor_link_problem: str | None = None  # why no sensor data arrives (the plant link's word), a pre-arm problem
         self._armed_t = 0.0
 
     # ================================================================ queries
@@ -271,6 +272,14 @@ class Commander:
         self.navigator.activate(mode, self.estimate)
         if prev is not mode:
             self.say(INFO, f"Mode {mode.value}")
+
+    def new_plant_session(self) -> None:
+        """The simulator restarted (its clock began again): the vehicle is somewhere else, standing on the
+        ground. Disarmed whatever it was doing; no estimate, no home until the new session gives them."""
+        self.disarm(force=True, reason="simulator restarted")
+        self.home = self.origin = self.estimate = None
+        self.land_detector.disarmed()
+        self.failure_detector.reset()
 
     def _set_home(self, e: Estimate) -> None:
         self.home = e.position

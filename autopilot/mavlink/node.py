@@ -52,7 +52,7 @@ def default_state_dir(instance: int) -> Path:
 class AutopilotNode:
     def __init__(self, airframe: Airframe, instance: int = 0, state_dir: Path | None = None,
                  param_overrides: dict | None = None, log_path: Path | None = None, busy_poll: bool = False,
-                 bind: str = LOOPBACK, quiet: bool = False, gcs_port: int = GCS_REMOTE_PORT):
+                 bind: str = LOOPBACK, quiet: bool = False, gcs_port: int = GCS_REMOTE_PORT, hil_port: int = 0):
         self.af = airframe
         self.ports = ports_for(instance, gcs_port)
         self.sysid = self.ports.system_id
@@ -77,7 +77,7 @@ class AutopilotNode:
 
         # the links
         traffic = self._traffic if self.tlog is not None else None
-        self.plant = UdpLink((bind, 0), (LOOPBACK if bind == "0.0.0.0" else bind, self.ports.plant), self.sysid,
+        self.plant = UdpLink((bind, hil_port), (LOOPBACK if bind == "0.0.0.0" else bind, self.ports.plant), self.sysid,
                              AUTOPILOT_COMPONENT_ID, on_traffic=traffic, remember_peers=False)
         gcs_remotes = tuple((LOOPBACK, port) for port in self.ports.gcs_remotes)
         self.gcs = UdpLink((bind, self.ports.gcs_local), gcs_remotes[0], self.sysid, AUTOPILOT_COMPONENT_ID,
@@ -89,7 +89,7 @@ class AutopilotNode:
         self.links = GcsLinks(self.gcs, self.api, self.sysid, self.telemetry.statustexts, self.fc.say,
                               self.drain_events, self._log)
         self.hil = HilLink(self.plant, self.stack, airframe, self.tlog, self._after_step, self.links.broadcast,
-                           self.telemetry.heartbeat, self.drain_events, self._log)
+                           self.telemetry.heartbeat, self.drain_events, self._log, self.telemetry.sys_status)
 
         # what arrives on the ground-station links
         self.streams = {name: Streams(DEFAULT_RATES[name]) for name in self.links.links}
@@ -261,6 +261,9 @@ def add_arguments(p) -> None:
     p.add_argument("--gcs-port", type=int, default=GCS_REMOTE_PORT, metavar="PORT",
                    help="the shared ground-station port the GCS link sends to, besides the instance's own 14550+N "
                    "(default 14550, as every PX4 SITL instance; 0: the own port only)")
+    p.add_argument("--hil-port", type=int, default=0, metavar="PORT",
+                   help="the local UDP port of the plant link (default 0: any free one); for a plant paired with "
+                   "this autopilot only, `trisitl plant --autopilot 127.0.0.1:PORT`")
     p.add_argument("--estimator", choices=("groundtruth", "ekf"), default=None,
                    help="state estimator (sets TRI_ESTIMATOR for this run; default: the parameter, the EKF)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -289,7 +292,7 @@ def run(args) -> int:
     try:
         node = AutopilotNode(airframe, args.instance, Path(args.state_dir) if args.state_dir else None, overrides,
                              log_path, busy_poll=args.busy_poll, bind=args.bind, quiet=args.quiet,
-                             gcs_port=args.gcs_port)
+                             gcs_port=args.gcs_port, hil_port=getattr(args, "hil_port", 0))
     except ParamError as exc:
         print(f"trisitl autopilot: error: {exc}", file=sys.stderr)
         return 2
