@@ -137,7 +137,7 @@ def test_silent_plant_reports_on_the_wall_clock_and_arming_is_refused(rig):
     hil = rig.hil
     hil._last_sensor_wall = time.monotonic() - 3.0  # as if the plant had been silent for 3 s
     hil.silent()
-    hb, status = rig.broadcasts[-2:]
+    hb, status = rig.broadcasts[0], rig.broadcasts[-1]
     assert hb.get_type() == "HEARTBEAT" and hb.system_status == mavlink.MAV_STATE_CRITICAL
     assert status.get_type() == "SYS_STATUS"
     assert status.onboard_control_sensors_present & PLANT_SENSORS == PLANT_SENSORS

@@ -243,13 +243,13 @@ class HilLink:
         hb = self.heartbeat()
         hb.system_status = mavlink.MAV_STATE_CRITICAL if self.connected else mavlink.MAV_STATE_BOOT
         self.broadcast(hb)
-        if self.sys_status is not None:
-            status = self.sys_status()
-            status.onboard_control_sensors_health &= ~PLANT_SENSORS
-            self.broadcast(status)
         if not self._silence_reported:
             self._silence_reported = True
             text = (f"Simulator silent: no HIL_SENSOR for {PLANT_SILENT_AFTER:.0f} s" if self.connected
                     else f"Waiting for the simulator on UDP {self.link.remote[1]}")
             self.fc.say(WARNING if self.connected else NOTICE, text)
             self.drain_events()
+        if self.sys_status is not None:  # after the notice: its pre-arm check may take a while the first time
+            status = self.sys_status()
+            status.onboard_control_sensors_health &= ~PLANT_SENSORS
+            self.broadcast(status)
