@@ -35,9 +35,10 @@ Wire behaviour (PX4 lockstep, ``docs/sitl.md``, "The HIL link"):
 - Lockstep starts with the first HIL_ACTUATOR_CONTROLS. Then each step waits
   for the answer to the HIL_SENSOR just sent: a HIL_ACTUATOR_CONTROLS whose
   ``time_usec`` is that HIL_SENSOR's (PX4 stamps it with the lockstep
-  clock), or 0. Anything else is not flown: an answer one step old is
-  ``stale`` (a re-sent step answered twice), any other time (ahead of the
-  step, or older) a ``time jump``; both are counted.
+  clock), or 0. Anything else is not flown: an answer to an earlier step is
+  ``stale`` (late, or a re-sent step answered twice), any other time (ahead
+  of the step, or before any step sent to this autopilot) a ``time jump``;
+  both are counted.
 - Loss: no answer within ``RESEND_STEPS`` step periods of wall time (at the
   pacing speed, at least ``RESEND_MIN_S``): the step is sent again (a lost
   datagram either way; the autopilot answers a repeated step with the
@@ -70,8 +71,8 @@ from sitl_plant.wind import Gust, TurbulenceConfig, parse_vector
 
 EPOCH_USEC = 1_000_000  # time_usec of the first step: fixed, non-zero (0 reads as "unset" to some consumers)
 SILENCE_S = 1.0  # wall seconds without an answer before the plant says so (and another autopilot may pair)
-RESEND_STEPS = 3  # step periods (of wall time, at the pacing speed) without an answer before the step is re-sent
-RESEND_MIN_S = 0.01  # ... but at least this long (at --speed max a step period is no time at all)
+RESEND_STEPS = 2  # step periods (of wall time, at the pacing speed) without an answer before the step is re-sent
+RESEND_MIN_S = 0.005  # ... but at least this long (at --speed max a step period is no time at all)
 RESEND_SILENT_S = 0.25  # re-send period once the autopilot is silent
 LOSS_REPORT_S = 10.0  # wall seconds between two lines about re-sends
 MAX_LAG_S = 0.1  # pacing: when this far behind the target wall time, re-anchor instead of bursting to catch up
@@ -247,7 +248,7 @@ class PlantBridge:
         ts, now = msg.time_usec, self.core.time_usec
         if ts != now and ts != 0:
             if self.lockstep or not self._since <= ts < now:  # free-run: an answer to any step sent to it
-                if ts == now - self.core.dt_us:
+                if self._since <= ts < now:  # late: an answer to a step answered already (a re-sent one)
                     self.stale_answers += 1
                 else:
                     self.time_jumps += 1

@@ -113,8 +113,6 @@ def test_a_new_plant_session_disarms_resets_and_keeps_the_autopilot_clock(rig):
     rig.texts()
     t_ap = rig.fc.time
     rig.core = PlantCore(rig.core.af)  # a restarted plant: its clock starts again at EPOCH_USEC
-    for _ in range(60):  # it free-runs a while before it hears from us
-        rig.core.advance()
     for _ in range(NEW_SESSION_AFTER - 1):
         rig.steps(1)
         assert rig.fc.armed and rig.fc.time == t_ap  # refused until the new clock has held
@@ -149,3 +147,19 @@ def test_silent_plant_reports_on_the_wall_clock_and_arming_is_refused(rig):
     rig.steps(1)  # the plant is back
     assert rig.fc.sensor_link_problem is None and any("Simulator back" in t for t in rig.texts())
     assert rig.fc.arm().ok
+
+
+def test_a_locked_plant_ahead_of_us_is_followed_after_a_few_re_sends(rig):
+    """Samples lost before the plant locked on to us (a backlog that overflowed our socket while we started):
+    it waits ahead, re-sending one step; a few of those and its clock is the clock."""
+    rig.steps(10)
+    for _ in range(250):
+        rig.core.advance()
+    ahead = rig.core.time_usec
+    n_sent = len(rig.link.sent)
+    for k in range(NEW_SESSION_AFTER):
+        rig.feed(rig.datagram())  # the same step each time
+        assert len(rig.link.sent) == n_sent + (k == NEW_SESSION_AFTER - 1)
+    answer = mavlink.MAVLink(None, 0, 0).parse_char(bytearray(rig.link.sent[-1]))
+    assert answer.time_usec == ahead and rig.hil.sessions == 2
+    assert any("Simulator clock jumped 1.0 s" in t for t in rig.texts())

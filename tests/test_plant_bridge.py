@@ -23,7 +23,7 @@ from trisitl.foundation.geodesy import LocalFrame, geodetic_to_ned, local_frame,
 from trisitl.foundation.hil import DEFAULT_HOME
 from trisitl.foundation.mavlink_io import UdpLink, mavlink
 
-from sitl_plant.bridge import EPOCH_USEC, PlantCore
+from sitl_plant.bridge import EPOCH_USEC, RESEND_MIN_S, RESEND_SILENT_S, RESEND_STEPS, SILENCE_S, PlantCore
 from sitl_plant.dynamics import PlantOutputs, RigidBodyState
 from sitl_plant.sensors import MAG_FIELD_ZURICH_NED, SensorModel, isa_altitude, isa_pressure, isa_temperature
 
@@ -337,12 +337,13 @@ def test_lockstep_waits_for_answers_and_holds_when_silent(plant_proc):
     ap.collect(0.05)
     waiting = waiting + 100 * 4000
     assert ap.last.time_usec == waiting
-    # silence > 1 s: the plant keeps the lockstep and re-sends the same step: after 3 steps of wall time
-    # (12 ms) for the first second, then every 0.25 s
+    # silence > 1 s: the plant keeps the lockstep and re-sends the same step: after RESEND_STEPS steps of wall
+    # time for the first second, then every RESEND_SILENT_S
     n = len(ap.sensors)
     ap.collect(2.5)
     resent = ap.sensors[n:]
-    assert 6 <= len(resent) <= 1.0 / 0.012 + 1.5 / 0.25 + 1 and all(m.time_usec == waiting for m in resent)
+    most = SILENCE_S / max(RESEND_STEPS * 0.004, RESEND_MIN_S) + 1.5 / RESEND_SILENT_S + 1
+    assert 6 <= len(resent) <= most and all(m.time_usec == waiting for m in resent)
     assert ap.step().time_usec == waiting + 4000  # an answer to the re-sent step releases it
     assert all(b.time_usec - a.time_usec in (0, 4000) for a, b in zip(ap.sensors, ap.sensors[1:]))
     rc, out, err = p.stop()
@@ -490,3 +491,71 @@ def test_duration_stops_and_quiet_prints_nothing(plant_proc):
     q = plant_proc("--duration", "0.1", "--quiet")
     out, err = q.proc.communicate(timeout=10.0)
     assert q.proc.returncode == 0 and out == "" and err == ""
+
+
+@pytest.mark.sitl
+def test_a_paired_plant_refuses_other_senders_and_time_jumps(plant_proc):
+    """Once an autopilot has answered, the stream stays with it: another sender's HEARTBEAT does not take
+    it and its controls are not flown; an answer stamped ahead of the step does not release it."""
+    p = plant_proc("--speed", "max")
+    ap = p.ap
+    ap.lock()
+    for _ in range(5):
+        ap.step()
+    waiting, n = ap.last.time_usec, len(ap.sensors)
+    stranger = FakeAutopilot(p.port)
+    try:
+        hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_TRICOPTER, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0, 3)
+        for _ in range(10):
+            stranger.link.send(hb, stranger.plant)
+            stranger.link.send(mavlink.MAVLink_hil_actuator_controls_message(ap.last.time_usec, CLIMB, 129, 1),
+                               stranger.plant)
+        stranger.collect(0.2)
+        assert stranger.last is None  # nothing came its way
+        ap.collect(0.05)
+        assert all(m.time_usec == waiting for m in ap.sensors[n:])  # re-sent to us, not released
+        ap.answer(stamp=waiting + 1000 * 10**6)  # +1000 s: not an answer to this step
+        ap.collect(0.1)
+        assert ap.last.time_usec == waiting
+        alt0 = ap.state().alt
+        for _ in range(50):
+            assert ap.step().time_usec > waiting  # the paired autopilot's zeros are what flies
+        ap.collect(0.05)
+        assert ap.state().alt <= alt0  # on the ground: the stranger's climb was never applied
+    finally:
+        stranger.close()
+    rc, out, _ = p.stop()
+    assert rc == 0 and "1 time jumps refused, 20 foreign datagrams refused" in out
+
+
+@pytest.mark.sitl
+@pytest.mark.parametrize("pinned", [False, True], ids=["first_answer", "pinned"])
+def test_a_silent_autopilot_can_be_replaced_unless_pinned(plant_proc, pinned):
+    first = FakeAutopilot(0)  # its port known before the plant starts, for --autopilot
+    addr = first.link.local
+    p = plant_proc("--speed", "max", *(["--autopilot", f"{addr[0]}:{addr[1]}"] if pinned else []))
+    first.close()
+    ap = p.ap  # the pinned address is another socket: start again on it
+    if pinned:
+        ap.link.close()
+        ap.link = UdpLink(addr, ("127.0.0.1", p.port), 1, 1, remember_peers=False)
+    ap.lock()
+    waiting = ap.step().time_usec
+    ap.collect(1.3)  # silent for more than 1 s: the plant says so
+    second = FakeAutopilot(p.port)  # a restarted autopilot: a new port
+    try:
+        if pinned:
+            hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_TRICOPTER, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0, 3)
+            for _ in range(5):
+                second.link.send(hb, second.plant)
+            second.collect(0.6)
+            assert second.last is None  # pinned: never
+            assert ap.step().time_usec == waiting + 4000
+        else:
+            second.hello()
+            assert second.last.time_usec == waiting  # the step the plant holds
+            assert second.step().time_usec == waiting + 4000
+    finally:
+        second.close()
+    rc, _, err = p.stop()
+    assert rc == 0 and ("takes over" in err) is not pinned

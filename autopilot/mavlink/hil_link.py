@@ -14,8 +14,10 @@ and only a sample one step after the last one is flown. A sample stamped
 like the last one is the plant's re-send of a step whose answer was lost: it
 is answered again with the same answer, not flown twice (``repeats``). A time
 that jumps (backward, or more than STEP_TOLERANCE steps ahead) is refused
-(``time_jumps``), unless NEW_SESSION_AFTER samples in a row keep a clock of
-their own: a new plant session (a restarted plant). Then the vehicle is
+(``time_jumps``), unless NEW_SESSION_AFTER samples in a row (the same step
+re-sent, or each one step on) keep a clock of their own: a new plant session
+(a restarted plant; ahead of ours: samples lost before the plant locked on to
+us, e.g. a backlog that overflowed our socket while we started). Then the vehicle is
 disarmed, its estimator and home reset, it says so, and flies on with the new
 clock mapped onto its own (the autopilot's time never goes backward: its
 timers, streams and logs keep counting).
@@ -157,6 +159,8 @@ class HilLink:
         if not self.connected or self._silence_reported:
             self._back(m.time_usec)
         self.steps += 1
+        if not self.steps & 1023:  # the counters' report, if due (every 4 s of simulated time at 250 Hz)
+            self._report()
         self.after_step(m.time_usec * 1e-6)
 
     # --------------------------------------------------------- off the clock
@@ -177,7 +181,8 @@ class HilLink:
             return True
         self.time_jumps += 1
         ct, n = self._candidate
-        n = n + 1 if 0 < t - ct <= (self._max_step or FIRST_STEP_MAX_US) else 1
+        # the same step again (a plant in lockstep waiting for our answer) or the next: the same new clock
+        n = n + 1 if 0 <= t - ct <= (self._max_step or FIRST_STEP_MAX_US) else 1
         self._candidate = (t, n)
         if n < NEW_SESSION_AFTER:
             self._report()
@@ -186,7 +191,11 @@ class HilLink:
         return True
 
     def _new_session(self, t: int) -> None:
-        """The plant's clock started again (a restarted plant): a vehicle somewhere else, on the ground."""
+        """The plant's clock started again (a restarted plant: a vehicle somewhere else, on the ground), or
+        jumped ahead and stayed there (samples lost before the plant locked on to us: a backlog that
+        overflowed our socket while we started, or a plant that skipped time): either way what we know of
+        the vehicle is no longer true."""
+        jump = t - self._last_t
         last = self._last_t + self._offset  # our time of the last sample flown: the new session goes on from it
         self._offset = last + (self._step or 1) - t
         self._max_step = self._step = 0
@@ -194,7 +203,8 @@ class HilLink:
         self._answer_buf = None
         self.sessions += 1
         self.stack.new_plant_session()
-        text = "Simulator restarted: disarmed, estimator and home reset"
+        text = ("Simulator restarted" if jump < 0 else f"Simulator clock jumped {jump * 1e-6:.1f} s") + \
+            ": disarmed, estimator and home reset"
         self.fc.say(WARNING, text)
         self.log(f"{text} (plant session {self.sessions}, its t={t * 1e-6:.3f} s)")
         self.drain_events()
@@ -204,7 +214,7 @@ class HilLink:
 
     def _report(self, now: float | None = None) -> None:
         """The link's counters when they changed, at most every REPORT_PERIOD_S of wall time (from the
-        paths that count, and from :meth:`silent` for the last of a burst)."""
+        paths that count, every 1024 steps and from :meth:`silent`, for the last of a burst)."""
         now = time.monotonic() if now is None else now
         wall, total = self._reported
         counts = self.repeats + self.time_jumps + self.foreign
@@ -237,8 +247,6 @@ class HilLink:
         if now - self._last_sensor_wall < PLANT_SILENT_AFTER or now - self._last_hello < PLANT_HELLO_PERIOD:
             return
         self._last_hello = now
-        self.link.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_TRICOPTER, mavlink.MAV_AUTOPILOT_PX4,
-                                                         0, 0, 0, 3))  # to the plant: here we are
         self.fc.sensor_link_problem = LINK_LOST
         hb = self.heartbeat()
         hb.system_status = mavlink.MAV_STATE_CRITICAL if self.connected else mavlink.MAV_STATE_BOOT
@@ -253,3 +261,6 @@ class HilLink:
             status = self.sys_status()
             status.onboard_control_sensors_health &= ~PLANT_SENSORS
             self.broadcast(status)
+        # to the plant, last (the first of these reports is slow): here we are, a restarted plant learns it
+        self.link.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_TRICOPTER, mavlink.MAV_AUTOPILOT_PX4,
+                                                         0, 0, 0, 3))

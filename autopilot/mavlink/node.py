@@ -174,6 +174,7 @@ class AutopilotNode:
         self.running = False
 
     def close(self) -> None:
+        self._log(f"HIL link: {self.hil.counts()} (plant sessions {self.hil.sessions})")
         self.plant.close()
         self.links.close()
         if self.tlog is not None:
