@@ -16,7 +16,7 @@ import time
 import pytest
 
 from gcs_scripts.vehicle import Vehicle, mavlink
-from sitl_helpers import free_instance
+from sitl_helpers import free_instance, free_udp_port
 from trisitl.foundation.hil import N_CONTROLS, ports_for
 from trisitl.launcher import build_args, commands
 
@@ -25,14 +25,6 @@ pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)
 TAKEOFF_ALT = 2.5  # MIS_TAKEOFF_ALT's default
 HIL_SENSOR_ID = mavlink.MAVLINK_MSG_ID_HIL_SENSOR
 HIL_CONTROLS_ID = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def _msgid(data: bytes) -> int:
@@ -54,7 +46,7 @@ class Pair:
         if plant_instance is not None:  # the plant elsewhere: a relay in between (the test's)
             i = self.plant_cmd.index("--instance")
             self.plant_cmd[i + 1] = str(plant_instance)
-        self.hil_port = _free_udp_port()
+        self.hil_port = free_udp_port()
         self.auto_cmd += ["--hil-port", str(self.hil_port)]
         self.vehicle = Vehicle(f"udpin:127.0.0.1:{ports_for(self.instance).gcs_own}", timeout=30)
         self.plants: list[subprocess.Popen] = []

@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -260,14 +259,6 @@ def test_cli_malformed_file_exits_2(tmp_path):
 
 
 # =================================================== the protocol, scripted vehicle
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 class FakeVehicle(threading.Thread):
     """A scripted PX4-style mission server on loopback (pymavlink), with faults on request."""
 
@@ -366,7 +357,7 @@ class FakeVehicle(threading.Thread):
 
 @pytest.fixture
 def fake(request):
-    port = _free_udp_port()
+    port = free_udp_port()
     v = Vehicle(f"udpin:127.0.0.1:{port}", timeout=5)
     made = []
 
@@ -424,7 +415,7 @@ def test_protocol_silent_vehicle_times_out(fake):
 
 @pytest.mark.sitl  # UDP to a scripted vehicle
 def test_cli_against_scripted_vehicle(tmp_path):
-    port = _free_udp_port()
+    port = free_udp_port()
     fv = FakeVehicle(port)
     url = f"udpin:127.0.0.1:{port}"
     fv.start()
@@ -524,7 +515,7 @@ def test_paper_start_fit_from_the_first_corner():
 
 
 # ===================================================== flights: trisitl run --speed max
-from trisitl.testing import free_instance  # noqa: E402
+from trisitl.testing import free_instance, free_udp_port  # noqa: E402
 
 
 def pick_instance() -> int:

@@ -61,6 +61,15 @@ def ports_free(n: int) -> bool:
             s.close()
 
 
+def free_udp_port() -> int:
+    """A UDP port free on loopback right now (the kernel's pick; free until someone else takes it)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
 def free_instance(lo: int = 20, hi: int = 199) -> int:
     """An instance in ``lo..hi`` whose ports are free and that this process has not handed out.
 
