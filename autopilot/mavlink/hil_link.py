@@ -119,11 +119,16 @@ class HilLink:
         gps = None
         if len(msgs) > 1:
             for msg, _ in msgs[:-1]:
-                if off:
-                    msg.time_usec += off
-                if msg.get_type() == "HIL_STATE_QUATERNION":
+                kind = msg.get_type()
+                if kind == "HIL_STATE_QUATERNION":
+                    if off:
+                        msg.time_usec += off
                     self.on_hil_state_quaternion(msg)
-                elif msg.get_type() == "HIL_GPS":
+                elif kind == "BATTERY_STATUS":
+                    self.stack.battery_status(msg)
+                elif kind == "HIL_GPS":
+                    if off:
+                        msg.time_usec += off
                     if gps is not None:
                         self.on_hil_gps(gps)
                     gps = msg  # fused after the answer to the HIL_SENSOR it came with
