@@ -49,6 +49,11 @@ from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.telemetry import (SENSOR_ACCEL, SENSOR_AHRS, SENSOR_BARO, SENSOR_GPS, SENSOR_GYRO, SENSOR_MAG,
                                          SENSOR_PREARM)
 
+_HIL_SENSOR = mavlink.MAVLink_hil_sensor_message
+_HIL_STATE_QUATERNION = mavlink.MAVLink_hil_state_quaternion_message
+_HIL_GPS = mavlink.MAVLink_hil_gps_message
+_BATTERY_STATUS = mavlink.MAVLink_battery_status_message
+
 PLANT_HELLO_PERIOD = 1.0  # s of wall time between HEARTBEATs while the plant is silent
 PLANT_SILENT_AFTER = 2.0  # s of wall time without HIL_SENSOR before the plant counts as silent
 STEP_TOLERANCE = 2  # a sample more than this many plant steps after the last one is a time jump
@@ -107,7 +112,7 @@ class HilLink:
         if not msgs:
             return False
         m, addr = msgs[-1]
-        if addr != self.plant or m.get_type() != "HIL_SENSOR":
+        if addr != self.plant or type(m) is not _HIL_SENSOR:
             self.foreign += 1
             self._report()
             return True
@@ -115,27 +120,28 @@ class HilLink:
         if not 0 < t - self._last_t <= self._max_step and not self._off_clock(t):
             return True
         self._last_t = t
+        self.on_hil_sensor(m, self._rest(msgs, m) if len(msgs) > 1 or self._offset else None, t)
+        return True
+
+    def _rest(self, msgs, sensor):
+        """The step's other messages, on our clock: ground truth and battery now, the GPS fix returned
+        (fused after the answer to the HIL_SENSOR it came with)."""
         off = self._offset
         gps = None
-        if len(msgs) > 1:
-            for msg, _ in msgs[:-1]:
-                kind = msg.get_type()
-                if kind == "HIL_STATE_QUATERNION":
-                    if off:
-                        msg.time_usec += off
-                    self.on_hil_state_quaternion(msg)
-                elif kind == "BATTERY_STATUS":
-                    self.stack.battery_status(msg)
-                elif kind == "HIL_GPS":
-                    if off:
-                        msg.time_usec += off
-                    if gps is not None:
-                        self.on_hil_gps(gps)
-                    gps = msg  # fused after the answer to the HIL_SENSOR it came with
-        if off:
-            m.time_usec += off
-        self.on_hil_sensor(m, gps, t)
-        return True
+        for msg, _ in msgs:
+            kind = type(msg)
+            if kind is _HIL_STATE_QUATERNION:
+                msg.time_usec += off
+                self.on_hil_state_quaternion(msg)
+            elif kind is _HIL_GPS:
+                msg.time_usec += off
+                if gps is not None:
+                    self.on_hil_gps(gps)
+                gps = msg
+            elif kind is _BATTERY_STATUS:
+                self.stack.battery_status(msg)
+        sensor.time_usec += off
+        return gps
 
     def on_hil_state_quaternion(self, m) -> None:
         self.stack.ground_truth(m)
