@@ -21,7 +21,7 @@ from autopilot.commander import arming, failure_detector
 from autopilot.commander.failsafe import Action, Condition, FailsafeArbiter
 from autopilot.commander.failure_detector import MOTOR_MESSAGE, FailureDetector, MotorFailureDetector
 from autopilot.commander.land_detector import LandDetector
-from autopilot.commander.monitors import ACTION_MODES, BatteryMonitor, DataLinkLoss, ManualControlLoss, default_monitors
+from autopilot.commander.monitors import ACTION_MODES, BatteryMonitor, DataLinkLoss, GeofenceBreach, ManualControlLoss, default_monitors
 from autopilot.commander.mode_rules import entry_refusal
 from autopilot.controller import ReferenceSample
 from autopilot.estimator import Estimate
@@ -55,7 +55,7 @@ class Commander:
         self.params = params
         self.events = events if events is not None else EventQueue()
         self.mission = MissionProgress(mission_store or MissionStore(), self.events)
-        self.fence = fence_store or MissionStore(validate=validate_fence)  # stored and served only
+        self.fence = fence_store or MissionStore(validate=validate_fence)  # the geofence's items
         self.rally = rally_store or MissionStore(validate=validate_rally)  # RTL's safe points
         self.offboard = OffboardInput()
         self.navigator = Navigator(params, self.events, self, self.mission, self.offboard)
@@ -67,7 +67,8 @@ class Commander:
         self.data_link = next(m for m in self.monitors if isinstance(m, DataLinkLoss))
         self.manual_link = next(m for m in self.monitors if isinstance(m, ManualControlLoss))
         self.battery = next(m for m in self.monitors if isinstance(m, BatteryMonitor)).estimate
-        self._deadline = math.inf  # the earliest plant time a timed monitor could see its condition
+        self.geofence = next(m for m in self.monitors if isinstance(m, GeofenceBreach))
+        self._deadline = -math.inf  # the earliest plant time a timed monitor could see its condition (-inf: ask now)
         self.armed = False
         self.mode = Mode.HOLD
         self.home: Vec3 | None = None  # local NED of home
@@ -212,6 +213,11 @@ class Commander:
                 return denied(bad)
         if not self.armed or self.landed is LandedState.ON_GROUND:
             return rejected("Reposition denied: not flying")
+        if target is not None:  # PX4 refuses a goto outside the geofence; here its path too
+            bad = self.geofence.path_refusal(self, "Reposition denied", [("here", self.estimate.position),
+                                                                          ("the target", target)])
+            if bad is not None:
+                return denied(bad)
         self._enter(Mode.HOLD)
         self.navigator.modes[Mode.HOLD].goto(target, yaw, speed)
         return ACCEPTED
@@ -232,19 +238,21 @@ class Commander:
             self._enter(Mode.ORBIT)
         return r
 
+    def follow_target(self, position: Vec3, velocity: Vec3 | None) -> None:
+        """One FOLLOW_TARGET (local NED): the target Follow-me follows (``autopilot/navigator/follow.py``)."""
+        self.navigator.modes[Mode.FOLLOW].measure(self.time, position, velocity)
+
     def change_speed(self, speed: float) -> CommandResult:
-        """DO_CHANGE_SPEED: the speed of goto / return legs; -1 or 0 restores the default. Orbit keeps
-        its speed, as PX4's (a DO_ORBIT with the new velocity changes it)."""
+        """DO_CHANGE_SPEED, as PX4's navigator takes it: the horizontal speed of goto (Hold), return
+        (RTL) and mission legs from now on, the leg flown now included, until the mode changes (a
+        mission keeps it, as its own DO_CHANGE_SPEED items); -1 or 0 restores MPC_XY_CRUISE. Orbit
+        and Follow-me keep their own speed, as PX4's (accepted, with a note)."""
         if not math.isfinite(speed) or speed > 20.0:
             return denied("Change speed: speed invalid")
-        if self.mode is Mode.ORBIT:
-            return CommandResult(Result.ACCEPTED, "Change speed: Orbit keeps its speed; send DO_ORBIT with the new one")
         nav = self.navigator
-        if speed <= 0.0:
-            nav.speed = None if self.mode is not Mode.HOLD else self.params["MPC_XY_CRUISE"]
-        else:
-            nav.speed = speed
-        return ACCEPTED
+        nav.cruise_speed = speed if speed > 0.0 else None
+        note = nav.active.cruise_changed()
+        return CommandResult(Result.ACCEPTED, note) if note else ACCEPTED
 
     def offboard_setpoint(self, frame: SetpointFrame, position: Vec3 | None, velocity: Vec3 | None,
                           acceleration: Vec3 | None, yaw: float | None, yaw_rate: float | None) -> CommandResult:
@@ -273,7 +281,7 @@ class Commander:
         """The battery's voltage (V), current (A, NaN unknown), remaining charge (0..1, None: from the
         voltage) and charge drawn (Ah, None unknown) as its monitor reported them
         (autopilot/commander/battery.py)."""
-        self.battery.update(voltage, current, remaining, self.params, self.armed, consumed)
+        self.battery.update(voltage, current, remaining, self.params, self.armed, consumed, self.time)
         self._deadline = min(m.deadline for m in self.monitors)
 
     def _heard(self, link) -> None:
@@ -393,14 +401,15 @@ class Commander:
             self.say(c.severity, c.message)
             return
         if c.user_can_override and c.action is not Action.TERMINATE and \
-                MODE_SEVERITY.get(self.mode, Action.NONE) >= c.action:  # already as safe (Land for a Return)
+                MODE_SEVERITY.get(self.mode, Action.NONE) >= c.action and \
+                not (c.action is Action.HOLD and self.mode is Mode.HOLD):  # already as safe (Land for a Return)
             self.say(c.severity, f"Failsafe: {c.name}, staying in {self.mode.value}")
             self.failsafe = c.name
             return
         self.say(c.severity, c.message)
         if c.action is Action.TERMINATE:  # motors stopped: the flight is over
             self.disarm(force=True, reason=c.name)
-        else:
+        else:  # Hold in Hold enters it afresh: a goto under way brakes and holds
             self._enter(ACTION_MODES[c.action])
         self.failsafe = c.name
 

@@ -32,10 +32,37 @@ from autopilot.modes import LandedState, Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
 from autopilot.navigator.rtl import ReturnPhases
+from autopilot.setpoint_tracker import SetpointTracker
 
 TAKEOFF_LEG, RETURN_LEG, LAND_LEG = "takeoff", "rtl", "land"
 CHAINED = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM)  # items a linear leg runs straight on into
 POSITIONED = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_TAKEOFF)  # LAND's height is the ground's
+
+
+class TrackedLeg:
+    """The rest of a smooth leg after DO_CHANGE_SPEED in flight: from the reference as it is
+    (position, velocity, acceleration) to the leg's end at the new speed, through the
+    :class:`SetpointTracker` (MPC_ACC_HOR, MPC_JERK_AUTO): no step in the reference. ``duration``
+    is known once it is ARRIVED_M from the end and slower than ARRIVED_SPEED (the tracker's last
+    approach is exponential; the next leg starts from rest)."""
+
+    ARRIVED_M, ARRIVED_SPEED = 0.01, 0.02
+
+    def __init__(self, nav, ref: ReferenceSample, end, speed: float):
+        self.tracker = SetpointTracker()
+        nav.configure(self.tracker)
+        self.tracker.jerk = nav.params["MPC_JERK_AUTO"]
+        self.tracker.reset(ref.position, ref.velocity, ref.acceleration)
+        self.end, self.speed = tuple(end), speed
+        self.duration = math.inf
+        self._t = 0.0
+
+    def sample_full(self, t: float):
+        dt, self._t = t - self._t, t
+        p, v, a = self.tracker.step(dt, self.end, None, None, self.speed)
+        if math.dist(p, self.end) < self.ARRIVED_M and math.hypot(*v) < self.ARRIVED_SPEED:
+            self.duration = min(self.duration, t)
+        return p, v, a
 
 
 class MissionMode(NavigatorMode):
@@ -67,19 +94,22 @@ class MissionMode(NavigatorMode):
         return self._required_items_refusal() or self._bounds_refusal()
 
     def _required_items_refusal(self) -> CommandResult | None:
-        """MIS_TKO_LAND_REQ, with PX4's meaning: which takeoff and landing items a mission needs."""
+        """MIS_TKO_LAND_REQ, with PX4's meaning: which takeoff and landing items a mission needs. 5: on
+        the ground as 4, in the air a landing (PX4's "unless a VTOL approach": this vehicle has none)."""
         req = self.nav.params.get_int("MIS_TKO_LAND_REQ")
         if req == 0:
             return None
         items = self.nav.mission.store.items
         takeoff = any(i.command == NAV_TAKEOFF for i in items)
         landing = any(i.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH) for i in items)
-        if req in (1, 3) and not takeoff:
+        rule = req if req != 5 else (4 if self.nav.vehicle.landed is LandedState.ON_GROUND else 2)
+        if rule in (1, 3) and not takeoff:
             return denied(f"Mission denied: no takeoff item (MIS_TKO_LAND_REQ {req})")
-        if req in (2, 3) and not landing:
-            return denied(f"Mission denied: no landing item (MIS_TKO_LAND_REQ {req})")
-        if req == 4 and takeoff != landing:
-            return denied("Mission denied: a takeoff and a landing item, or neither (MIS_TKO_LAND_REQ 4)")
+        if rule in (2, 3) and not landing:
+            where = ", needed in the air" if req == 5 else ""
+            return denied(f"Mission denied: no landing item{where} (MIS_TKO_LAND_REQ {req})")
+        if rule == 4 and takeoff != landing:
+            return denied(f"Mission denied: a takeoff and a landing item, or neither (MIS_TKO_LAND_REQ {req})")
         return None
 
     def _bounds_refusal(self) -> CommandResult | None:
@@ -117,6 +147,24 @@ class MissionMode(NavigatorMode):
 
     def replaced(self) -> None:
         self._reset_leg()
+
+    def cruise_changed(self) -> str:
+        """DO_CHANGE_SPEED while flying the mission: as a DO_CHANGE_SPEED item from now on, and the
+        leg flown now at the new speed from where its reference is."""
+        nav = self.nav
+        nav.mission.speed = nav.cruise_speed
+        if self.leg in (LAND_LEG, RETURN_LEG):  # as RTL: its return leg at the new speed
+            return self.phases.cruise_changed()
+        leg, ref = self.leg, nav.reference
+        if ref is None or not isinstance(leg, (LinearLeg, SmoothLeg, TrackedLeg)) or self.leg_t >= leg.duration:
+            return ""
+        speed = min(nav.mission.speed or nav.params["MPC_XY_CRUISE"], _line_speed_limit(ref.position, leg.end, nav.params))
+        if isinstance(leg, LinearLeg):  # the paper's reference: constant speed, a step at the change as at a corner
+            self.leg = LinearLeg(tuple(ref.position), leg.end, speed)
+        else:
+            self.leg = TrackedLeg(nav, ref, leg.end, speed)
+        self.leg_t = 0.0
+        return ""
 
     def on_ground(self) -> None:
         m = self.nav.mission

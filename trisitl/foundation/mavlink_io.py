@@ -98,7 +98,14 @@ class UdpLink:
             self.sock.close()
             raise OSError(exc.errno, f"cannot bind UDP {bind[0]}:{bind[1]}: {exc.strerror}") from exc
         self.sock.setblocking(False)
-        self.local = self.sock.getsockname()
+        self._init_state(self.sock.getsockname(), remote, system_id, component_id, on_traffic, remember_peers, also,
+                         peer_timeout, max_peers)
+
+    def _init_state(self, local: Address, remote: Address | None, system_id: int, component_id: int,
+                    on_traffic, remember_peers: bool, also: tuple, peer_timeout: float = PEER_TIMEOUT_S,
+                    max_peers: int = MAX_PEERS) -> None:
+        """Everything but the socket (a socket-less link in a test starts here)."""
+        self.local = local
         self.remote = remote  # the default destination; ``also``: more of them (a fleet's shared GCS port)
         self.also = tuple(a for a in also if a != remote)
         self.peers: dict[Address, float] = {}
@@ -120,6 +127,7 @@ class UdpLink:
         # their frames are not decoded, only handed to on_traffic as they came (a .tlog keeps them)
         self.undecoded: frozenset[int] = frozenset()
         self._raw: list[bytes] = []
+        self.signing_guard = None  # a StreamGuard once sign() set a key (trisitl.foundation.signing)
 
     # ------------------------------------------------------------------ send
     def pack(self, msg: MAVLinkMessage) -> bytes:
@@ -151,21 +159,41 @@ class UdpLink:
         self._dests = tuple(out)
         return self._dests
 
+    def sign(self, key: bytes | None, timestamp: int = 0, link_id: int = 0) -> None:
+        """MAVLink 2 signing with ``key`` (32 bytes; None: off): every frame sent is signed (``link_id``,
+        timestamps from ``timestamp`` on), every frame received is checked by pymavlink under the accept rules
+        of :mod:`trisitl.foundation.signing` (its ``signing_guard`` counts the refusals). Sender and parser
+        share one signing state, so an accepted frame's newer timestamp moves ours, as the guide asks."""
+        from trisitl.foundation import signing
+
+        self._parser.signing = self.mav.signing
+        if key is None:
+            signing.disable(self.mav)
+            return
+        signing.enable(self.mav, key, timestamp, link_id)
+        if self.signing_guard is None:
+            self.signing_guard = signing.StreamGuard(self._parser)
+
     # --------------------------------------------------------------- receive
     def parse_datagram(self, data: bytes) -> list[MAVLinkMessage]:
         """The messages of one datagram. Fast path: split the datagram at the frame
         lengths its headers give and let pymavlink decode (and CRC-check) each frame,
         which skips the byte-by-byte parser state machine (30 us -> 21 us for the
-        plant's three messages); anything unusual goes the robust way."""
+        plant's three messages); anything unusual goes the robust way. A signed link
+        parses robustly only: each frame's signature is checked once (a second pass
+        would see its own timestamp again and call it a replay)."""
+        if not self._fast_ok:
+            return self._parse_robust(data)
         try:
             out = []
             i, n = 0, len(data)
             decode = self._parser.decode
-            fast = self._fast_ok
             while i < n:
                 magic = data[i]
                 if magic == 0xFD and i + 10 <= n:
                     flags = data[i + 2]
+                    if flags & ~mavlink.MAVLINK_IFLAG_SIGNED:  # a flag we do not understand: the spec says drop it
+                        raise ValueError("unknown incompat_flags")
                     size = 12 + data[i + 1] + (13 if flags & 0x01 else 0)
                     if i + size > n:
                         raise ValueError("truncated")
@@ -174,7 +202,7 @@ class UdpLink:
                         self._raw.append(data[i:i + size])
                         i += size
                         continue
-                    layout = _LAYOUTS.get(msgid) if fast else None
+                    layout = _LAYOUTS.get(msgid)
                     if layout is not None and flags == 0:
                         out.append(self._decode_fast(layout, data, i, size))
                     else:
