@@ -131,16 +131,19 @@ class HilLink:
         for msg, _ in msgs:
             kind = type(msg)
             if kind is _HIL_STATE_QUATERNION:
-                msg.time_usec += off
-                self.on_hil_state_quaternion(msg)
+                if off:
+                    msg.time_usec += off
+                self.stack.ground_truth(msg)
             elif kind is _HIL_GPS:
-                msg.time_usec += off
+                if off:
+                    msg.time_usec += off
                 if gps is not None:
                     self.on_hil_gps(gps)
                 gps = msg
             elif kind is _BATTERY_STATUS:
                 self.stack.battery_status(msg)
-        sensor.time_usec += off
+        if off:
+            sensor.time_usec += off
         return gps
 
     def on_hil_state_quaternion(self, m) -> None:
