@@ -99,6 +99,7 @@ class HilLink:
         self._candidate = (0, 0)  # (time_usec, count) of the refused samples that may be a new session
         self._answer_buf = None  # the last answer, packed: what a re-sent sample gets
         self._reported = (-math.inf, 0)  # (wall, sum of the counters) at the last report
+        self._truth = None
         self._last_hello = -math.inf
         self._last_sensor_wall = -math.inf
         self._silence_reported = False
@@ -133,7 +134,7 @@ class HilLink:
             if kind is _HIL_STATE_QUATERNION:
                 if off:
                     msg.time_usec += off
-                self.stack.ground_truth(msg)
+                self.on_hil_state_quaternion(msg)
             elif kind is _HIL_GPS:
                 if off:
                     msg.time_usec += off
@@ -147,7 +148,19 @@ class HilLink:
         return gps
 
     def on_hil_state_quaternion(self, m) -> None:
+        self._truth = m
         self.stack.ground_truth(m)
+
+    def truth(self):
+        """The plant's last HIL_STATE_QUATERNION (None before one): decoded here, after the answer, when the
+        link leaves it undecoded (the EKF does not read it)."""
+        raw = self.link.latest_raw.pop(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, None)
+        if raw is not None:
+            try:
+                self._truth = self.link.mav.decode(bytearray(raw))
+            except Exception:  # a bad frame: keep the last good one
+                pass
+        return self._truth
 
     def on_hil_gps(self, m) -> None:
         self.stack.gps_fix(m)

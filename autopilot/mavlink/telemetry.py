@@ -18,6 +18,7 @@ from trisitl.foundation.rotations import euler_from_rot, rot_to_quat
 from autopilot.controller import AttitudeReference
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink import standard_modes
+from autopilot.mavlink.sensor_streams import SensorStreams
 from autopilot.modes import Mode, custom_mode
 
 CAPABILITIES = (
@@ -52,12 +53,12 @@ DEFAULT_RATES = {
             "LOCAL_POSITION_NED": 10, "GLOBAL_POSITION_INT": 10, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
             "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "ATTITUDE_TARGET": 2, "VFR_HUD": 4,
             "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2, "BATTERY_STATUS": 0.5, "CURRENT_MODE": 0.5,
-            "FENCE_STATUS": 1},
+            "FENCE_STATUS": 1, "SCALED_PRESSURE": 1},
     "api": {"HEARTBEAT": 1, "ESTIMATOR_STATUS": 1, "SYS_STATUS": 1, "EXTENDED_SYS_STATE": 2, "ATTITUDE": 20, "ATTITUDE_QUATERNION": 30,
             "LOCAL_POSITION_NED": 30, "GLOBAL_POSITION_INT": 30, "GPS_RAW_INT": 5, "HOME_POSITION": 0.5,
             "SERVO_OUTPUT_RAW": 5, "POSITION_TARGET_LOCAL_NED": 10, "ATTITUDE_TARGET": 10, "VFR_HUD": 4,
             "MISSION_CURRENT": 1, "ORBIT_EXECUTION_STATUS": 2, "BATTERY_STATUS": 0.5, "CURRENT_MODE": 0.5,
-            "FENCE_STATUS": 1},
+            "FENCE_STATUS": 1, "SCALED_PRESSURE": 1, "SYSTEM_TIME": 1},
 }
 
 
@@ -86,6 +87,8 @@ class Telemetry:
             "ORBIT_EXECUTION_STATUS": self.orbit_execution_status, "BATTERY_STATUS": self.battery_status,
             "FENCE_STATUS": self.fence_status,
         }
+        self.sensors = SensorStreams(stack)  # HIGHRES_IMU, ODOMETRY, SYSTEM_TIME, ground truth, ...
+        self.builders.update(self.sensors.builders())
         self.ids = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in self.builders}
         # standard modes (autopilot/mavlink/standard_modes.py): messages of pymavlink's development dialect
         self.builders["CURRENT_MODE"] = lambda: standard_modes.current_mode(self.fc)
@@ -241,8 +244,13 @@ class Telemetry:
         g = self.stack.gps
         if g is None:
             return None
+        # the extensions: alt_ellipsoid (the model's altitudes are ellipsoidal: trisitl/foundation/geodesy.py),
+        # h_acc / v_acc in mm from the fix's eph / epv (cm, PX4's reading of HIL_GPS); HIL_GPS carries no speed
+        # or heading accuracy, and no GPS yaw: 0, unknown
+        h_acc = g.eph * 10 if g.eph != 65535 else 0
+        v_acc = g.epv * 10 if g.epv != 65535 else 0
         return mavlink.MAVLink_gps_raw_int_message(g.time_usec, g.fix_type, g.lat, g.lon, g.alt, g.eph, g.epv,
-                                                   g.vel, g.cog, g.satellites_visible)
+                                                   g.vel, g.cog, g.satellites_visible, g.alt, h_acc, v_acc)
 
     def home_position(self):
         fc = self.fc
