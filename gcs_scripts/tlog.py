@@ -24,6 +24,9 @@ class Tlog:
     its reader from the name (``.bin`` -> DataFlash, ``:`` -> UDP, ``/bin/`` -> runs it!), so it never
     sees the caller's path. Opening raises what pymavlink raises (OSError, ...).
 
+    A log still being written (a pair flying on at ``--speed max``) is read up to its size when it was
+    opened: a reader slower than the writer would otherwise chase its end for ever.
+
     Iterating yields the messages of ``types`` (all when None). BAD_DATA and unknown messages are
     counted in ``unparsed``, never yielded. A record pymavlink cannot parse (a torn tail, garbage) ends
     the iteration, with its exception text in ``error``.
@@ -40,6 +43,7 @@ class Tlog:
         self.indexed = indexed and self.types is not None
         self.unparsed = 0
         self.error: str | None = None
+        self.size = self.path.stat().st_size  # a log still being written is read as it is now, no further
         self._tmp = tempfile.TemporaryDirectory(prefix="trisitl-tlog-")
         link = Path(self._tmp.name) / "flight.tlog"
         try:
@@ -58,7 +62,7 @@ class Tlog:
                 except Exception as exc:  # noqa: BLE001 - a torn tail or garbage: keep what came before
                     self.error = str(exc)
                     return
-                if m is None:
+                if m is None or self._conn.f.tell() > self.size:  # the end, or what was written since we opened
                     return
                 kind = m.get_type()
                 if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
