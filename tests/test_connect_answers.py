@@ -54,12 +54,13 @@ def test_get_message_interval_reports_this_links_interval():
         return out.reply.interval_us
     assert interval(mavlink.MAVLINK_MSG_ID_ATTITUDE) == 50_000  # 20 Hz
     assert interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION) == -1  # served, not streamed by default
-    assert interval(99999) == 0  # not available
+    assert interval(12345) == 0  # not available (no such message here)
     assert _run(s, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 5000],
                 "api").result.ok
     assert interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, "api") == 5000
     assert interval(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, "gcs") == -1
     assert _run(s, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, [NAN]).result.result is Result.DENIED
+    assert _run(s, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, [99999.0]).result.result is Result.DENIED  # MESSAGE_INTERVAL.message_id is uint16: not packable
 
 
 def test_set_actuator_is_accepted_only_when_it_asks_nothing():

@@ -66,10 +66,11 @@ class Sitl:
     def stop(self, timeout: float = 15.0) -> int | None:
         if self.proc is None:
             return None
-        from trisitl.testing import stop_process_group
+        from trisitl.testing import release_instance, stop_process_group
 
         stop_process_group(self.proc, timeout)
         self._out.close()
+        release_instance(self.instance)
         return self.proc.returncode
 
     def output(self) -> str:

@@ -70,8 +70,9 @@ class FrameFuzzer:
     ``focus`` (message type names), ``commands`` (MAV_CMD numbers) and ``param_names`` are
     drawn with probability ``focus_share``, ``command_share`` and ``param_share`` (else any
     message, any MAV_CMD value, any string). ``force_disarm=False`` turns PX4's force code in a
-    disarm (ARM_DISARM param1 0, param2 21196) into 21195, one off it: a run that must keep the
-    vehicle in the air still tries the nearest miss."""
+    disarm (ARM_DISARM param1 0, param2 21196) into 21195, one off it, and a flight termination
+    (DO_FLIGHTTERMINATION param1 > 0.5, or NaN) into 0.5: a run that must keep the vehicle in the air
+    still tries the nearest miss."""
 
     def __init__(self, seed: int = 0, target_system: int = 1, target_component: int = 1, focus=(), commands=(),
                  param_names=(), focus_share: float = 0.6, command_share: float = 0.7, param_share: float = 0.5,
@@ -198,6 +199,8 @@ class FrameFuzzer:
         if cls.msgname in ("COMMAND_LONG", "COMMAND_INT") and not self.force_disarm:
             if msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and _is_force(msg.param2):
                 msg.param2 = float(FORCE_CODE - 1)
+            elif msg.command == mavlink.MAV_CMD_DO_FLIGHTTERMINATION and not msg.param1 <= 0.5:
+                msg.param1 = 0.5  # the other way PX4 stops the motors in the air on purpose: the nearest miss
         self.stats.count(self.stats.messages, cls.msgname)
         return msg
 

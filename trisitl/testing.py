@@ -35,7 +35,7 @@ except ImportError:  # not POSIX: the bind check alone
     fcntl = None
 
 _taken: set[int] = set()
-_held: dict[int, "InstanceLease"] = {}  # free_instance's leases: kept for the life of the process
+_held: dict[int, "InstanceLease"] = {}  # free_instance's leases: kept until the pair using it stops (release_instance)
 LOCK_DIR_ENV = "TRISITL_LOCK_DIR"
 
 
@@ -93,6 +93,15 @@ def free_instance(lo: int = 20, hi: int = 199) -> int:
             return n
         lease.release()
     raise RuntimeError(f"no free trisitl instance in {lo}..{hi}")
+
+
+def release_instance(n: int) -> None:
+    """Give back an instance :func:`free_instance` handed out (its pair has stopped): its ports' locks
+    are released and it may be handed out again. Unknown numbers are ignored."""
+    _taken.discard(n)
+    lease = _held.pop(n, None)
+    if lease is not None:
+        lease.release()
 
 
 # ------------------------------------------------------- cross-process leases
@@ -349,6 +358,7 @@ class SitlPair:
                     pass
                 out, _ = self.proc.communicate(timeout=5)
             self.proc = None
+        release_instance(self.instance)  # stopped: a session of many tests does not run out of instances
         if self.output is not None:
             try:
                 out = self.output.read_text(errors="replace")

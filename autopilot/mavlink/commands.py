@@ -218,7 +218,7 @@ def set_message_interval(c: CommandContext) -> CommandOutcome:
 
 def get_message_interval(c: CommandContext) -> CommandOutcome:
     """The ACK, then MESSAGE_INTERVAL: the interval on this link (us), -1 not streamed, 0 not available here."""
-    msg_id = int(c.p[0]) if math.isfinite(c.p[0]) and 0 <= c.p[0] < 1 << 24 else -1
+    msg_id = int(c.p[0]) if math.isfinite(c.p[0]) and 0 <= c.p[0] <= 0xFFFF else -1  # MESSAGE_INTERVAL's uint16
     if msg_id < 0:
         return _done(CommandResult(Result.DENIED, "Get message interval: bad message id"))
     name = c.services.telemetry.ids.get(msg_id)
