@@ -115,19 +115,22 @@ def _plant(args, q):
             st.on = True
             state.update(t0=time.perf_counter(), s0=core.step_index)
 
-    def await_answer():
+    def await_answer(timeout):
         t = pc()
-        r = wait()
+        r = wait(timeout)
         if st.on:
-            if r != b._ANSWERED:  # the autopilot has stopped: its window is over, so is ours
-                st.on = False
-                q.put(st.report("plant", core.step_index - state["s0"], (t - pc()) * 1e-9 + time.perf_counter()
-                                - state["t0"]))
+            if r == b._STOPPED or (r == b._TIMEOUT and br.silent):  # the autopilot has stopped: its window
+                st.on = False  # is over, so is ours, at its last answer (the silence after it is not a step's)
+                st.ns["wait"] = state["wait_at_answer"]
+                q.put(st.report("plant", state["steps_at_answer"], state["answered_at"] - state["t0"]))
                 q.put(("plant", st.last))
                 br.request_stop()
-            else:
+            else:  # answered, or a re-send after RESEND_STEPS (a late answer): waiting all the same
                 st.ns["wait"] += pc() - t
-                st.n["wait"] += 1
+                if r == b._ANSWERED:
+                    st.n["wait"] += 1
+                    state.update(answered_at=time.perf_counter(), wait_at_answer=st.ns["wait"],
+                                 steps_at_answer=core.step_index - state["s0"] + 1)
         return r
 
     br._await_answer = await_answer
