@@ -161,9 +161,6 @@ def test_fuzz_commands_over_the_wire_do_not_flip(sitl):
 
 @pytest.mark.sitl
 @pytest.mark.timeout(300)
-@pytest.mark.xfail(reason="the plant takes a HEARTBEAT or HIL_ACTUATOR_CONTROLS from any sender as its "
-                   "autopilot's: plant-port fuzzing steals the lockstep (the HIL pairing work fixes it)",
-                   strict=False)
 def test_fuzz_at_the_plant_port_leaves_the_flight_alone(sitl):
     """5,000 datagrams at the plant's port during a hover: the simulation goes on (plant time advances
     afterwards) and the vehicle holds its altitude."""
