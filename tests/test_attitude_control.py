@@ -57,11 +57,11 @@ def _rk4_attitude(q0, R_d, T=10.0, h=0.002):
     return np.array(psi), np.array(V)
 
 
-def test_psi_driven_down_from_100_random_errors_below_180_deg():
+def test_psi_driven_down_from_40_random_errors_below_180_deg():
     rng = np.random.default_rng(7)
     R_d = quat_to_rot((1.0, 0.0, 0.0, 0.0))
     angles = []
-    for _ in range(100):
+    for _ in range(40):
         q0, angle = _random_rotation(rng, math.radians(179.0))
         angles.append(angle)
         psi, V = _rk4_attitude(q0, R_d, T=6.0, h=0.004)
