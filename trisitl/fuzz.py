@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from trisitl.foundation import px4_modes
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl.foundation.mavlink_io import mavlink, parse_robust
 
 FLOAT_MAX = struct.unpack("<f", struct.pack("<I", 0x7F7FFFFF))[0]
 FLOAT_TINY = struct.unpack("<f", struct.pack("<I", 0x00000001))[0]  # the smallest denormal
@@ -428,15 +428,8 @@ def _note_reply(report: CampaignReport, m) -> None:
 
 
 def _messages(parser, data: bytes) -> list:
-    """The messages pymavlink's robust parser finds in one datagram (its state reset first)."""
-    parser.buf = bytearray()
-    parser.buf_index = 0
-    parser.expected_length = mavlink.HEADER_LEN_V1 + 2
-    parser.have_prefix_error = False
-    try:
-        return [m for m in parser.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
-    except Exception:  # MAVError and struct.error on garbage
-        return []
+    """The messages pymavlink's robust parser finds in one datagram."""
+    return [m for m in parse_robust(parser, data) if m.get_type() != "BAD_DATA"]
 
 
 def run_campaign(sitl, frames: int, seed: int = 0, ports=PORTS, fuzzer: FrameFuzzer | None = None,

@@ -68,11 +68,10 @@ class FollowTargetMode(NavigatorMode):
     def cruise_changed(self) -> str:
         return "Change speed: Follow-me flies at the target's speed"
 
-    def rest(self, e: Estimate) -> None:
-        self.tracker.reset(e.position)
-
     def hold_on_ground(self, e: Estimate) -> None:
         self.tracker.reset(e.position)
+
+    rest = hold_on_ground  # at arming, as each step on the ground: the reference at the vehicle
 
     def measure(self, t: float, position: Vec3, velocity: Vec3 | None) -> None:
         """One FOLLOW_TARGET (local NED), fused at plant time ``t``."""

@@ -156,11 +156,10 @@ class OrbitMode(NavigatorMode):
     def cruise_changed(self) -> str:
         return "Change speed: Orbit keeps its speed; send DO_ORBIT with the new one"
 
-    def rest(self, e: Estimate) -> None:
-        self.tracker.reset(e.position)
-
     def hold_on_ground(self, e: Estimate) -> None:
         self.tracker.reset(e.position)
+
+    rest = hold_on_ground  # at arming, as each step on the ground: the reference at the vehicle
 
     # ---------------------------------------------------------------- step
     def _ramp_speed(self, target: float, radius: float, dt: float) -> None:

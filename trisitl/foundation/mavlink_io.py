@@ -76,6 +76,19 @@ PEER_TIMEOUT_S = 10.0  # s of wall time: a peer that has sent nothing parseable 
 MAX_PEERS = 16  # peers remembered at once; a new one beyond them replaces the longest silent
 
 
+def parse_robust(parser, data: bytes) -> list[MAVLinkMessage]:
+    """Every message pymavlink's robust ``parser`` finds in one datagram, BAD_DATA included (its state reset
+    first: a datagram is whole, nothing carries over); [] when pymavlink raises on garbage."""
+    parser.buf = bytearray()
+    parser.buf_index = 0
+    parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+    parser.have_prefix_error = False
+    try:
+        return parser.parse_buffer(data) or []
+    except Exception:  # pymavlink raises MAVError (and occasionally struct.error) on garbage
+        return []
+
+
 class UdpLink:
     """One UDP socket; sends to a default remote and answers any peer that talks to it.
 
@@ -258,15 +271,7 @@ class UdpLink:
         return m
 
     def _parse_robust(self, data: bytes) -> list[MAVLinkMessage]:
-        p = self._parser
-        p.buf = bytearray()
-        p.buf_index = 0
-        p.expected_length = mavlink.HEADER_LEN_V1 + 2
-        p.have_prefix_error = False
-        try:
-            msgs = p.parse_buffer(data) or []
-        except Exception:  # pymavlink raises MAVError (and occasionally struct.error) on garbage
-            msgs = []
+        msgs = parse_robust(self._parser, data)
         good = [m for m in msgs if m.get_type() != "BAD_DATA"]
         if len(good) != len(msgs) or not good:
             self.bad_datagrams += 1
