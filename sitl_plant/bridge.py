@@ -59,6 +59,7 @@ import signal
 import sys
 import time
 
+from trisitl.foundation import cpu
 from trisitl.foundation.airframe import Airframe, AirframeError, load_airframe
 from trisitl.foundation.hil import (BATTERY_RATE, DEFAULT_HOME, PLANT_COMPONENT_ID, SENSOR_FIELDS,
                                     actuators_from_controls, battery_status, parse_home, ports_for)
@@ -674,12 +675,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--busy-poll", action="store_true",
                    help="at max speed, spin on the socket while waiting for the autopilot, never block (by default "
                    "a short adaptive spin, then a blocking wait: pairs sharing the cores do not starve each other)")
+    cpu.add_cpu_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the plant process from parsed options; 0 on a clean stop."""
     airframe = with_drag(load_airframe(args.airframe), args)  # AirframeError: the caller reports it
     try:
+        if getattr(args, "cpu", None) is not None:
+            cpu.pin(args.cpu)
         noise = noise_config(getattr(args, "sensor_noise", None))
         mean, turbulence, gusts = wind_settings(args, getattr(args, "seed", 0))
         battery = battery_config(airframe, args)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import os
 import socket
 import time
 
@@ -13,6 +14,7 @@ import pytest
 
 from mavproxy_helpers import say, start_mavproxy, stop_mavproxy
 from trisitl import launcher
+from trisitl.foundation import cpu
 from trisitl.foundation.geodesy import geodetic_to_ned, ned_to_geodetic
 from trisitl.foundation.hil import DEFAULT_HOME, ports_for
 from trisitl.foundation.mavlink_io import PeerWait
@@ -72,6 +74,43 @@ def test_fleet_commands_and_summary():
         assert f"{sysid:9d}  {sysid - 1:8d}  {own:12d}  {api:15d}  {sim:9d}" in text
     single = launcher.connect_help(0)
     assert "udpin:127.0.0.1:14550" in single and "udpin://0.0.0.0:14540" in single  # unchanged for one vehicle
+
+
+def test_fleet_pairs_are_pinned_one_core_each_pair():
+    cpus = cpu.available()
+    args = launcher.build_args(["--count", "3", "--instance", "4"])
+    for n in (4, 5, 6):
+        plant, auto = launcher.commands(args, n)
+        core = cpus[n % len(cpus)]
+        assert plant[plant.index("--cpu") + 1] == auto[auto.index("--cpu") + 1] == str(core)  # the pair together
+    for argv in (["--count", "1"], ["--count", "3", "--pin", "off"]):  # one vehicle alone: a core each, spinning
+        plant, auto = launcher.commands(launcher.build_args(argv), 0)
+        assert "--cpu" not in plant + auto
+    plant, auto = launcher.commands(launcher.build_args(["--pin", "on", "--instance", "1"]), 1)
+    assert plant[plant.index("--cpu") + 1] == str(cpus[1 % len(cpus)])
+    with pytest.raises(ValueError, match="--cpu 4096"):
+        cpu.pin(4096)
+
+
+def test_pinned_peer_wait_blocks_at_once():
+    """Confined to one core (its peer pinned with it) a wait never spins: one look, then a blocking poll."""
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.setblocking(False)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    before = os.sched_getaffinity(0)
+    try:
+        os.sched_setaffinity(0, {min(before)})
+        w = PeerWait([rx])
+        assert w.pinned and w.spin == 0.0
+        assert not w.wait(0.01) and w.blocked == 1 and w.spun == 0
+        tx.sendto(b"x", rx.getsockname())
+        assert w.wait(1.0) and w.spun == 1  # already readable: the first look finds it
+        w.close()
+    finally:
+        os.sched_setaffinity(0, before)
+        rx.close()
+        tx.close()
 
 
 def test_leased_blocks_are_consecutive_and_apart():

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import time
 
+from trisitl.foundation import cpu
 from trisitl.foundation.airframe import AirframeError, load_airframe
 from trisitl.foundation.hil import DEFAULT_HOME, GCS_REMOTE_PORT, MAX_INSTANCE, parse_home, ports_for
 from trisitl.foundation.presets import preset
@@ -39,6 +40,9 @@ def add_arguments(p) -> None:
                    help=f"with --count: vehicle i's home is i*M metres east of --home (default {DEFAULT_SPACING:g})")
     p.add_argument("--homes", metavar="FILE", default=None,
                    help="with --count: the homes, one LAT,LON,ALT line per vehicle (# comments allowed)")
+    p.add_argument("--pin", choices=("auto", "on", "off"), default="auto",
+                   help="run both processes of each vehicle on one core (instance %% cores): auto (default) for "
+                   "--count > 1, on always (several runs side by side), off never; docs/performance.md")
     p.add_argument("--gcs-port", type=int, default=GCS_REMOTE_PORT, metavar="PORT",
                    help="the shared ground-station port every vehicle's GCS link reaches (default 14550, as PX4's "
                    "SITL; each also sends to its own 14550+N; 0: the own ports only)")
@@ -116,6 +120,11 @@ def commands(args, instance: int | None = None, home: str | None = None,
     if args.quiet:
         plant.append("--quiet")
         auto.append("--quiet")
+    pin = getattr(args, "pin", "off")
+    if pin == "on" or (pin == "auto" and getattr(args, "count", 1) > 1):
+        core = str(cpu.cpu_for(instance))
+        plant += ["--cpu", core]
+        auto += ["--cpu", core]
     return plant, auto
 
 

@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from trisitl.foundation import cpu
 from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.hil import AUTOPILOT_COMPONENT_ID, GCS_REMOTE_PORT, LOOPBACK, ports_for
 from trisitl.foundation.mavlink_io import PeerWait, UdpLink, mavlink
@@ -296,6 +297,7 @@ def add_arguments(p) -> None:
     p.add_argument("--busy-poll", action="store_true",
                    help="spin on the sockets between samples, never block (default: a short adaptive spin, then a "
                    "blocking wait, so that pairs sharing the cores do not starve each other)")
+    cpu.add_cpu_argument(p)
     p.add_argument("--gcs-port", type=int, default=GCS_REMOTE_PORT, metavar="PORT",
                    help="the shared ground-station port the GCS link sends to, besides the instance's own 14550+N "
                    "(default 14550, as every PX4 SITL instance; 0: the own port only)")
@@ -320,6 +322,12 @@ def run(args) -> int:
     from trisitl.foundation.airframe import load_airframe
     from trisitl.foundation.presets import preset
 
+    if getattr(args, "cpu", None) is not None:
+        try:
+            cpu.pin(args.cpu)
+        except ValueError as exc:
+            print(f"trisitl autopilot: error: {exc}", file=sys.stderr)
+            return 2
     airframe = load_airframe(args.airframe)
     overrides = dict(preset(args.preset)["params"])
     for item in args.param:

@@ -372,7 +372,9 @@ class PeerWait:
     received: lockstep and pacing stay deterministic.
 
     ``sockets``: the first is the peer's; any others (ground-station links) end the wait too; ``ready``
-    lists the (fd, events) of the last wait. ``busy``: spin only, never block (``--busy-poll``)."""
+    lists the (fd, events) of the last wait. ``busy``: spin only, never block (``--busy-poll``). A process
+    confined to one core (``--cpu``: its peer pinned with it, :mod:`trisitl.foundation.cpu`) never spins: a spin
+    there only keeps the peer from answering."""
 
     SPIN_LONG = 2e-3  # s: uncontended, longer than the peer's slow steps (GPS fusion, a garbage collection)
     SPIN_SHORT = 20e-6  # s: contended: only an answer already in flight
@@ -388,8 +390,11 @@ class PeerWait:
             self.cores = len(os.sched_getaffinity(0))
         except (AttributeError, OSError):
             self.cores = os.cpu_count() or 1
+        self.pinned = self.cores == 1 and not busy
+        if self.pinned:
+            self.spin = 0.0
         try:
-            self._loadavg = None if busy else os.open("/proc/loadavg", os.O_RDONLY)
+            self._loadavg = None if busy or self.pinned else os.open("/proc/loadavg", os.O_RDONLY)
         except OSError:
             self._loadavg = None
         self._count = self.SAMPLE_EVERY  # look at the first wait
