@@ -88,8 +88,25 @@ def test_fleet_pairs_are_pinned_one_core_each_pair():
         assert "--cpu" not in plant + auto
     plant, auto = launcher.commands(launcher.build_args(["--pin", "on", "--instance", "1"]), 1)
     assert plant[plant.index("--cpu") + 1] == str(cpus[1 % len(cpus)])
+    plant, auto = launcher.commands(launcher.build_args(["--count", "2", "--pin", str(cpus[-1])]), 7)
+    assert plant[plant.index("--cpu") + 1] == auto[auto.index("--cpu") + 1] == str(cpus[-1])
+    with pytest.raises(SystemExit):
+        launcher.build_args(["--pin", "4096"])
     with pytest.raises(ValueError, match="--cpu 4096"):
         cpu.pin(4096)
+
+
+def test_xdist_workers_pairs_on_cores_of_their_own(tmp_path, monkeypatch):
+    from trisitl.testing import SitlPair
+
+    monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw1")
+    monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "4")
+    cmd = SitlPair(tmp_path, instance=30).command()
+    assert cmd[cmd.index("--pin") + 1] == str(cpu.cpu_for(1))
+    assert "--pin" not in SitlPair(tmp_path, instance=30, count=3).command()  # a fleet: pinned per vehicle (auto)
+    monkeypatch.setenv("PYTEST_XDIST_WORKER", "gw0")
+    monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "1")
+    assert "--pin" not in SitlPair(tmp_path, instance=30).command()  # one worker: its pair alone, spinning
 
 
 def test_pinned_peer_wait_blocks_at_once():

@@ -11,6 +11,7 @@ the whole fleet.
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import signal
@@ -40,9 +41,10 @@ def add_arguments(p) -> None:
                    help=f"with --count: vehicle i's home is i*M metres east of --home (default {DEFAULT_SPACING:g})")
     p.add_argument("--homes", metavar="FILE", default=None,
                    help="with --count: the homes, one LAT,LON,ALT line per vehicle (# comments allowed)")
-    p.add_argument("--pin", choices=("auto", "on", "off"), default="auto",
+    p.add_argument("--pin", type=_pin, default="auto", metavar="auto|on|off|CPU",
                    help="run both processes of each vehicle on one core (instance %% cores): auto (default) for "
-                   "--count > 1, on always (several runs side by side), off never; docs/performance.md")
+                   "--count > 1, on always (several runs side by side), off never, or a CPU number for every "
+                   "vehicle of this run; docs/performance.md")
     p.add_argument("--gcs-port", type=int, default=GCS_REMOTE_PORT, metavar="PORT",
                    help="the shared ground-station port every vehicle's GCS link reaches (default 14550, as PX4's "
                    "SITL; each also sends to its own 14550+N; 0: the own ports only)")
@@ -76,8 +78,6 @@ def add_arguments(p) -> None:
 
 def build_args(argv: list[str]):
     """``trisitl run``'s options parsed from ``argv`` (for harnesses that start the processes themselves)."""
-    import argparse
-
     p = argparse.ArgumentParser(prog="trisitl run")
     add_arguments(p)
     return p.parse_args(argv)
@@ -121,11 +121,23 @@ def commands(args, instance: int | None = None, home: str | None = None,
         plant.append("--quiet")
         auto.append("--quiet")
     pin = getattr(args, "pin", "off")
-    if pin == "on" or (pin == "auto" and getattr(args, "count", 1) > 1):
-        core = str(cpu.cpu_for(instance))
+    if isinstance(pin, int) or pin == "on" or (pin == "auto" and getattr(args, "count", 1) > 1):
+        core = str(pin if isinstance(pin, int) else cpu.cpu_for(instance))
         plant += ["--cpu", core]
         auto += ["--cpu", core]
     return plant, auto
+
+
+def _pin(text: str):
+    if text in ("auto", "on", "off"):
+        return text
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"auto, on, off or a CPU number, got {text!r}") from None
+    if n not in cpu.available():
+        raise argparse.ArgumentTypeError(f"CPU {n} is not one of this machine's {cpu.available()}")
+    return n
 
 
 def check_wind(args) -> None:

@@ -26,6 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from trisitl.foundation import cpu
 from trisitl.foundation.hil import ports_for
 from trisitl.foundation.signing import read_key_file
 
@@ -312,6 +313,11 @@ class SitlPair:
             cmd += ["--param", f"{k}={v}"]
         if self.signing_key is not None:
             cmd += ["--signing-key", str(self.signing_key)]
+        index, workers = _worker_index()
+        if workers > 1 and self.count == 1 and "--pin" not in self.extra_args:
+            # pytest-xdist: the workers' pairs share the cores; each worker's pair on a core of its own turn
+            # (docs/performance.md, "Pinned pairs")
+            cmd += ["--pin", str(cpu.cpu_for(index))]
         return cmd + ["--exit-with", str(os.getpid())] + self.extra_args  # a killed test run leaves no vehicle
 
     def launch(self) -> subprocess.Popen:
