@@ -10,8 +10,10 @@ ground station process: nothing else competes for the two cores); once in
 Hold it times ``--seconds`` simulated seconds and both processes print the
 mean microseconds per step of each stage.
 
-Plant stages: ``messages`` (sensors + building the message objects),
-``pack`` (pymavlink packs 2-3 messages, joined into one datagram), ``sendto``,
+Plant stages: ``messages`` (sensors + building the sample's message objects),
+``pack`` (pymavlink packs the sample's 1-3 messages, joined into one datagram, and
+the ground truth's), ``sendto`` (both datagrams), ``truth_after_send`` (the ground
+truth's message filled after the sample went),
 ``wait`` (from the datagram sent to the answer handled: both hops, the
 autopilot's answer path and the answer's parse), of which ``answer_parse``
 (recvfrom + decode) and ``apply_controls``; ``physics`` (``advance``).
@@ -99,7 +101,8 @@ def _plant(args, q):
     br = b.PlantBridge(core, INSTANCE, speed=float("inf"), quiet=True)
     st = Stages()
     st.watch_gc()
-    st.wrap(core, "wire_messages", "messages")
+    st.wrap(core, "wire_sample", "messages")
+    st.wrap(core, "wire_truth", "truth_after_send")
     st.wrap(br.link, "pack", "pack")
     st.wrap(br.link, "send_bytes", "sendto")
     st.wrap(br.link, "parse_datagram", "answer_parse")

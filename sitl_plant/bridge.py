@@ -19,12 +19,14 @@ Wire behaviour (PX4 lockstep, ``docs/sitl.md``, "The HIL link"):
   paired autopilot has been silent for ``SILENCE_S`` (a restarted
   autopilot comes back on a new port) may another one pair, unless pinned.
   Until then the physics free-runs at real time.
-- Each step goes out as ONE datagram: [HIL_GPS at ``--gps-rate``],
-  HIL_STATE_QUATERNION, [BATTERY_STATUS at 10 Hz with a battery], HIL_SENSOR. HIL_SENSOR comes last so that everything
-  the autopilot needs for a ``time_usec`` is there when HIL_SENSOR triggers
-  its iteration. HIL_SENSOR carries accel, gyro, mag and baro every step
-  (``fields_updated`` says what is fresh if mag/baro are ever decimated to
-  PX4's 100/50 Hz).
+- Each step goes out as TWO datagrams: the sample, [HIL_GPS at ``--gps-rate``],
+  [BATTERY_STATUS at 10 Hz with a battery], HIL_SENSOR, which triggers the
+  autopilot's iteration, and then the ground truth, HIL_STATE_QUATERNION of
+  the same ``time_usec``, built and packed while the autopilot answers (an
+  EKF autopilot does not wait for it; a ground-truth one flies the sample
+  when its truth has come). HIL_SENSOR carries accel, gyro, mag and baro
+  every step (``fields_updated`` says what is fresh if mag/baro are ever
+  decimated to PX4's 100/50 Hz). A re-sent step re-sends both.
 - Sensors: ideal (``--sensor-noise off``, the default) or with the error
   models of ``sitl_plant.sensors.NoiseConfig`` (``default``: data-sheet
   values, or a TOML file), seeded by ``--seed``. The readings of a step are
@@ -108,7 +110,8 @@ class PlantCore:
         self.step_index = 0
         self.time_usec = EPOCH_USEC
         self.cmd = ActuatorCommand.stopped()
-        self._wire = None  # the reused HIL_STATE_QUATERNION and HIL_SENSOR of wire_messages
+        self._wire = None  # the reused HIL_STATE_QUATERNION and HIL_SENSOR of wire_sample and wire_truth
+        self._readings = None  # the readings wire_sample made (wire_truth's)
 
     def gps_due(self) -> bool:
         """GPS at its own rate, as a pure function of the step (deterministic)."""
@@ -124,26 +127,59 @@ class PlantCore:
         return (out, *self.sensors.read(out, self.step_index))
 
     def messages(self, readings=None) -> list:
-        """[HIL_GPS], HIL_STATE_QUATERNION, HIL_SENSOR for the current state (new message objects)."""
-        return self._fill(readings or self.readings(), *_state_and_sensor())
+        """[HIL_GPS], HIL_STATE_QUATERNION, [BATTERY_STATUS], HIL_SENSOR for the current state (new message
+        objects)."""
+        readings = readings or self.readings()
+        sq, se = _state_and_sensor()
+        msgs = self._fill_sample(readings, se)
+        self._fill_truth(readings, sq)
+        msgs.insert(1 if readings[6] is not None else 0, sq)  # after the GPS fix, as one datagram had them
+        return msgs
 
     def wire_messages(self) -> list:
-        """:meth:`messages` for the socket loop: the same numbers, written into the same two message objects
-        every step (building them is a third of their cost; pymavlink packs them as usual). Valid until the
-        next call."""
+        """:meth:`messages` for one datagram (an in-process harness): the same numbers, written into the same
+        two message objects every step (building them is a third of their cost). Valid until the next call."""
+        msgs = self.wire_sample()
+        msgs.insert(1 if self._readings[6] is not None else 0, self.wire_truth())
+        return msgs
+
+    def wire_sample(self) -> list:
+        """The step's sample, what the autopilot answers: [HIL_GPS], [BATTERY_STATUS], HIL_SENSOR (reused
+        message objects, valid until the next call). The socket loop sends it alone, first, and the ground
+        truth (:meth:`wire_truth`) after it, while the autopilot works (docs/sitl.md, "The plant's datagrams")."""
         wire = self._wire
         if wire is None:
             wire = self._wire = _state_and_sensor()
-        return self._fill(self.readings(), wire[0], wire[1])
+        self._readings = readings = self.readings()
+        return self._fill_sample(readings, wire[1])
 
-    def _fill(self, readings, sq, se) -> list:
-        out, geo, acc, gyro, mag, baro, gps = readings
+    def wire_truth(self):
+        """The step's HIL_STATE_QUATERNION (the reused object), of the readings :meth:`wire_sample` made."""
+        sq = self._wire[0]
+        self._fill_truth(self._readings, sq)
+        return sq
+
+    def _fill_sample(self, readings, se) -> list:
+        _out, _geo, acc, gyro, mag, baro, gps = readings
         t = self.time_usec
         msgs = []
         if gps is not None:
             msgs.append(mavlink.MAVLink_hil_gps_message(
                 t, gps.fix_type, gps.lat, gps.lon, gps.alt, gps.eph, gps.epv, gps.vel, gps.vn, gps.ve, gps.vd,
                 gps.cog, gps.satellites_visible))
+        se.time_usec = t
+        se.xacc, se.yacc, se.zacc = acc[0], acc[1], acc[2]
+        se.xgyro, se.ygyro, se.zgyro = gyro[0], gyro[1], gyro[2]
+        se.xmag, se.ymag, se.zmag = mag[0], mag[1], mag[2]
+        se.abs_pressure, se.diff_pressure, se.pressure_alt, se.temperature = baro[0], 0.0, baro[2], baro[1]
+        se.fields_updated = SENSOR_FIELDS
+        if self.battery is not None and self.step_index % self.battery_every == 0:
+            msgs.append(battery_message(self.battery))
+        msgs.append(se)
+        return msgs
+
+    def _fill_truth(self, readings, sq) -> None:
+        out, geo = readings[0], readings[1]
         st = out.state
         vn, ve, vd = st.velocity
         R = out.R
@@ -152,7 +188,7 @@ class PlantCore:
         an, ae, ad = vn - wn, ve - we, vd - wd
         speed = clamp_int(100.0 * math.sqrt(an * an + ae * ae + ad * ad), 0, 65535)
         w = st.angular_velocity  # the truth, not the gyro: ground truth stays noise-free
-        sq.time_usec = t
+        sq.time_usec = self.time_usec
         sq.attitude_quaternion = st.quaternion
         sq.rollspeed, sq.pitchspeed, sq.yawspeed = w[0], w[1], w[2]
         sq.lat = clamp_int(geo[0] * 1e7, -900000000, 900000000)
@@ -166,17 +202,6 @@ class PlantCore:
         sq.xacc = clamp_int((R[0][0] * ax + R[1][0] * ay + R[2][0] * az) * _MG, -32767, 32767)
         sq.yacc = clamp_int((R[0][1] * ax + R[1][1] * ay + R[2][1] * az) * _MG, -32767, 32767)
         sq.zacc = clamp_int((R[0][2] * ax + R[1][2] * ay + R[2][2] * az) * _MG, -32767, 32767)
-        msgs.append(sq)
-        se.time_usec = t
-        se.xacc, se.yacc, se.zacc = acc[0], acc[1], acc[2]
-        se.xgyro, se.ygyro, se.zgyro = gyro[0], gyro[1], gyro[2]
-        se.xmag, se.ymag, se.zmag = mag[0], mag[1], mag[2]
-        se.abs_pressure, se.diff_pressure, se.pressure_alt, se.temperature = baro[0], 0.0, baro[2], baro[1]
-        se.fields_updated = SENSOR_FIELDS
-        if self.battery is not None and self.step_index % self.battery_every == 0:
-            msgs.append(battery_message(self.battery))
-        msgs.append(se)
-        return msgs
 
     def apply_controls(self, controls) -> None:
         """HIL_ACTUATOR_CONTROLS.controls -> actuator command, held until the next one (ZOH)."""
@@ -368,8 +393,8 @@ class PlantBridge:
         self._say(f"plant: instance {self.ports.instance} on udp {link.local[0]}:{link.local[1]}, "
                   f"{1.0 / core.dt:g} Hz, speed {'max' if self.speed == math.inf else f'{self.speed:g}'}; "
                   f"waiting for the autopilot")
-        pack = link.pack
-        datagram = None  # the current step's, kept for a re-send
+        pack, send = link.pack, link.send_bytes
+        datagram = truth = None  # the current step's two datagrams, kept for a re-send
         unanswered_since = None  # wall time of the first send of the current step, while it waits for an answer
         try:
             while not self._stop:
@@ -377,9 +402,15 @@ class PlantBridge:
                     break
                 if self.peer is not None:
                     self.answered = False
+                    peer = self.peer
                     if unanswered_since is None:
-                        datagram = b"".join([pack(m) for m in core.wire_messages()])
-                    link.send_bytes(datagram, self.peer)
+                        # the sample first, the ground truth after it, built while the autopilot answers
+                        datagram = b"".join([pack(m) for m in core.wire_sample()])
+                        send(datagram, peer)
+                        truth = pack(core.wire_truth())
+                    else:
+                        send(datagram, peer)
+                    send(truth, peer)
                 if self.lockstep:
                     r = self._await_answer(RESEND_SILENT_S if self.silent else self._resend_after)
                     if r == _STOPPED:

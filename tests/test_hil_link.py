@@ -29,6 +29,7 @@ class FakeLink:
         self.queue = []
         self.sent = []
         self.mav = mavlink.MAVLink(None, 1, 1)
+        self.latest_raw = {}
 
     def poll(self, now=None, limit=0):
         return self.queue.pop(0) if self.queue else []
@@ -66,6 +67,12 @@ class Rig:
     def feed(self, datagram):
         self.link.queue.append(datagram)
         assert self.hil.service()
+
+    def split(self, addr=PLANT):
+        """The plant's current step as our plant sends it: the sample, then its truth alone."""
+        msgs = [(m, addr) for m in self.core.messages()]
+        truth = [x for x in msgs if x[0].get_type() == "HIL_STATE_QUATERNION"]
+        return [x for x in msgs if x not in truth], truth
 
     def steps(self, n):
         for _ in range(n):
@@ -105,6 +112,47 @@ def test_a_re_sent_step_gets_the_same_answer_and_is_not_flown_twice(rig):
     rig.feed(rig.datagram())  # ... and the plant sends it again: our answer was lost
     assert rig.link.sent[-2:] == [answer, answer] and len(rig.after) == n_after
     assert rig.hil.repeats == 1 and rig.hil.time_jumps == 0
+
+
+def test_ground_truth_flies_a_sample_with_its_truth_that_comes_after_it(rig):
+    """Our plant sends the truth in a datagram of its own after the sample: the ground-truth estimator answers
+    once it has come (a re-sent sample meanwhile is not answered), with the estimate of that very truth."""
+    rig.hil.truth_first = True
+    rig.steps(3)  # one datagram each (an old plant): flown at once
+    for k in range(3):
+        sample, truth = rig.split()
+        n = len(rig.link.sent)
+        rig.feed(sample)
+        t = truth[0][0].time_usec * 1e-6
+        if k == 0:  # the first truth alone is yet to come: flown at once, on the last truth
+            assert len(rig.link.sent) == n + 1 and rig.fc.estimate.time == pytest.approx(t - 0.004)
+            rig.feed(truth)
+        else:
+            assert len(rig.link.sent) == n  # waiting for its truth
+            rig.feed(sample)  # the plant re-sends the step: still waiting, nothing answered twice
+            assert len(rig.link.sent) == n and rig.hil.repeats == 0
+            rig.feed(truth)
+            assert len(rig.link.sent) == n + 1
+            assert rig.fc.estimate.time == pytest.approx(t) and rig.fc.time == pytest.approx(t)  # flown with it
+        rig.core.advance()
+    # a plant that stops sending the truth: the next sample flies the one left waiting, then on at once
+    sample, _ = rig.split()
+    rig.feed(sample)
+    rig.core.advance()
+    n = len(rig.link.sent)
+    rig.feed(rig.split()[0])
+    assert len(rig.link.sent) == n + 2 and not rig.hil._truth_separate
+    assert rig.hil.time_jumps == rig.hil.foreign == 0
+
+
+def test_the_ekf_answers_the_sample_and_takes_the_truth_after(rig):
+    rig.steps(2)
+    sample, truth = rig.split()
+    n = len(rig.link.sent)
+    rig.feed(sample)
+    assert len(rig.link.sent) == n + 1  # answered at once (truth_first is off)
+    rig.feed(truth)  # the truth alone (decoded here: the rig's link decodes everything): taken, not foreign
+    assert len(rig.link.sent) == n + 1 and rig.hil.foreign == 0 and rig.hil.truth() is truth[0][0]
 
 
 def test_a_new_plant_session_disarms_resets_and_keeps_the_autopilot_clock(rig):

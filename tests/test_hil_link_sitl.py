@@ -25,6 +25,7 @@ pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)
 TAKEOFF_ALT = 2.5  # MIS_TAKEOFF_ALT's default
 HIL_SENSOR_ID = mavlink.MAVLINK_MSG_ID_HIL_SENSOR
 HIL_CONTROLS_ID = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+HIL_TRUTH_ID = mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
 
 
 def _msgid(data: bytes) -> int:
@@ -243,7 +244,7 @@ class LossyRelay(threading.Thread):
         self.rng = random.Random(seed)
         self.autopilot = None
         self.locked = False
-        self.lost_up = self.lost_down = self.passed = 0
+        self.lost_up = self.lost_down = self.lost_truth = self.passed = 0
         self.stopping = threading.Event()
 
     def run(self) -> None:
@@ -263,6 +264,8 @@ class LossyRelay(threading.Thread):
                     if self.locked:
                         if up:
                             self.lost_up += 1
+                        elif _msgid(data) == HIL_TRUTH_ID:  # a step's ground truth alone: the EKF does not wait
+                            self.lost_truth += 1
                         else:
                             self.lost_down += 1
                     continue
@@ -300,8 +303,9 @@ def test_ten_percent_loss_each_way_costs_one_re_send_per_lost_datagram(pair, cap
     repeats = int(autopilot_err.split(" resent,")[-2].rsplit(" ", 1)[1])
     lock = summary.split("(in lockstep ")[1].split(")")[0]  # "S s in W s, Fx"
     with capsys.disabled():
-        print(f"\n10 % loss each way, real time: lockstep {lock}; lost {relay.lost_down} samples and "
-              f"{relay.lost_up} answers, {resends} re-sends, {repeats} answers repeated")
+        print(f"\n10 % loss each way, real time: lockstep {lock}; lost {relay.lost_down} samples, "
+              f"{relay.lost_truth} ground truths and {relay.lost_up} answers, {resends} re-sends, {repeats} answers "
+              f"repeated")
     assert lost > 100  # ~0.1 * 2 * 250 Hz * 15 s = 750
     # each lost datagram costs one re-send (a re-send lost too: one more); a few spurious ones (an answer later
     # than 3 steps on a loaded machine) allowed

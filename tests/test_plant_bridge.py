@@ -200,12 +200,13 @@ class FakeAutopilot:
         self.link.send(mavlink.MAVLink_hil_actuator_controls_message(ts, controls, 129, 1), self.plant)
 
     def step(self, controls=ZEROS, timeout=2.0):
-        """Answer the newest HIL_SENSOR; return the next one (lockstep: exactly one arrives)."""
+        """Answer the newest HIL_SENSOR; return the next one (lockstep: exactly one arrives) once its ground truth
+        (HIL_STATE_QUATERNION, in the datagram the plant sends after the sample) has come too."""
         before = self.last.time_usec
         self.answer(controls)
         end = time.monotonic() + timeout
-        while self.last.time_usec <= before:
-            assert time.monotonic() < end, f"no HIL_SENSOR after the answer to t={before}"
+        while self.last.time_usec <= before or (self.state() is None or self.state().time_usec != self.last.time_usec):
+            assert time.monotonic() < end, f"no HIL_SENSOR and its truth after the answer to t={before}"
             if self.link.wait(0.05):
                 self._take()
         return self.last
@@ -398,7 +399,7 @@ def test_lockstep_is_deterministic_from_the_lock(plant_proc):
         for k in range(120):
             s = ap.step([min(1.0, k / 60.0), 0.5 + k / 400.0, 0.6, math.sin(k / 9.0)] + [0.0] * 12)
             gt = ap.state()
-            assert gt.time_usec == s.time_usec  # same datagram, same step
+            assert gt.time_usec == s.time_usec  # the sample's own truth
             rows.append((s.time_usec - t0, s.xacc, s.yacc, s.zacc, s.xgyro, s.ygyro, s.zgyro, s.xmag, s.abs_pressure,
                          gt.lat, gt.lon, gt.alt, *gt.attitude_quaternion))
         assert p.stop()[0] == 0

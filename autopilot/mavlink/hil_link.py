@@ -103,26 +103,63 @@ class HilLink:
         self._last_hello = -math.inf
         self._last_sensor_wall = -math.inf
         self._silence_reported = False
+        # the ground-truth estimator answers a sample only with its truth: a plant that sends HIL_STATE_QUATERNION
+        # in a datagram of its own after the sample (ours) has the sample wait for it (``_pending``)
+        self.truth_first = False  # the estimator reads HIL_STATE_QUATERNION (set by the node)
+        self._truth_separate = False  # the plant sends the truth apart from the sample (seen once)
+        self._truth_came = False  # the sample's own datagram carried its truth
+        self._pending = None  # (HIL_SENSOR, its GPS fix, plant time_usec) waiting for its truth
         self._answer = mavlink.MAVLink_hil_actuator_controls_message(0, [0.0] * N_CONTROLS, HIL_MODE_CUSTOM,
                                                                      HIL_FLAG_LOCKSTEP)
 
     def service(self) -> bool:
-        """Handle the plant's next datagram (one step: [HIL_GPS], HIL_STATE_QUATERNION, HIL_SENSOR); False
-        when none is queued. One at a time: a drain would end in a failing ``recvfrom`` before the answer."""
+        """Handle the plant's next datagram: a step's sample ([HIL_GPS], [BATTERY_STATUS], HIL_SENSOR, and
+        HIL_STATE_QUATERNION where a plant sends it all in one) or its ground truth alone (HIL_STATE_QUATERNION,
+        after the sample; left undecoded with the EKF, so nothing comes back here); False when nothing was
+        handed over. One at a time: a drain would end in a failing ``recvfrom`` before the answer."""
         msgs = self.link.poll(None, 1)
         if not msgs:
             return False
         m, addr = msgs[-1]
-        if addr != self.plant or type(m) is not _HIL_SENSOR:
+        kind = type(m)
+        if addr != self.plant or kind is not _HIL_SENSOR:
+            if addr == self.plant and kind is _HIL_STATE_QUATERNION and len(msgs) == 1:
+                self._truth_alone(m)
+                return True
             self.foreign += 1
             self._report()
             return True
         t = m.time_usec
+        pending = self._pending
+        if pending is not None:
+            if t == pending[2]:  # the plant sent the step again: its truth is still to come
+                return True
+            self._pending = None  # a new step: the last one's truth is not coming (a plant that sends none)
+            self._truth_separate = False
+            self.on_hil_sensor(*pending)
         if not 0 < t - self._last_t <= self._max_step and not self._off_clock(t):
             return True
         self._last_t = t
-        self.on_hil_sensor(m, self._rest(msgs, m) if len(msgs) > 1 or self._offset else None, t)
+        self._truth_came = False
+        gps = self._rest(msgs, m) if len(msgs) > 1 or self._offset else None
+        if self.truth_first and self._truth_separate and not self._truth_came:
+            self._pending = (m, gps, t)  # the ground-truth estimator flies it with its HIL_STATE_QUATERNION
+            return True
+        self.on_hil_sensor(m, gps, t)
         return True
+
+    def _truth_alone(self, m) -> None:
+        """A step's HIL_STATE_QUATERNION in a datagram of its own (after its sample): the ground truth; a
+        sample waiting for it (ground-truth estimator) is flown now."""
+        self._truth_separate = True
+        t = m.time_usec
+        if self._offset:
+            m.time_usec += self._offset
+        self.on_hil_state_quaternion(m)
+        pending = self._pending
+        if pending is not None and pending[2] == t:
+            self._pending = None
+            self.on_hil_sensor(*pending)
 
     def _rest(self, msgs, sensor):
         """The step's other messages, on our clock: ground truth and battery now, the GPS fix returned
@@ -134,6 +171,7 @@ class HilLink:
             if kind is _HIL_STATE_QUATERNION:
                 if off:
                     msg.time_usec += off
+                self._truth_came = True
                 self.on_hil_state_quaternion(msg)
             elif kind is _HIL_GPS:
                 if off:
@@ -228,6 +266,7 @@ class HilLink:
         self._max_step = self._step = 0
         self._candidate = (0, 0)
         self._answer_buf = None
+        self._pending = None
         self.sessions += 1
         self.stack.new_plant_session()
         text = ("Simulator restarted" if jump < 0 else f"Simulator clock jumped {jump * 1e-6:.1f} s") + \

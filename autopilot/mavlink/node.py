@@ -101,6 +101,7 @@ class AutopilotNode:
                               self.drain_events, self._log)
         self.hil = HilLink(self.plant, self.stack, airframe, self.tlog, self._after_step, self.links.broadcast,
                            self.telemetry.heartbeat, self.drain_events, self._log, self.telemetry.sys_status)
+        self.hil.truth_first = not isinstance(self.estimator, Ekf)  # ground truth: a sample waits for its truth
         self.telemetry.sensors.truth = self.hil.truth  # HIL_STATE_QUATERNION, for a link that asks for it
 
         # what arrives on the ground-station links
