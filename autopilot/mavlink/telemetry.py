@@ -8,6 +8,7 @@ clock (simulated seconds), like everything in the autopilot.
 from __future__ import annotations
 
 import math
+import zlib
 
 from trisitl.foundation import VERSION as __version__
 from trisitl.foundation.geodesy import ned_to_geodetic
@@ -354,13 +355,25 @@ def _cm(v: float) -> int:
     return int(max(-32768, min(32767, round(v * 100.0))))
 
 
+def stream_phase(name: str, interval: float) -> float:
+    """Where in its interval a stream's messages fall (s): a fixed fraction of it per message name (its CRC-32),
+    HEARTBEAT at 0. Streams that all started at 0 would all be due at once on every common multiple of their
+    intervals (at each whole second about twenty messages a link, several hundred microseconds of one step's
+    work, while the plant waits); spread out, each step carries a few, inside the time the plant integrates.
+    PX4's streams fall where their own timers put them, just as apart. The same for every link (a message due
+    on both is built once) and every run (lockstep stays deterministic)."""
+    if name == "HEARTBEAT":
+        return 0.0
+    return zlib.crc32(name.encode()) / 2**32 * interval
+
+
 class Streams:
     """Message intervals of one link, on the plant clock."""
 
     def __init__(self, rates_hz: dict[str, float]):
         self.default = {name: 1.0 / hz for name, hz in rates_hz.items()}
         self.interval = dict(self.default)
-        self.next_due = {name: 0.0 for name in self.interval}
+        self.next_due = {name: stream_phase(name, iv) for name, iv in self.interval.items()}
         self._next_any = 0.0
 
     def set_interval(self, name: str, interval_us: float) -> None:
@@ -385,7 +398,9 @@ class Streams:
             if t + 1e-9 >= self.next_due.get(name, 0.0):
                 out.append(name)
                 nd = self.next_due.get(name, 0.0) + iv
-                self.next_due[name] = nd if nd > t else t + iv
+                if nd <= t:  # behind (a start, a gap): the next one after t, in the stream's own phase
+                    nd += (math.floor((t - nd) / iv) + 1) * iv
+                self.next_due[name] = nd
         self._next_any = min((self.next_due[n] for n in self.interval), default=math.inf)
         return out
 
