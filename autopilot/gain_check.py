@@ -99,8 +99,14 @@ def _position_margin(m, k_x, k_v, k_i, c1, c2):
 
 
 def check_gains(k_x: float, k_v: float, k_i: float, k_R: float, k_Omega: float, mass: float,
-                envelope: Envelope | None = None) -> GainCheckResult:
-    """Say whether the gains meet the paper's sufficient conditions, and why not."""
+                envelope: Envelope | None = None, refine: bool = True) -> GainCheckResult:
+    """Say whether the gains meet the paper's sufficient conditions, and why not.
+
+    ``refine=False`` (for callers that need only the verdict: a parameter's validation, the
+    campaign report's gain plane): without an envelope, a grid point that already makes the
+    margin positive is the certificate and the Nelder-Mead refinement is skipped (it only looks
+    for one when the grid has none). Same ``ok`` and reasons; ``margin``, ``c1``, ``c2`` are
+    then the grid's (a margin no larger than the refined one)."""
     res = GainCheckResult(ok=False)
     named = {"k_x": k_x, "k_v": k_v, "k_i": k_i, "k_R": k_R, "k_Omega": k_Omega, "mass": mass}
     for name, v in named.items():
@@ -123,11 +129,13 @@ def check_gains(k_x: float, k_v: float, k_i: float, k_R: float, k_Omega: float, 
     grid = _position_margin(m, k_x, k_v, k_i, c1, c2)
     i, j = np.unravel_index(np.argmax(grid), grid.shape)
     x0 = np.log([c1[i, 0], c2[0, j]])
-    from scipy.optimize import minimize  # here: importing scipy costs 0.4 s at every command's start
+    best = (float(grid[i, j]), tuple(np.exp(x0)))
+    if refine or envelope is not None or best[0] <= 0.0:
+        from scipy.optimize import minimize  # here: importing scipy costs 0.4 s at every command's start
 
-    opt = minimize(lambda z: -float(_position_margin(m, k_x, k_v, k_i, math.exp(z[0]), math.exp(z[1]))),
-                   x0, method="Nelder-Mead", options={"xatol": 1e-8, "fatol": 1e-12, "maxiter": 400})
-    best = max((float(grid[i, j]), tuple(np.exp(x0))), (-float(opt.fun), tuple(np.exp(opt.x))))
+        opt = minimize(lambda z: -float(_position_margin(m, k_x, k_v, k_i, math.exp(z[0]), math.exp(z[1]))),
+                       x0, method="Nelder-Mead", options={"xatol": 1e-8, "fatol": 1e-12, "maxiter": 400})
+        best = max(best, (-float(opt.fun), tuple(np.exp(opt.x))))
     res.margin, (res.c1, res.c2) = best[0], (float(best[1][0]), float(best[1][1]))
     if res.margin <= 0.0:
         res.reasons.append(

@@ -222,7 +222,7 @@ class ParamStore:
         if d.values is not None and v not in d.values:
             raise ParamError(f"{name}: {v:g} is not one of {', '.join(str(x) for x in d.values)}")
         if name in GAIN_PARAMS:
-            r = check_gains(mass=self.mass, **self.gains(**{GAIN_PARAMS[name]: v}))
+            r = check_gains(mass=self.mass, refine=False, **self.gains(**{GAIN_PARAMS[name]: v}))  # the verdict
             if not r.ok:
                 raise ParamError(f"{name}={v:g} rejected by the gain check: {r.reason}")
         return v

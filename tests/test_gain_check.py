@@ -48,3 +48,27 @@ def test_condition_21_is_reported_for_an_envelope():
     assert not r.ok and "(21)" in r.reason
     fast = check_gains(**{**TABLE_2, "k_R": 1e5, "k_Omega": 1e5}, mass=MASS, envelope=Envelope(1.0, 0.5, 0.0))
     assert fast.ok and fast.time_scale_ratio > 1.0
+
+
+def test_the_verdict_without_the_refinement_is_the_refined_one_and_its_grid_point_a_certificate():
+    """refine=False (parameter validation, the campaign report's gain plane) skips Nelder-Mead when the
+    grid already proves the conditions: the same verdict and reasons across the k_i boundary (between
+    1.2 and 4 with Table 2's k_x, k_v), and the grid's (c1, c2) makes W2, M1 and M2 positive definite."""
+    import numpy as np
+
+    verdicts = set()
+    for k_x in (2.0, 5.6):
+        for k_i in np.linspace(0.0, 4.0, 9):
+            gains = {**TABLE_2, "k_x": k_x, "k_i": float(k_i)}
+            full, fast = check_gains(**gains, mass=MASS), check_gains(**gains, mass=MASS, refine=False)
+            assert (fast.ok, fast.reasons) == (full.ok, full.reasons), gains
+            assert 0.0 < fast.margin <= full.margin if full.ok else fast.margin == full.margin, gains
+            verdicts.add(full.ok)
+            if fast.ok:
+                c1, c2, m, k_v = fast.c1, fast.c2, MASS, TABLE_2["k_v"]
+                W2 = w2_matrix(m, k_x, k_v, k_i, c1, c2)
+                M1 = np.array([[c1 * k_i / 2, m * k_i / 2], [m * k_i / 2, c2]])
+                M2 = np.array([[m * k_x + c1 * k_v + c2, c1 / 2], [c1 / 2, m / 2]])
+                assert np.linalg.eigvalsh(W2)[0] > 0 and np.linalg.eigvalsh(M2)[0] > 0, gains
+                assert k_i == 0.0 or np.linalg.eigvalsh(M1)[0] > 0, gains
+    assert verdicts == {True, False}  # the sweep crosses the boundary

@@ -160,7 +160,7 @@ def check_region(spec: CampaignSpec, pair: tuple[str, str], xs, ys, rows: list[d
     for j, y in enumerate(ys):
         for i, x in enumerate(xs):
             g = {**base, a: float(x), b: float(y)}
-            ok[j, i] = check_gains(g["k_x"], g["k_v"], g["k_i"], g["k_R"], g["k_Omega"], mass).ok
+            ok[j, i] = check_gains(g["k_x"], g["k_v"], g["k_i"], g["k_R"], g["k_Omega"], mass, refine=False).ok
     return ok
 
 
