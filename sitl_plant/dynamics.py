@@ -168,6 +168,9 @@ class Plant:
 
     def outputs(self) -> PlantOutputs:
         R = self.R
+        if self._accel is None:  # after an integrated step: its derivative at the new state
+            e = self._deriv(self.vx, self.vy, self.vz, self.qw, self.qx, self.qy, self.qz, self.wx, self.wy, self.wz)
+            self._accel = (e[0], e[1], e[2])
         ax, ay, az = self._accel
         g = self.af.g
         # specific force = R^T (a - g e3)
@@ -356,8 +359,9 @@ class Plant:
         self.wx = wx = wx + h6 * (w1x + 2.0 * (w2x + w3x) + w4x)
         self.wy = wy = wy + h6 * (w1y + 2.0 * (w2y + w3y) + w4y)
         self.wz = wz = wz + h6 * (w1z + 2.0 * (w2z + w3z) + w4z)
-        e = d(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz)
-        self._accel = (e[0], e[1], e[2])
+        # the acceleration at the end of the step (the accelerometer's) is evaluated when outputs() asks
+        # for it (with this step's held wrench and wind): a flight on ground truth never does
+        self._accel = None
 
 
 def _inverse3(M: Mat3) -> Mat3:

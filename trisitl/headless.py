@@ -271,10 +271,10 @@ class SimulatedVehicle:
                 sample = SensorSample(t_us, SENSOR_FIELDS, r.accel, r.gyro, r.mag, baro[0], baro[2], baro[1])
                 if r.gps is not None:
                     gps = GpsSample(t_us, r.gps)
-            else:
-                s = p.state
-                lat, lon, alt = frame.to_geodetic(*s.position)
-                est.update_ground_truth(t, s.quaternion, s.angular_velocity, lat, lon, alt, s.velocity)
+            else:  # the plant's state fields as they are (no RigidBodyState built per step)
+                lat, lon, alt = frame.to_geodetic(p.px, p.py, p.pz)
+                est.update_ground_truth(t, (p.qw, p.qx, p.qy, p.qz), (p.wx, p.wy, p.wz), lat, lon, alt,
+                                        (p.vx, p.vy, p.vz))
                 sample = SensorSample(t_us, 0, _ZERO, _ZERO, _ZERO, 0.0, 0.0, 0.0)
             if p.battery is not None and self.step_index % self.battery_every == 0:  # as the plant process
                 stack.battery_status(battery_message(p.battery))
