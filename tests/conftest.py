@@ -10,6 +10,18 @@ def airframe():
     return load_airframe()
 
 
+@pytest.fixture(scope="session")
+def hover_snapshot(airframe):
+    """The default vehicle (SimulatedVehicle: ground truth, default parameters, the battery)
+    armed, taken off and holding at MIS_TAKEOFF_ALT (flight_helpers.take_off), flown once
+    for the session. Never fly it: take a copy.deepcopy (a ground-truth flight continues
+    from a copy exactly as the original would)."""
+    from flight_helpers import take_off
+    from trisitl.headless import SimulatedVehicle
+
+    return take_off(SimulatedVehicle(airframe))
+
+
 # Numbers derived by hand in docs/flight-model.md (frames, exact torque model,
 # hover trim), not taken from this code.
 NOTES_K = 2.9250e-9 / 1.4865e-7  # c_Q / c_T = 0.019677 m

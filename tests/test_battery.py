@@ -1,6 +1,7 @@
 """The battery: the plant's pack (sitl_plant/battery.py), the commander's estimate and failsafe
 (autopilot/commander/battery.py), BATTERY_STATUS over the wire (docs/battery.md)."""
 
+import copy
 import dataclasses
 import math
 import time
@@ -67,8 +68,8 @@ def test_hover_current_at_trim_is_the_shaft_power_over_the_efficiency_at_the_sag
     assert b.speed_scale == 1.0  # above 3.7 V a cell: the motors reach rotor_speed_max
 
 
-def test_a_hover_in_flight_draws_the_trim_current(airframe):
-    v = take_off(SimulatedVehicle(airframe))
+def test_a_hover_in_flight_draws_the_trim_current(airframe, hover_snapshot):
+    v = copy.deepcopy(hover_snapshot)  # the session's take-off (conftest.py), on the default pack
     v.run(1.0)
     b = v.plant.battery
     w = v.plant.actuators.rotor_speeds

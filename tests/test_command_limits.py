@@ -5,6 +5,7 @@ Each case reproduces what the old vehicle accepted: NAV_TAKEOFF to 1e9 m,
 spun once per control step and rewrote the mission file at every item.
 """
 
+import copy
 import math
 
 import pytest
@@ -35,11 +36,8 @@ def items(rows):
 
 
 @pytest.fixture
-def flying(airframe):
-    v = SimulatedVehicle(airframe)
-    v.run(0.2)
-    assert v.commander.arm().ok and v.commander.takeoff().ok
-    v.run(6.0)
+def flying(hover_snapshot):
+    v = copy.deepcopy(hover_snapshot)  # the session's take-off (conftest.py)
     assert v.commander.mode is Mode.HOLD
     return v
 

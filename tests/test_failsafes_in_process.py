@@ -1,6 +1,7 @@
 """Every failsafe the vehicle has, flown in-process through the flight stack (no sockets):
 the condition, the action, the STATUSTEXT, where the vehicle ends up."""
 
+import copy
 import math
 
 import pytest
@@ -42,8 +43,8 @@ def test_user_cannot_leave_land_while_the_position_is_lost(airframe):
     assert v.commander.mode is Mode.LAND
 
 
-def test_estimate_lost_lands_and_flies_on_when_it_returns(airframe):
-    v = take_off(SimulatedVehicle(airframe))
+def test_estimate_lost_lands_and_flies_on_when_it_returns(hover_snapshot):
+    v = copy.deepcopy(hover_snapshot)  # the session\'s take-off (conftest.py)
     feed = v.estimator.update_ground_truth
     v.estimator.update_ground_truth = lambda *args: None  # the truth stops arriving
     v.run(1.0)
@@ -54,10 +55,10 @@ def test_estimate_lost_lands_and_flies_on_when_it_returns(airframe):
     assert v.plant.on_ground and not v.commander.armed  # landed once it could see again
 
 
-def test_an_attitude_it_cannot_recover_stops_the_motors(airframe):
+def test_an_attitude_it_cannot_recover_stops_the_motors(hover_snapshot):
     """Held at 70 deg of roll (as a vehicle caught in a tree would be; from upside down at
     18 rad/s this controller recovers in 0.3 s, so the detector must not fire on that)."""
-    v = take_off(SimulatedVehicle(airframe))
+    v = copy.deepcopy(hover_snapshot)  # the session\'s take-off (conftest.py)
     q = rot_to_quat(rot_from_euler(math.radians(70.0), 0.0, 0.0))
 
     def held(s):
@@ -83,8 +84,8 @@ def test_offboard_loss_takes_com_obl_act(airframe, action, mode):
     assert v.commander.mode is mode and v.commander.failsafe == "offboard setpoints lost"
 
 
-def test_position_mode_holds_where_it_was_entered(airframe):
-    v = take_off(SimulatedVehicle(airframe))
+def test_position_mode_holds_where_it_was_entered(hover_snapshot):
+    v = copy.deepcopy(hover_snapshot)  # the session\'s take-off (conftest.py)
     assert v.commander.reposition((5.0, 0.0, -2.5), None, 3.0).ok
     v.run(1.0)
     assert v.commander.set_mode(Mode.POSCTL).ok

@@ -1,6 +1,7 @@
 """Commander and navigator on the in-process vehicle (no sockets): modes,
 landed states, failsafes and offboard frames."""
 
+import copy
 import math
 
 import pytest
@@ -22,9 +23,19 @@ def vehicle(airframe):
 def flying(v, alt=2.5):
     assert v.commander.arm().ok and v.commander.takeoff().ok
     v.run(6.0)
+    return held(v, alt)
+
+
+def held(v, alt=2.5):
     assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
     assert v.plant.state.position[2] == pytest.approx(-alt, abs=0.05)
     return v
+
+
+@pytest.fixture
+def hovering(hover_snapshot):
+    """``flying(vehicle)``: the session's take-off of the same vehicle (conftest.py), a copy per test."""
+    return held(copy.deepcopy(hover_snapshot))
 
 
 def dist(a, b):
@@ -55,16 +66,16 @@ def test_arming_refuses_gains_that_fail_the_gain_check(vehicle):
     assert r.result is Result.DENIED and "gain check" in r.reason
 
 
-def test_disarm_in_the_air_is_refused_unless_forced(vehicle):
-    v = flying(vehicle)
+def test_disarm_in_the_air_is_refused_unless_forced(hovering):
+    v = hovering
     assert v.commander.disarm().result is Result.DENIED
     assert v.commander.disarm(force=True).ok
     v.run(0.5)
     assert v.plant.state.velocity[2] == pytest.approx(9.81 * 0.5, rel=0.05)  # rotors stopped: free fall
 
 
-def test_land_then_auto_disarm_after_com_disarm_land(vehicle):
-    v = flying(vehicle)
+def test_land_then_auto_disarm_after_com_disarm_land(hovering):
+    v = hovering
     v.commander.land()
     v.run(12.0)
     t = {text: time for time, _, text in v.statustexts()}
@@ -81,8 +92,8 @@ def test_preflight_auto_disarm(vehicle):
     assert not v.commander.armed and any("no takeoff" in s for s in v.texts())
 
 
-def test_return_to_launch(vehicle):
-    v = flying(vehicle)
+def test_return_to_launch(hovering):
+    v = hovering
     v.params.set("RTL_RETURN_ALT", 6.0)
     assert v.commander.set_mode(Mode.OFFBOARD).result is Result.DENIED  # no stream yet
     assert v.commander.reposition((8.0, -6.0, -4.0), None, 3.0).ok
@@ -96,8 +107,8 @@ def test_return_to_launch(vehicle):
     assert math.hypot(*v.plant.state.position[:2]) < 0.2
 
 
-def test_offboard_position_velocity_and_body_frames(vehicle):
-    v = flying(vehicle)
+def test_offboard_position_velocity_and_body_frames(hovering):
+    v = hovering
     fc = v.commander
 
     def stream(frame, **sp):
@@ -131,8 +142,8 @@ def test_offboard_position_velocity_and_body_frames(vehicle):
     assert v.plant.state.velocity[1] == pytest.approx(1.0, abs=0.05)
 
 
-def test_bad_setpoints_are_refused_and_change_nothing(vehicle):
-    v = flying(vehicle)
+def test_bad_setpoints_are_refused_and_change_nothing(hovering):
+    v = hovering
     fc = v.commander
     fc.offboard_setpoint(SetpointFrame.LOCAL_NED, (0.0, 0.0, -2.5), None, None, 0.0, None)
     before = fc.offboard.setpoint
@@ -158,8 +169,8 @@ def test_offboard_loss_does_com_obl_act(airframe, action, mode):
     assert any("offboard lost" in s for s in v.texts())
 
 
-def test_failure_detector_stops_a_tumbling_vehicle(vehicle):
-    v = flying(vehicle)
+def test_failure_detector_stops_a_tumbling_vehicle(hovering):
+    v = hovering
     v.plant.cfg.disturbance_torque = (6.0, 0.0, 0.0)  # beyond the roll authority (l3 f_max = 4.2 N m)
     v.run(3.0)
     assert not v.commander.armed and v.commander.failsafe == "attitude failure"

@@ -21,7 +21,6 @@ from trisitl.foundation.geodesy import ned_to_geodetic
 from trisitl.foundation.mavlink_io import mavlink
 from trisitl.foundation.rotations import euler_from_rot, quat_to_rot
 from trisitl.headless import SimulatedVehicle
-from flight_helpers import take_off
 
 SPEED = 2.0  # m/s, the target's, north along a line
 DST, HT = 8.0, 8.0  # FLW_TGT_DST, FLW_TGT_HT defaults
@@ -34,8 +33,8 @@ YAW_TOL = math.radians(2.0)
 
 
 @pytest.fixture(scope="module")
-def hovering(airframe):
-    return take_off(SimulatedVehicle(airframe))
+def hovering(hover_snapshot):
+    return copy.deepcopy(hover_snapshot)  # the session's take-off (conftest.py)
 
 
 def follow_a_line(hovering, period: float, with_velocity: bool, east_offset: float = 0.0, params=None):

@@ -26,7 +26,6 @@ from autopilot.mavlink.telemetry import Telemetry
 from autopilot.mission import FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT, MissionItem
 from autopilot.modes import Mode
 from autopilot.navigator.offboard import SetpointFrame
-from flight_helpers import take_off
 from trisitl.foundation.geodesy import ned_to_geodetic
 from trisitl.headless import SimulatedVehicle
 
@@ -111,8 +110,8 @@ def fence_items(origin, zones) -> list[MissionItem]:
 
 
 @pytest.fixture(scope="module")
-def hovering(airframe):
-    v = take_off(SimulatedVehicle(airframe))
+def hovering(hover_snapshot):
+    v = copy.deepcopy(hover_snapshot)  # the session's take-off (conftest.py)
     v.events.clear()
     return v
 

@@ -59,7 +59,7 @@ class Watch:
     """Called before every plant step: records what the assertions need."""
 
     def __init__(self):
-        self.tilt = 0.0  # deg, peak
+        self.r22_min = 1.0  # the least vertical body z seen (R[2][2] = cos tilt): the peak tilt, below
         self.acc_step = 0.0  # m/s^2, peak |a_k - a_(k-1)| of the reference
         self.acc_step_t = None
         self.speed_xy = self.speed_up = self.speed_dn = 0.0  # m/s, peaks of the truth
@@ -69,25 +69,31 @@ class Watch:
         self.always_armed = True
         self._a = None
 
+    @property
+    def tilt(self) -> float:
+        """deg, peak (acos falls as R[2][2] grows: the peak is at the least R[2][2])."""
+        return math.degrees(math.acos(max(-1.0, min(1.0, self.r22_min))))
+
     def __call__(self, v: SimulatedVehicle) -> None:
-        s = v.plant.state
-        w, x, y, z = s.quaternion
+        p = v.plant  # its state fields as they are, read every step
+        w, x, y, z = p.qw, p.qx, p.qy, p.qz
         r22 = 1.0 - 2.0 * (x * x + y * y) / (w * w + x * x + y * y + z * z)
-        self.tilt = max(self.tilt, math.degrees(math.acos(max(-1.0, min(1.0, r22)))))
+        if r22 < self.r22_min:
+            self.r22_min = r22
         ref = v.commander.reference
         a = ref.acceleration if ref is not None and v.commander.armed else None
         if a is not None and self._a is not None:
             d = math.dist(a, self._a)
             if d > self.acc_step:
-                self.acc_step, self.acc_step_t = d, v.plant.time
+                self.acc_step, self.acc_step_t = d, p.time
         self._a = a
-        vx, vy, vz = s.velocity
+        vx, vy, vz = p.vx, p.vy, p.vz
         self.speed_xy = max(self.speed_xy, math.hypot(vx, vy))
         self.speed_up = max(self.speed_up, -vz)
         self.speed_dn = max(self.speed_dn, vz)
         if self.left_ground:
-            self.min_height = min(self.min_height, v.plant.cfg.ground_z - s.position[2])
-        on_ground = v.plant.on_ground
+            self.min_height = min(self.min_height, p.cfg.ground_z - p.pz)
+        on_ground = p.on_ground
         self.touched = self.touched or (on_ground and self.left_ground)  # a start on the ground is no touch
         self.left_ground = self.left_ground or not on_ground
         self.always_armed = self.always_armed and v.commander.armed
@@ -179,9 +185,19 @@ def mission_store() -> MissionStore:
     return store
 
 
+def watched_before(v: SimulatedVehicle) -> tuple[SimulatedVehicle, Watch]:
+    """A copy of ``v`` flown on 0.1 s under a new watch (the steps before a switch are watched
+    too), and the watch: the cases of one moment all fly those steps the same, so they are flown once."""
+    v = copy.deepcopy(v)
+    watch = Watch()
+    run_to(v, v.plant.time + 0.1, watch)
+    return v, watch
+
+
 @pytest.fixture(scope="module")
 def snapshots(airframe):
-    """The vehicle at each moment of the flight (deep copies: each case flies on from one)."""
+    """The vehicle at each moment of the flight, and its watch over the 0.1 s before it (deep
+    copies: each case flies on from one)."""
     v = SimulatedVehicle(airframe, param_overrides={"RTL_RETURN_ALT": 6.0}, mission_store=mission_store())
     v.run(0.2)
     assert v.commander.set_mode(Mode.MISSION).ok and v.commander.arm().ok
@@ -193,7 +209,7 @@ def snapshots(airframe):
             assert v.commander.set_mode(Mode.RTL).ok
         run_to(v, t - 0.1)
         assert v.commander.armed and not v.plant.on_ground, name
-        snaps[name] = copy.deepcopy(v)
+        snaps[name] = watched_before(v)
     return snaps
 
 
@@ -208,11 +224,9 @@ SWEEP = [pytest.param(moment, mode, id=f"{moment}-{mode.name}")
 
 @pytest.mark.parametrize("moment, mode", SWEEP)
 def test_mode_change_at_any_moment_keeps_the_vehicle_upright(snapshots, moment, mode):
-    v = copy.deepcopy(snapshots[moment])
+    v, watch = copy.deepcopy(snapshots[moment])  # at the moment, watched over the 0.1 s before it
     c = v.commander
     mode_before, landing_before = c.mode, c.navigator.active.landing
-    watch = Watch()
-    run_to(v, v.plant.time + 0.1, watch)  # the steps before the switch too
     if mode is Mode.OFFBOARD:  # a client streaming "stay here", started before the switch as MAVSDK does
         here = v.plant.state.position
         assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, here, None, None, c.yaw, None).ok
@@ -241,17 +255,15 @@ def orbiting(airframe):
     assert enter_orbit(v.commander, v.plant.state.position).ok
     v.run(12.0)
     assert v.commander.navigator.modes[Mode.ORBIT].s == pytest.approx(2.0, abs=1e-3)
-    return v
+    return watched_before(v)
 
 
 @pytest.mark.parametrize("mode", [m for m in TARGETS if m is not Mode.ORBIT] + ["new orbit"],
                          ids=lambda m: m if isinstance(m, str) else m.name)
 def test_mode_change_from_an_orbit_keeps_the_vehicle_upright(orbiting, mode):
     """From 2 m/s around a 10 m circle to every other mode, and to a new orbit (centre 6 m north)."""
-    v = copy.deepcopy(orbiting)
+    v, watch = copy.deepcopy(orbiting)  # watched over the 0.1 s before the switch
     c = v.commander
-    watch = Watch()
-    run_to(v, v.plant.time + 0.1, watch)
     each = watch
     if mode == "new orbit":
         r = enter_orbit(c, v.plant.state.position)
@@ -383,15 +395,23 @@ def fly_until(v: SimulatedVehicle, condition, timeout: float, each=None) -> None
         v.run(DT, each)
 
 
-@pytest.mark.parametrize("mode", [Mode.HOLD, Mode.LAND, Mode.TAKEOFF], ids=lambda m: m.name)
-def test_switch_during_rtl_climb_does_not_flip(airframe, mode):
-    """RTL climbing at 2 m/s from 2.5 m toward RTL_RETURN_ALT (30 m); at 5.5 m, Hold, Land or Takeoff.
-    Old code: 168-172 deg of tilt, motors stopped by the failure detector, fell from 5.5 m (measured
-    again: 172.9 / 169.6 / 167.6 deg, reference acceleration steps of 15.8 m/s^2)."""
-    v = hovering(airframe)
+@pytest.fixture(scope="module")
+def rtl_climbing(hover_snapshot):
+    """Hovering at 2.5 m (the session's take-off, conftest.py), then RTL, watched, up to 5.5 m."""
+    v = copy.deepcopy(hover_snapshot)
+    assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
     watch = Watch()
     assert v.commander.set_mode(Mode.RTL).ok
     fly_until(v, lambda s: s.plant.state.position[2] <= -5.5, 5.0, watch)
+    return v, watch
+
+
+@pytest.mark.parametrize("mode", [Mode.HOLD, Mode.LAND, Mode.TAKEOFF], ids=lambda m: m.name)
+def test_switch_during_rtl_climb_does_not_flip(rtl_climbing, mode):
+    """RTL climbing at 2 m/s from 2.5 m toward RTL_RETURN_ALT (30 m); at 5.5 m, Hold, Land or Takeoff.
+    Old code: 168-172 deg of tilt, motors stopped by the failure detector, fell from 5.5 m (measured
+    again: 172.9 / 169.6 / 167.6 deg, reference acceleration steps of 15.8 m/s^2)."""
+    v, watch = copy.deepcopy(rtl_climbing)
     assert v.plant.state.velocity[2] == pytest.approx(-2.0, abs=0.1)  # climbing at MPC_Z_VEL_MAX_UP
     assert v.commander.set_mode(mode).ok
     run_to(v, v.plant.time + 4.0, watch)

@@ -19,7 +19,6 @@ from trisitl.foundation import px4_modes
 from trisitl.foundation.mavlink_io import mavlink
 from trisitl.foundation.rotations import euler_from_rot, quat_to_rot
 from trisitl.headless import SimulatedVehicle
-from flight_helpers import take_off
 from test_no_flip import Watch, assert_upright
 
 RADIUS = 10.0  # m
@@ -33,8 +32,8 @@ ORBIT_S = 12.0  # s flown on the circle and measured (24 m, 0.38 of a lap)
 
 
 @pytest.fixture(scope="module")
-def hovering(airframe):
-    return take_off(SimulatedVehicle(airframe))
+def hovering(hover_snapshot):
+    return copy.deepcopy(hover_snapshot)  # the session's take-off (conftest.py)
 
 
 class Track:

@@ -1,17 +1,14 @@
 """`trisitl paper` end to end, as a user runs it."""
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
+from trisitl.cli import main
 from trisitl.paper import METRIC_KEYS, case_names
 
 from conftest import NOTES_LATERAL_SS, NOTES_TAIL_TRIM
 
-ROOT = Path(__file__).resolve().parents[1]
 FIGURES = ["fig05_hover_ki0.png", "fig06_hover_ki1.2.png", "fig07_trajectory.png", "fig08_trajectory_ki0.png",
            "fig09_attitude_error.png", "fig10_trajectory_ki1.2.png", "fig11_trajectory_ki1.2_angles.png",
            "fig12_trajectory_ki1.2_rotor_speeds.png"]
@@ -20,10 +17,10 @@ FIGURES = ["fig05_hover_ki0.png", "fig06_hover_ki1.2.png", "fig07_trajectory.png
 @pytest.fixture(scope="module")
 def paper_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    # the CLI of this checkout (an installed `trisitl` script may be another checkout's)
-    cmd = [sys.executable, "-m", "trisitl.cli", "paper", "--out", str(out)]
-    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    # the CLI of this checkout (an installed `trisitl` script may be another checkout's), its entry
+    # point called in this process: the same parsing, flights, metrics and figures without a second
+    # interpreter importing everything again (tests/test_airframe.py runs `python -m trisitl.cli paper`)
+    assert main(["paper", "--out", str(out)]) == 0
     return out
 
 
