@@ -173,6 +173,12 @@ class Ekf(Estimator):
         self.resets = 0
         self._baro_ref = self.cfg.height_reference == HGT_REF_BARO
 
+    def __setstate__(self, state: dict) -> None:
+        """A copy (copy.deepcopy, pickle) writes F through a view of its own F: copied as an array of
+        its own, ``_F_flat`` would leave the copy's F stale and its covariance would drift from the original's."""
+        self.__dict__.update(state)
+        self._F_flat = self._F.ravel()
+
     @property
     def P(self) -> np.ndarray:
         """The error-state covariance, with any prediction still pending made first."""
