@@ -3,6 +3,7 @@ under the controller on ground truth, and the test makes its own noisy IMU,
 magnetometer, barometer and GPS readings (independent of the plant's sensor
 models), so the truth of every state, bias included, is known."""
 
+import copy
 import math
 import random
 
@@ -26,42 +27,97 @@ SIGMA = {"gyro": 0.003 * math.sqrt(250), "accel": 0.03 * math.sqrt(250), "mag": 
          "gps_h": 0.3, "gps_v": 0.5, "gps_vel": 0.05}
 
 
+class SyntheticFlight:
+    """The flight and this test's sensor readings of it, resumable: :meth:`fly` continues from where
+    the last call stopped, and a deep copy continues exactly as the original would (one seeded random
+    stream), so flights that are the same up to a moment share it."""
+
+    def __init__(self, airframe, seed=1, noise=1.0, gps_outage=None, corrupt=None):
+        self.frame = LocalFrame(HOME)
+        self.plant = Plant(airframe, PlantConfig(dt=DT, ground=False), RigidBodyState(position=(0.0, 0.0, -5.0)))
+        self.ctl = GeometricController(airframe, Gains())
+        self.ref = paper_reference(sample_period=DT)
+        self.rng = random.Random(seed)
+        cfg = EkfConfig(gyro_noise=SIGMA["gyro"] / math.sqrt(250), accel_noise=SIGMA["accel"] / math.sqrt(250),
+                        baro_noise=SIGMA["baro"], gps_pos_noise_h=SIGMA["gps_h"],
+                        gps_pos_noise_v=SIGMA["gps_v"], gps_vel_noise=SIGMA["gps_vel"], gps_delay=0.0,
+                        gyro_bias_rw=1e-4, accel_bias_rw=3e-3, gyro_bias_init=0.01, accel_bias_init=0.2,
+                        mag_noise=SIGMA["mag"])
+        self.ekf = Ekf(cfg)  # the filter told this test's sensor model (bias walks loose, so they converge in 40 s)
+        self.noise, self.gps_outage, self.corrupt = noise, gps_outage, corrupt
+        self.k = 0  # the next sample
+
+    def fly(self, seconds):
+        """Yield (t, truth position, velocity, R, ekf) after feeding each sample, up to ``seconds`` of flight."""
+        frame, plant, ctl, ekf, noise = self.frame, self.plant, self.ctl, self.ekf, self.noise
+        gps_outage, corrupt, rng = self.gps_outage, self.corrupt, self.rng
+        g = lambda s: rng.gauss(0.0, s * noise)  # noqa: E731
+        while self.k < int(seconds / DT):
+            k = self.k
+            t = 1.0 + k * DT
+            s, o = plant.state, plant.outputs()
+            R = o.R
+            r = self.ref.sample(k * DT)
+            r = type(r)((r.position[0], r.position[1], r.position[2] - 5.0), r.velocity, r.acceleration, r.yaw)
+            a = ctl.update(VehicleState(s.position, s.velocity, R, s.angular_velocity), r, DT).allocation
+            accel = tuple(o.specific_force[i] + ACCEL_BIAS[i] * noise + g(SIGMA["accel"]) for i in range(3))
+            gyro = tuple(s.angular_velocity[i] + GYRO_BIAS[i] * noise + g(SIGMA["gyro"]) for i in range(3))
+            if corrupt and k in corrupt:
+                accel, gyro = corrupt[k]
+            ekf.update_imu(t, accel, gyro)
+            m = mat_t_vec(R, MAG_FIELD_ZURICH_NED)
+            ekf.update_mag(t, tuple(m[i] + g(SIGMA["mag"]) for i in range(3)))
+            lat, lon, alt = frame.to_geodetic(*s.position)
+            ekf.update_baro(t, 955.0, alt + g(SIGMA["baro"]))
+            outage = gps_outage is not None and gps_outage[0] <= k * DT < gps_outage[1]
+            if k % 25 == 0 and not outage:
+                p = (s.position[0] + g(SIGMA["gps_h"]), s.position[1] + g(SIGMA["gps_h"]),
+                     s.position[2] + g(SIGMA["gps_v"]))
+                ekf.update_gps(t, *frame.to_geodetic(*p), tuple(s.velocity[i] + g(SIGMA["gps_vel"]) for i in range(3)), 3)
+            yield t, k * DT, frame, s, R, ekf
+            plant.step(ActuatorCommand(a.rotor_speeds, a.servo_angle))
+            self.k = k + 1
+
+
 def synthetic_flight(airframe, seconds=40.0, seed=1, noise=1.0, gps_outage=None, corrupt=None):
     """Yield (t, truth position, velocity, R, ekf) after feeding each sample."""
-    frame = LocalFrame(HOME)
-    plant = Plant(airframe, PlantConfig(dt=DT, ground=False), RigidBodyState(position=(0.0, 0.0, -5.0)))
-    ctl = GeometricController(airframe, Gains())
-    ref = paper_reference(sample_period=DT)
-    rng = random.Random(seed)
-    cfg = EkfConfig(gyro_noise=SIGMA["gyro"] / math.sqrt(250), accel_noise=SIGMA["accel"] / math.sqrt(250),
-                    baro_noise=SIGMA["baro"], gps_pos_noise_h=SIGMA["gps_h"],
-                    gps_pos_noise_v=SIGMA["gps_v"], gps_vel_noise=SIGMA["gps_vel"], gps_delay=0.0,
-                    gyro_bias_rw=1e-4, accel_bias_rw=3e-3, gyro_bias_init=0.01, accel_bias_init=0.2,
-                    mag_noise=SIGMA["mag"])
-    ekf = Ekf(cfg)  # the filter told this test's sensor model (bias walks loose, so they converge in 40 s)
-    g = lambda s: rng.gauss(0.0, s * noise)  # noqa: E731
-    for k in range(int(seconds / DT)):
-        t = 1.0 + k * DT
-        s, o = plant.state, plant.outputs()
-        R = o.R
-        r = ref.sample(k * DT)
-        r = type(r)((r.position[0], r.position[1], r.position[2] - 5.0), r.velocity, r.acceleration, r.yaw)
-        a = ctl.update(VehicleState(s.position, s.velocity, R, s.angular_velocity), r, DT).allocation
-        accel = tuple(o.specific_force[i] + ACCEL_BIAS[i] * noise + g(SIGMA["accel"]) for i in range(3))
-        gyro = tuple(s.angular_velocity[i] + GYRO_BIAS[i] * noise + g(SIGMA["gyro"]) for i in range(3))
-        if corrupt and k in corrupt:
-            accel, gyro = corrupt[k]
-        ekf.update_imu(t, accel, gyro)
-        m = mat_t_vec(R, MAG_FIELD_ZURICH_NED)
-        ekf.update_mag(t, tuple(m[i] + g(SIGMA["mag"]) for i in range(3)))
-        lat, lon, alt = frame.to_geodetic(*s.position)
-        ekf.update_baro(t, 955.0, alt + g(SIGMA["baro"]))
-        outage = gps_outage is not None and gps_outage[0] <= k * DT < gps_outage[1]
-        if k % 25 == 0 and not outage:
-            p = (s.position[0] + g(SIGMA["gps_h"]), s.position[1] + g(SIGMA["gps_h"]), s.position[2] + g(SIGMA["gps_v"]))
-            ekf.update_gps(t, *frame.to_geodetic(*p), tuple(s.velocity[i] + g(SIGMA["gps_vel"]) for i in range(3)), 3)
-        yield t, k * DT, frame, s, R, ekf
-        plant.step(ActuatorCommand(a.rotor_speeds, a.servo_angle))
+    yield from SyntheticFlight(airframe, seed, noise, gps_outage, corrupt).fly(seconds)
+
+
+SHARED_S = 10.0  # s: the seeded noisy flights are the same up to here (what differs comes at 12 s), none reads it
+
+
+@pytest.fixture(scope="module")
+def noisy_first_10s(airframe):
+    """The seeded noisy flight flown to SHARED_S, for the tests whose flights start the same (deep copies)."""
+    flight = SyntheticFlight(airframe)
+    for _ in flight.fly(SHARED_S):
+        pass
+    return flight
+
+
+def test_a_copy_of_the_filter_flies_on_as_the_original(airframe):
+    """What noisy_flight relies on: a copy's covariance and state stay the original's to the bit
+    (the covariance prediction writes F through a view, which a copy must keep)."""
+    original = SyntheticFlight(airframe)
+    for _ in original.fly(2.0):
+        pass
+    copied = copy.deepcopy(original)
+    P_2s = original.ekf.P.copy()
+    for flight in (original, copied):
+        for _ in flight.fly(2.5):
+            pass
+    assert original.ekf.aligned and not np.array_equal(original.ekf.P, P_2s)  # predicting and fusing
+    assert np.array_equal(copied.ekf.P, original.ekf.P) and np.array_equal(copied.ekf.p, original.ekf.p)
+
+
+def noisy_flight(first_10s, seconds, gps_outage=None, corrupt=None):
+    """``synthetic_flight(airframe, seconds, gps_outage=..., corrupt=...)`` from SHARED_S on: the outage
+    and the corruption both start after it."""
+    flight = copy.deepcopy(first_10s)
+    assert all(k * DT >= SHARED_S for k in corrupt or ()) and (gps_outage is None or gps_outage[0] >= SHARED_S)
+    flight.gps_outage, flight.corrupt = gps_outage, corrupt
+    return flight.fly(seconds)
 
 
 def errors(ekf, frame, s, R, t):
@@ -74,10 +130,10 @@ def errors(ekf, frame, s, R, t):
 
 
 @pytest.fixture(scope="module")
-def noisy_run(airframe):
+def noisy_run(noisy_first_10s):
     rows, nees = [], []
     ekf = None
-    for t, tt, frame, s, R, ekf in synthetic_flight(airframe):
+    for t, tt, frame, s, R, ekf in noisy_flight(noisy_first_10s, 40.0):
         if tt < 10.0 or ekf.estimate(t) is None:
             continue
         dp, dv, dth = errors(ekf, frame, s, R, t)
@@ -123,11 +179,11 @@ def test_noiseless_flight_is_tracked_closely(airframe):
     assert worst < 0.01
 
 
-def test_garbage_sensor_values_do_not_poison_the_state(airframe):
+def test_garbage_sensor_values_do_not_poison_the_state(noisy_first_10s):
     corrupt = {3000: ((math.nan, 0.0, -9.8), (0.0, 0.0, 0.0)), 3001: ((0.0, math.inf, -9.8), (0.0, 0.0, 0.0)),
                3002: ((1e9, 0.0, -9.8), (0.0, 0.0, 0.0)), 3003: ((0.0, 0.0, -9.8), (1e6, 0.0, 0.0))}
     last = None
-    for t, tt, frame, s, R, ekf in synthetic_flight(airframe, seconds=16.0, corrupt=corrupt):
+    for t, tt, frame, s, R, ekf in noisy_flight(noisy_first_10s, 16.0, corrupt=corrupt):
         if tt == pytest.approx(12.1, abs=DT / 2):
             ekf.update_gps(t, math.nan, 8.5, 488.0, (0.0, 0.0, 0.0), 3)
             ekf.update_gps(t, 47.3986, 8.5456, 488.0, (0.0, 0.0, 0.0), 3)  # a 100 m jump: gated out
@@ -141,10 +197,10 @@ def test_garbage_sensor_values_do_not_poison_the_state(airframe):
     assert np.linalg.norm(dp) < 0.5 and math.degrees(dth) < 1.0
 
 
-def test_gps_outage_dead_reckons_then_recovers(airframe):
+def test_gps_outage_dead_reckons_then_recovers(noisy_first_10s):
     seen_invalid = seen_valid_after = False
     err_at_end_of_outage = None
-    for t, tt, frame, s, R, ekf in synthetic_flight(airframe, seconds=30.0, gps_outage=(12.0, 20.0)):
+    for t, tt, frame, s, R, ekf in noisy_flight(noisy_first_10s, 30.0, gps_outage=(12.0, 20.0)):
         if 12.0 < tt < 16.5:
             assert ekf.position_valid(t)  # still within the dead-reckoning timeout (5 s)
         if 17.5 < tt < 20.0:
@@ -197,5 +253,6 @@ def test_a_seeded_flight_on_the_ekf_repeats_to_the_bit_and_another_seed_differs(
         v.run(6.0)
         return v.plant.state, v.estimator.bg.tolist()
 
-    assert flight(5) == flight(5)
-    assert flight(5) != flight(6)
+    five = flight(5)
+    assert flight(5) == five
+    assert flight(6) != five
