@@ -10,6 +10,34 @@ def airframe():
     return load_airframe()
 
 
+class PaperFlights:
+    """``trisitl.paper.run_case`` flown once per distinct call for the session: a flight is a pure
+    function of the call's arguments (airframe, case, k_i, settings), so the same call gets the same
+    log, flown the first time. The logs are shared: read them, never change them."""
+
+    def __init__(self):
+        from trisitl.paper import PaperSettings, run_case
+
+        self._fly, self._default = run_case, PaperSettings()  # the real one (a test may route the CLI's here)
+        self._flown = []  # ((airframe, kind, k_i, settings), log)
+
+    def run_case(self, airframe, kind, k_i, settings=None):
+        key = (airframe, kind, k_i, self._default if settings is None else settings)
+        for flown, log in self._flown:
+            if flown == key:
+                return log
+        log = self._fly(*key)
+        self._flown.append((key, log))
+        return log
+
+
+@pytest.fixture(scope="session")
+def paper_flights():
+    """The paper's cases flown once for the session (tests/test_closed_loop.py's, and trisitl paper's
+    in tests/test_paper_cli.py)."""
+    return PaperFlights()
+
+
 @pytest.fixture(scope="session")
 def hover_snapshot(airframe):
     """The default vehicle (SimulatedVehicle: ground truth, default parameters, the battery)
@@ -20,6 +48,18 @@ def hover_snapshot(airframe):
     from trisitl.headless import SimulatedVehicle
 
     return take_off(SimulatedVehicle(airframe))
+
+
+@pytest.fixture(scope="session")
+def ekf_hover_snapshot(airframe):
+    """As ``hover_snapshot`` on the EKF and the plant's sensor models (default noise, seed 1) with failure
+    injection enabled (SYS_FAILURE_EN 1), after 2 s on the ground for the filter to settle. Never fly
+    it: take a copy.deepcopy (a seeded flight continues from a copy exactly as the original would)."""
+    from flight_helpers import take_off
+    from trisitl.headless import SimulatedVehicle
+
+    return take_off(SimulatedVehicle(airframe, param_overrides={"SYS_FAILURE_EN": 1}, estimator="ekf",
+                                     sensor_noise="default", seed=1), settle=2.0)
 
 
 # Numbers derived by hand in docs/flight-model.md (frames, exact torque model,

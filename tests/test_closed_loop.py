@@ -10,19 +10,19 @@ from autopilot.controller import Gains, GeometricController, ResolverConfig
 from autopilot.reference import HoldReference
 from sitl_plant.dynamics import PlantConfig
 from trisitl.headless import fly
-from trisitl.paper import CONTROL_RATE_HZ, PLANT_DT_S, PaperSettings, run_case
+from trisitl.paper import CONTROL_RATE_HZ, PLANT_DT_S, PaperSettings
 
 from conftest import NOTES_DELTA, NOTES_LATERAL_SS, NOTES_TAIL_TRIM
 
 
 @pytest.fixture(scope="module")
-def hover(airframe):
-    return {ki: run_case(airframe, "hover", ki) for ki in (0.0, 1.2)}
+def hover(airframe, paper_flights):
+    return {ki: paper_flights.run_case(airframe, "hover", ki) for ki in (0.0, 1.2)}  # run_case, once a session
 
 
 @pytest.fixture(scope="module")
-def trajectory(airframe):
-    return {ki: run_case(airframe, "trajectory", ki) for ki in (0.0, 1.2)}
+def trajectory(airframe, paper_flights):
+    return {ki: paper_flights.run_case(airframe, "trajectory", ki) for ki in (0.0, 1.2)}
 
 
 def test_hover_tail_angle_is_the_trim(hover):

@@ -15,11 +15,10 @@ from trisitl.headless import SimulatedVehicle
 from flight_helpers import take_off
 
 
-def test_gps_off_injected_in_process_lands_on_dead_reckoning_and_recovers(airframe):
+def test_gps_off_injected_in_process_lands_on_dead_reckoning_and_recovers(ekf_hover_snapshot):
     """MAV_CMD_INJECT_FAILURE inside the flight stack: the EKF dead-reckons past its 5 s
     no-aid timeout, the position-lost failsafe lands where the GPS went off."""
-    v = take_off(SimulatedVehicle(airframe, estimator="ekf", sensor_noise="default", seed=1,
-                                  param_overrides={"SYS_FAILURE_EN": 1}), settle=2.0)
+    v = copy.deepcopy(ekf_hover_snapshot)  # on the EKF, seed 1, SYS_FAILURE_EN 1 (conftest.py)
     assert v.stack.failures.command(True, UNIT_GPS, TYPE_OFF, 0).result == "accepted"
     where = v.plant.state.position
     lost = []

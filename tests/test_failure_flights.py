@@ -46,10 +46,11 @@ def hover(_hover):
     return copy.deepcopy(_hover)
 
 
-def ekf_flying(airframe):
-    """On the EKF, the default sensor noise (a couple of seconds on the ground for it to settle)."""
-    return take_off(SimulatedVehicle(airframe, param_overrides={"SYS_FAILURE_EN": 1}, estimator="ekf",
-                                     sensor_noise="default", seed=1), settle=2.0)
+@pytest.fixture
+def ekf_flying(ekf_hover_snapshot):
+    """On the EKF, the default sensor noise (a couple of seconds on the ground for it to settle): the
+    session's take-off (conftest.py), a copy for each test."""
+    return copy.deepcopy(ekf_hover_snapshot)
 
 
 def inject(v, unit, ftype, instance=0):
@@ -174,18 +175,18 @@ def test_tail_servo_off_centres_it_and_the_vehicle_spins_up(hover):
 
 
 # ----------------------------------------------------------------- sensors, on the EKF
-def test_gyro_garbage_loses_the_attitude_and_the_detector_stops_the_motors(airframe):
-    v = ekf_flying(airframe)
+def test_gyro_garbage_loses_the_attitude_and_the_detector_stops_the_motors(ekf_flying):
+    v = ekf_flying
     inject(v, UNIT_GYRO, TYPE_GARBAGE)
     assert disarmed_at(v, 4.0) is not None
     assert v.commander.failsafe == "attitude failure"
 
 
-def test_wrong_sensors_are_gated_out_by_the_ekf_and_the_hover_holds(airframe):
+def test_wrong_sensors_are_gated_out_by_the_ekf_and_the_hover_holds(ekf_flying):
     """mag 0.2 gauss off, baro 10 m off, GPS 20 m off, all at once: every fusion of each fails the
     EKF's innovation gate (25 Hz mag and baro, 10 Hz GPS position), and the vehicle holds on the
     IMU and the GPS velocity."""
-    v = ekf_flying(airframe)
+    v = ekf_flying
     where = v.plant.state.position
     for unit in (UNIT_MAG, UNIT_BARO, UNIT_GPS):
         inject(v, unit, TYPE_WRONG)

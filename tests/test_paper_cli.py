@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+import trisitl.paper
 from trisitl.cli import main
 from trisitl.paper import METRIC_KEYS, case_names
 
@@ -15,12 +16,16 @@ FIGURES = ["fig05_hover_ki0.png", "fig06_hover_ki1.2.png", "fig07_trajectory.png
 
 
 @pytest.fixture(scope="module")
-def paper_out(tmp_path_factory):
+def paper_out(tmp_path_factory, paper_flights):
     out = tmp_path_factory.mktemp("paper")
     # the CLI of this checkout (an installed `trisitl` script may be another checkout's), its entry
     # point called in this process: the same parsing, flights, metrics and figures without a second
-    # interpreter importing everything again (tests/test_airframe.py runs `python -m trisitl.cli paper`)
-    assert main(["paper", "--out", str(out)]) == 0
+    # interpreter importing everything again (tests/test_airframe.py runs `python -m trisitl.cli paper`);
+    # its run_case calls go through the session's (conftest.py): a case already flown with the same
+    # airframe and settings (tests/test_closed_loop.py's) is that flight, any other is flown
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(trisitl.paper, "run_case", paper_flights.run_case)
+        assert main(["paper", "--out", str(out)]) == 0
     return out
 
 
