@@ -24,36 +24,39 @@ def _random_rotation(rng, max_angle):
 
 
 def _rk4_attitude(q0, R_d, T=10.0, h=0.002):
-    """Rigid-body attitude under eq (10), fixed R_d, plain RK4 in floats."""
-    Jd = (J[0][0], J[1][1], J[2][2])  # diagonal inertia
+    """Rigid-body attitude under eq (10), fixed R_d, plain RK4 in floats (written out per component)."""
+    J0, J1, J2 = J[0][0], J[1][1], J[2][2]  # diagonal inertia
+    zero = (0.0, 0.0, 0.0)
 
-    def f(x):
-        qw, qx, qy, qz, wx, wy, wz = x
+    def f(qw, qx, qy, qz, wx, wy, wz):
         n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         R = quat_to_rot((qw / n, qx / n, qy / n, qz / n))
-        tau, _, _ = attitude_control(J, K_R, K_W, R, (wx, wy, wz), R_d, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        hx, hy, hz = Jd[0] * wx, Jd[1] * wy, Jd[2] * wz
+        tau, _, _ = attitude_control(J, K_R, K_W, R, (wx, wy, wz), R_d, zero, zero)
+        hx, hy, hz = J0 * wx, J1 * wy, J2 * wz
         return (0.5 * (-qx * wx - qy * wy - qz * wz), 0.5 * (qw * wx + qy * wz - qz * wy),
                 0.5 * (qw * wy - qx * wz + qz * wx), 0.5 * (qw * wz + qx * wy - qy * wx),
-                (tau[0] - (wy * hz - wz * hy)) / Jd[0], (tau[1] - (wz * hx - wx * hz)) / Jd[1],
-                (tau[2] - (wx * hy - wy * hx)) / Jd[2])
+                (tau[0] - (wy * hz - wz * hy)) / J0, (tau[1] - (wz * hx - wx * hz)) / J1,
+                (tau[2] - (wx * hy - wy * hx)) / J2)
 
-    def axpy(a, k, x):
-        return tuple(xi + a * ki for xi, ki in zip(x, k))
+    def axpy(a, k, x):  # x + a k
+        return (x[0] + a * k[0], x[1] + a * k[1], x[2] + a * k[2], x[3] + a * k[3], x[4] + a * k[4],
+                x[5] + a * k[5], x[6] + a * k[6])
 
     x = tuple(float(c) for c in q0) + (0.0, 0.0, 0.0)
     psi, V = [], []
+    h2, h6 = h / 2, h / 6
     for _ in range(int(T / h)):
         p = attitude_error_function(quat_to_rot(x[:4]), R_d)
         psi.append(p)
         V.append(0.5 * (x[4] ** 2 + x[5] ** 2 + x[6] ** 2) + K_R * p)  # Lyapunov function per unit inertia
-        k1 = f(x)
-        k2 = f(axpy(h / 2, k1, x))
-        k3 = f(axpy(h / 2, k2, x))
-        k4 = f(axpy(h, k3, x))
-        x = tuple(xi + h / 6 * (a + 2 * b + 2 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4))
-        n = math.sqrt(sum(c * c for c in x[:4]))
-        x = tuple(c / n for c in x[:4]) + x[4:]
+        k1 = f(*x)
+        k2 = f(*axpy(h2, k1, x))
+        k3 = f(*axpy(h2, k2, x))
+        k4 = f(*axpy(h, k3, x))
+        x = tuple(xi + h6 * (a + 2 * b + 2 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4))
+        qw, qx, qy, qz = x[:4]
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        x = (qw / n, qx / n, qy / n, qz / n) + x[4:]
     return np.array(psi), np.array(V)
 
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from trisitl.campaign.spec import PAPER_SCENARIOS, CampaignSpec, sample
 from trisitl.foundation.airframe import Airframe, load_airframe, parse_airframe
+from trisitl.foundation.rotations import euler_from_rot, mat_t_mul, norm, quat_to_rot, rotation_angle
 from trisitl.headless import FlightLog
 from trisitl.paper import CONTROL_RATE_HZ, PaperSettings, fly_case, metrics
 
@@ -134,8 +135,6 @@ class _Recorder:
         self.failsafe = ""
 
     def __call__(self, v) -> None:
-        from trisitl.foundation.rotations import euler_from_rot, mat_t_mul, norm, quat_to_rot, rotation_angle
-
         stack = v.stack
         c = v.commander
         if c.failsafe and not self.failsafe:
