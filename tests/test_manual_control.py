@@ -18,13 +18,11 @@ from autopilot.modes import LandedState, Mode
 DT = 0.004
 
 
-def hovering_in(airframe, mode: Mode, yaw: float | None = None) -> SimulatedVehicle:
-    """Taken off to 2.5 m, the nose turned to ``yaw`` (None: north), then ``mode`` with sticks centred."""
-    v = SimulatedVehicle(airframe)
-    v.run(0.2)
+def hovering_in(hover_snapshot, mode: Mode, yaw: float | None = None) -> SimulatedVehicle:
+    """Taken off to 2.5 m (the session's take-off, conftest.py), the nose turned to ``yaw`` (None: north),
+    then ``mode`` with sticks centred."""
+    v = copy.deepcopy(hover_snapshot)
     c = v.commander
-    assert c.arm().ok and c.takeoff().ok
-    v.run(6.0)
     if yaw is not None:
         assert c.reposition(None, yaw, None).ok
     v.run(3.0)
@@ -33,9 +31,9 @@ def hovering_in(airframe, mode: Mode, yaw: float | None = None) -> SimulatedVehi
 
 
 @pytest.fixture(scope="module")
-def in_position_mode(airframe):
+def in_position_mode(hover_snapshot):
     """Hovering at 2.5 m in POSCTL, nose turned to 90 deg (east), sticks centred."""
-    return hovering_in(airframe, Mode.POSCTL, math.pi / 2)
+    return hovering_in(hover_snapshot, Mode.POSCTL, math.pi / 2)
 
 
 def sticks(x=0, y=0, z=500, r=0, every=5):
@@ -119,9 +117,9 @@ def test_throttle_up_on_the_ground_takes_off_in_position_mode(airframe):
 
 # ============================================================ Altitude (ALTCTL)
 @pytest.fixture(scope="module")
-def in_altitude_mode(airframe):
+def in_altitude_mode(hover_snapshot):
     """Hovering at 2.5 m in ALTCTL (nose north), sticks centred."""
-    return hovering_in(airframe, Mode.ALTCTL)
+    return hovering_in(hover_snapshot, Mode.ALTCTL)
 
 
 def test_altitude_mode_sticks_tilt_and_centred_throttle_holds_the_height(in_altitude_mode):

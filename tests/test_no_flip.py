@@ -294,14 +294,13 @@ AIR_YAW = 0.6  # rad: the heading flown in the air, so that the body frames diff
 
 
 @pytest.fixture(scope="module")
-def offboard_starts(airframe):
-    """Armed on the ground, and holding at 2.5 m with the nose at AIR_YAW."""
-    v = SimulatedVehicle(airframe)
-    v.run(0.2)
-    assert v.commander.arm().ok
-    ground = copy.deepcopy(v)
-    assert v.commander.takeoff().ok
-    v.run(6.0)
+def offboard_starts(airframe, hover_snapshot):
+    """Armed on the ground, and holding at 2.5 m with the nose at AIR_YAW (from the session's take-off,
+    conftest.py: the same 0.2 s on the ground, arming and 6 s of take-off and hold)."""
+    ground = SimulatedVehicle(airframe)
+    ground.run(0.2)
+    assert ground.commander.arm().ok
+    v = copy.deepcopy(hover_snapshot)
     assert v.commander.reposition(None, AIR_YAW, None).ok
     v.run(2.0)
     assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR

@@ -19,7 +19,6 @@ import pytest
 from trisitl.foundation.mavlink_io import mavlink
 from trisitl.foundation.rotations import euler_from_rot, quat_to_rot, rot_from_euler, rot_to_quat
 from trisitl.headless import SimulatedVehicle
-from flight_helpers import take_off
 
 from autopilot.controller import AttitudeReference
 from autopilot.mavlink.offboard_input import OffboardInput
@@ -32,9 +31,13 @@ G = 9.81
 
 
 @pytest.fixture(scope="module")
-def hovering(airframe):
-    """Holding at 2.5 m, settled (nose north)."""
-    return take_off(SimulatedVehicle(airframe), climb=8.0)
+def hovering(hover_snapshot):
+    """Holding at 2.5 m, settled (nose north): take_off(..., climb=8.0), the session's 6 s of climb and hold
+    (conftest.py) and 2 s more."""
+    v = copy.deepcopy(hover_snapshot)
+    v.run(2.0)
+    assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
+    return v
 
 
 def euler(v: SimulatedVehicle):
