@@ -26,13 +26,7 @@ import time
 
 import pytest
 
-mavsdk_grpc = pytest.importorskip("mavsdk_grpc")
-
 pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)
-
-from mavsdk_grpc import System  # noqa: E402
-from mavsdk_grpc.mission import MissionItem, MissionPlan  # noqa: E402
-from mavsdk_grpc.telemetry import FlightMode, LandedState  # noqa: E402
 
 from test_gcs_tools import Sitl  # noqa: E402
 from trisitl.testing import free_instance  # noqa: E402
@@ -84,6 +78,11 @@ async def _until(what: str, probe, timeout: float = STEP_TIMEOUT, period: float 
 
 
 async def fly(instance: int, log: list[str]) -> dict:
+    # imported here, not at the module's import: 0.1-0.2 s that the fast suite's collection need not pay
+    from mavsdk_grpc import System
+    from mavsdk_grpc.mission import MissionItem, MissionPlan
+    from mavsdk_grpc.telemetry import FlightMode, LandedState
+
     result: dict = {"statustext": [], "progress": []}
     drone = System(port=_free_tcp_port())
     await asyncio.wait_for(drone.connect(system_address=f"udpin://0.0.0.0:{14540 + instance}"), 30)
@@ -176,6 +175,7 @@ async def fly(instance: int, log: list[str]) -> dict:
 
 
 def test_mavsdk_grpc_takeoff_goto_mission_rtl(tmp_path):
+    pytest.importorskip("mavsdk_grpc")
     sitl = Sitl(tmp_path, free_instance(91, 99), speed=SPEED, params={"RTL_RETURN_ALT": RTL_RETURN_ALT}).start()
     log: list[str] = []
     try:
