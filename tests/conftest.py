@@ -1,8 +1,21 @@
 import math
+import re
 
 import pytest
 
 from trisitl.foundation.airframe import load_airframe
+
+SITL_MODULE = re.compile(r"^pytestmark = pytest\.mark\.sitl\b", re.MULTILINE)  # every test of the module is sitl
+
+
+def pytest_ignore_collect(collection_path, config):
+    """The fast suite (``-m "not sitl"``) does not import a module whose every test is sitl (its module-level
+    pytestmark) only to deselect them all: 15 modules and their imports (MAVSDK's among them), 0.5 s of
+    each run's collection. Any other selection collects them as usual."""
+    if (config.getoption("markexpr") == "not sitl" and collection_path.suffix == ".py"
+            and collection_path.name.startswith("test_") and SITL_MODULE.search(collection_path.read_text())):
+        return True
+    return None
 
 
 @pytest.fixture(scope="session")
