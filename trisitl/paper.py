@@ -126,17 +126,20 @@ def write_log_csv(log: FlightLog, path: Path) -> None:
     header = ["t", "x", "y", "z", "vx", "vy", "vz", "x_ref", "y_ref", "z_ref", "roll", "pitch", "yaw",
               "e_R_norm", "attitude_error_rad", "thrust_N", "tau_x", "tau_y", "tau_z", "chi_x", "chi_y", "chi_z",
               "tail_angle_rad", "rotor1_rpm", "rotor2_rpm", "rotor3_rpm", "iterations", "residual", "saturated"]
+    # the columns as Python lists first (a row of numpy scalars costs several times more to format, to the
+    # same text: a float64 formats as the float it is)
+    vec = "{:.9g},{:.9g},{:.9g}".format
+    g9 = "{:.9g}".format
+    rows = zip(log.t.tolist(), log.position.tolist(), log.velocity.tolist(), log.ref_position.tolist(),
+               log.euler.tolist(), log.e_R_norm.tolist(), log.attitude_error_angle.tolist(), log.thrust.tolist(),
+               log.torque.tolist(), log.chi.tolist(), log.tail_angle.tolist(), log.rotor_speeds.tolist(),
+               log.iterations.tolist(), log.residual.tolist(), log.saturated.tolist())
     with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        for i in range(len(log.t)):
-            w.writerow([f"{log.t[i]:.6f}", *(f"{v:.9g}" for v in log.position[i]), *(f"{v:.9g}" for v in log.velocity[i]),
-                        *(f"{v:.9g}" for v in log.ref_position[i]), *(f"{v:.9g}" for v in log.euler[i]),
-                        f"{log.e_R_norm[i]:.9g}", f"{log.attitude_error_angle[i]:.9g}", f"{log.thrust[i]:.9g}",
-                        *(f"{v:.9g}" for v in log.torque[i]), *(f"{v:.9g}" for v in log.chi[i]),
-                        f"{log.tail_angle[i]:.9g}", *(f"{v:.6f}" for v in log.rotor_speeds[i]),
-                        int(log.iterations[i]), f"{log.residual[i]:.3g}",
-                        "".join("1" if s else "0" for s in log.saturated[i])])
+        csv.writer(fh).writerow(header)
+        for t, p, v, r, e, eR, att, f, tau, chi, tail, w, it, res, sat in rows:
+            fh.write(f"{t:.6f},{vec(*p)},{vec(*v)},{vec(*r)},{vec(*e)},{g9(eR)},{g9(att)},{g9(f)},{vec(*tau)},"
+                     f"{vec(*chi)},{g9(tail)},{w[0]:.6f},{w[1]:.6f},{w[2]:.6f},{int(it)},{res:.3g},"
+                     f"{''.join('1' if s else '0' for s in sat)}\r\n")
 
 
 def run_paper(airframe: Airframe, out: Path, settings: PaperSettings = PaperSettings(), plots: bool = True,
