@@ -6,5 +6,7 @@
   (optional: the ``bench`` extra).
 - :mod:`benchmarks.lockstep_speed`: the two SITL processes over UDP.
 - :mod:`benchmarks.lockstep_profile`: where a lockstep step's time goes, per stage.
+- :mod:`benchmarks.lockstep_timeline`: the critical path piece by piece, on one clock.
+- :mod:`benchmarks.fleet_speed`: pairs side by side.
 - :mod:`benchmarks.ekf_goals`: the EKF's accuracy goals of ``docs/estimation.md``.
 """

@@ -559,6 +559,14 @@ def bench_lockstep_profile(seconds: float) -> dict:
     return {"details": {"lockstep_profile": measure(seconds)}}
 
 
+def bench_lockstep_timeline(seconds: float) -> dict:
+    """The serial path of a lockstep step piece by piece, both processes on one clock
+    (:mod:`benchmarks.lockstep_timeline`)."""
+    from benchmarks.lockstep_timeline import measure
+
+    return {"details": {"lockstep_timeline": measure(seconds)}}
+
+
 def bench_headless(airframe, seconds: float, runs: int = 1) -> dict:
     """SimulatedVehicle flying (2 s on the ground, arm, takeoff, then ``seconds`` timed), ground truth and
     the EKF on the default sensors: simulated s per wall s, the median of ``runs``."""
@@ -654,6 +662,7 @@ def run_suite(quick: bool = False, lockstep_instance: int = LOCKSTEP_INSTANCE, p
     ]
     if sizes["profile_s"] > 0:  # --quick: no stage profile (a takeoff to 20 simulated s first)
         steps.append(("lockstep stages (the critical path)", (), lambda: bench_lockstep_profile(sizes["profile_s"])))
+        steps.append(("lockstep critical path (timeline)", (), lambda: bench_lockstep_timeline(4.0)))
     for name, keys, fn in steps:
         say(f"measuring {name} ...")
         t0 = time.perf_counter()
@@ -701,6 +710,15 @@ def format_table(result: dict) -> str:
             if d:
                 stages = ", ".join(f"{k} {v:g}" for k, v in d["stages_us"].items())
                 lines.append(f"  {side:9s} {d['us_per_step']:7.1f} us/step ({d['factor']}x): {stages}")
+    tl = result.get("details", {}).get("lockstep_timeline")
+    if tl:
+        pieces = ("hop_to_autopilot", "autopilot_read", "autopilot_answer", "hop_to_plant", "plant_apply",
+                  "plant_physics", "plant_send")
+        lines += ["", f"lockstep critical path (median us, one clock; benchmarks/lockstep_timeline.py): step "
+                  f"{tl['step_us'][0]:.1f} us = {4000.0 / tl['step_us'][0]:.1f}x; "
+                  + ", ".join(f"{k} {tl[k][0]:.1f}" for k in pieces)
+                  + f"; off the path: autopilot_after {tl['autopilot_after'][0]:.1f}, the autopilot still busy "
+                  f"at {tl['autopilot_late']['steps']} of {tl['steps']} samples"]
     lines += ["", "goals (ratios in this run):"]
     for name, g in result.get("goals", {}).items():
         state = "unknown" if g["met"] is None else ("met" if g["met"] else "NOT met")
