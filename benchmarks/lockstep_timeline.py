@@ -155,7 +155,6 @@ def _autopilot(args, q):
             state["phase"] = 3
         elif ph == 3 and t >= args.start + args.seconds:
             on[0] = False
-            print("autopilot plant-link destinations", node.plant.destinations(), node.plant.peers, file=sys.stderr)
             q.put(("autopilot", ev))
             node.stop()
 

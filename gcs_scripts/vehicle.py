@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import socket
 import struct
 import time
 
@@ -31,6 +32,11 @@ from trisitl.foundation import signing  # noqa: E402
 POSITION_YAW_MASK = 0b100111111000  # position + yaw (MAVSDK's set_position_ned)
 LANDED_IN_AIR = 2  # MAV_LANDED_STATE_IN_AIR
 HEARTBEAT_PERIOD_S = 1.0  # wall seconds between our HEARTBEATs (QGroundControl, MAVProxy and MAVSDK send 1 Hz)
+# bytes of socket receive buffer asked for (the kernel caps it at net.core.rmem_max): a vehicle at --speed max sends
+# its telemetry on its own clock, a thousand messages a wall second and more; the default buffer (about 280
+# datagrams) overflows as soon as this process is kept from the core for a quarter of a second, and a full buffer
+# drops the newest datagrams: the COMMAND_ACK awaited among them
+RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
 px4_custom_mode = px4_modes.custom_mode  # HEARTBEAT.custom_mode of a mode name ("HOLD", "AUTO_MISSION", ...)
 mode_name = px4_modes.name  # the PX4 name of a HEARTBEAT.custom_mode ("AUTO_LOITER", or "main M sub S")
 
@@ -79,6 +85,16 @@ def signing_key_of(args) -> bytes | None:
         raise GcsError(str(exc)) from None
 
 
+def _enlarge_receive_buffer(master) -> None:
+    """RECEIVE_BUFFER_BYTES on a UDP connection's socket (mavutil's ``port``); other links as they are."""
+    sock = getattr(master, "port", None)
+    if isinstance(sock, socket.socket) and sock.type == socket.SOCK_DGRAM:
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+        except OSError:  # not allowed here: the default buffer
+            pass
+
+
 class Vehicle:
     """One connection (default ``udpin:127.0.0.1:14550``, what QGroundControl listens on). ``signing_key``:
     MAVLink 2 signing (pymavlink's ``setup_signing``), every frame sent signed, frames received checked under
@@ -89,6 +105,7 @@ class Vehicle:
         self.url = url
         self.master = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
                                                  autoreconnect=True)
+        _enlarge_receive_buffer(self.master)
         self.signing_counters = None
         if signing_key is not None:
             self.master.setup_signing(signing_key, sign_outgoing=True)

@@ -233,3 +233,30 @@ def test_plot_rejects_garbage_and_missing_files(tmp_path, capsys):
         assert code == 2, (path, err)
         assert "error" in err and str(path.name) in err
         assert not (out / "summary.json").exists()
+
+
+def test_the_ground_station_socket_holds_a_flood_of_telemetry():
+    """A vehicle at --speed max sends its telemetry on its own clock; the ground station's UDP socket asks for
+    RECEIVE_BUFFER_BYTES (capped by the kernel's rmem_max) so a moment off the core does not drop the ACK awaited."""
+    import socket
+
+    from gcs_scripts.vehicle import RECEIVE_BUFFER_BYTES, Vehicle
+
+    v = Vehicle("udpin:127.0.0.1:0")
+    try:
+        cap = int(Path("/proc/sys/net/core/rmem_max").read_text()) if Path("/proc/sys/net/core/rmem_max").exists() \
+            else RECEIVE_BUFFER_BYTES
+        got = v.master.port.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        assert got >= min(RECEIVE_BUFFER_BYTES, cap)  # Linux reports twice what it grants
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        hb = bytes(v.master.mav.heartbeat_encode(6, 12, 0, 0, 0).pack(v.master.mav))
+        n = 2000  # about seven times what the default buffer holds
+        for _ in range(n):
+            tx.sendto(hb, v.master.port.getsockname())
+        tx.close()
+        seen = 0
+        while v.recv("HEARTBEAT", timeout=0.5) is not None:
+            seen += 1
+        assert seen == n if cap >= RECEIVE_BUFFER_BYTES else seen > 0
+    finally:
+        v.master.close()
