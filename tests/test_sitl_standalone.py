@@ -22,6 +22,8 @@ def _truth_after_liftoff(tlog, seconds=8.0):
         m = mlog.recv_match(type="HIL_STATE_QUATERNION")
         if m is None:
             break
+        if rows and m.time_usec - t_start == rows[-1][0]:
+            continue  # a step the plant sent again (a late answer on a loaded machine): logged twice, flown once
         if alt0 is None:
             alt0 = m.alt
         if not rows and m.alt > alt0 + 2:  # the first sample off the ground

@@ -51,29 +51,30 @@ def _cmd_check_gains(args) -> int:
     return 0 if r.ok else 1
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from autopilot.mavlink import node as autopilot_node
-    from sitl_plant import bridge
+def _add_run(p) -> None:
     from trisitl import launcher
 
-    parser = argparse.ArgumentParser(prog="trisitl", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    p = sub.add_parser("run", help="start the plant and the autopilot; fly from QGroundControl, MAVProxy or MAVSDK")
     launcher.add_arguments(p)
     p.set_defaults(func=launcher.run)
 
-    p = sub.add_parser("plant", help="the plant simulator process alone (HIL over UDP 4560+N)")
+
+def _add_plant(p) -> None:
+    from sitl_plant import bridge
+
     bridge.add_arguments(p)
     p.set_defaults(func=bridge.run)
 
-    p = sub.add_parser("autopilot", help="the flight-controller process alone")
+
+def _add_autopilot(p) -> None:
+    from autopilot.mavlink import node as autopilot_node
+
     autopilot_node.add_arguments(p)
     p.set_defaults(func=autopilot_node.run)
 
-    from gcs_scripts import fly_paper, mission, plot, setpoint
 
-    p = sub.add_parser("gcs", help="ground-station scripts for any PX4-style vehicle")
+def _add_gcs(p) -> None:
+    from gcs_scripts import fly_paper, mission, setpoint
+
     gcs = p.add_subparsers(dest="gcs_command", required=True)
     q = gcs.add_parser("setpoint", help="arm, take off, fly to X Y Z [YAW] in offboard mode, hold, land")
     setpoint.add_arguments(q)
@@ -84,29 +85,38 @@ def build_parser() -> argparse.ArgumentParser:
     fly_paper.add_arguments(q)
     q.set_defaults(func=fly_paper.run)
 
-    p = sub.add_parser("plot", help="paper-style figures from a flight log (.tlog)")
+
+def _add_plot(p) -> None:
+    from gcs_scripts import plot
+
     plot.add_arguments(p)
     p.set_defaults(func=plot.run)
 
+
+def _add_check(p) -> None:
     from trisitl import check
 
-    p = sub.add_parser("check", help="fly a .plan / QGC WPL mission in lockstep and check the flight (exit 0/1/2)")
     check.add_arguments(p)
     p.set_defaults(func=check.run)
 
+
+def _add_campaign(p) -> None:
     from trisitl.campaign import cli as campaign
 
-    p = sub.add_parser("campaign", help="many seeded headless flights with varied vehicles, wind and gains; replay; report")
     campaign.add_arguments(p)
     p.set_defaults(func=campaign.run)
 
+
+def _add_bench(p) -> None:
     from benchmarks import suite
 
-    p = sub.add_parser("bench", help="benchmarks: control step, resolver, plant, lockstep, against RotorPy")
     suite.add_arguments(p)
     p.set_defaults(func=suite.run)
 
-    p = sub.add_parser("paper", help="reproduce the paper's four cases headless: figures and metrics.json")
+
+def _add_paper(p) -> None:
+    from sitl_plant import bridge
+
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     _add_airframe(p)
     p.add_argument("--resolver", choices=("newton", "closed_form"), default="newton",
@@ -123,10 +133,11 @@ def build_parser() -> argparse.ArgumentParser:
     bridge.add_wind_arguments(p)
     p.set_defaults(func=_cmd_paper)
 
+
+def _add_check_gains(p) -> None:
     from autopilot.controller import Gains
     from autopilot.gain_check import Envelope
 
-    p = sub.add_parser("check-gains", help="test controller gains against the paper's stability conditions")
     _add_airframe(p)
     gains = Gains()
     for name in ("k_x", "k_v", "k_i", "k_R", "k_Omega"):
@@ -137,11 +148,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha-0", type=float, default=Envelope.alpha_0,
                    help="envelope's maximum attitude-error eigen-angle (rad); default %(default)s")
     p.set_defaults(func=_cmd_check_gains)
+
+
+# (name, help, the function that adds its options): a command's modules are imported only when it is the one run
+# (or for the whole parser): the plant process does not load the autopilot, matplotlib or the benchmarks
+COMMANDS = (
+    ("run", "start the plant and the autopilot; fly from QGroundControl, MAVProxy or MAVSDK", _add_run),
+    ("plant", "the plant simulator process alone (HIL over UDP 4560+N)", _add_plant),
+    ("autopilot", "the flight-controller process alone", _add_autopilot),
+    ("gcs", "ground-station scripts for any PX4-style vehicle", _add_gcs),
+    ("plot", "paper-style figures from a flight log (.tlog)", _add_plot),
+    ("check", "fly a .plan / QGC WPL mission in lockstep and check the flight (exit 0/1/2)", _add_check),
+    ("campaign", "many seeded headless flights with varied vehicles, wind and gains; replay; report", _add_campaign),
+    ("bench", "benchmarks: control step, resolver, plant, lockstep, against RotorPy", _add_bench),
+    ("paper", "reproduce the paper's four cases headless: figures and metrics.json", _add_paper),
+    ("check-gains", "test controller gains against the paper's stability conditions", _add_check_gains),
+)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser, or (``command``) one with only that command's options (the others listed by name)."""
+    parser = argparse.ArgumentParser(prog="trisitl", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, text, add in COMMANDS:
+        p = sub.add_parser(name, help=text)
+        if command is None or name == command:
+            add(p)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    first = argv[0] if argv else None
+    args = build_parser(first if first in {c[0] for c in COMMANDS} else None).parse_args(argv)
     try:
         return args.func(args)
     except AirframeError as exc:
