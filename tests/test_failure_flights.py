@@ -135,6 +135,12 @@ def test_flight_termination_command_stops_the_motors_in_the_air(hover):
     assert FLIGHT_TERMINATION in v.commander.events.drain()[0].text
     v.run(1.2)
     assert v.plant.on_ground and max(v.plant.actuators.rotor_speeds) < 1.0  # rpm: spun down
+    # irreversible until the autopilot restarts (MAVLink: "until it has been power-cycled"), forced or not
+    for force in (False, True):
+        r = v.commander.arm(force=force)
+        assert not r.ok and r.reason == "Arming denied: flight terminated, restart the autopilot"
+    assert v.commander.preflight_problems()[0] == "flight terminated, restart the autopilot"
+    assert command(v, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0).result is Result.DENIED
 
 
 def test_motor_failure_over_the_command_function_acks_and_flies_into_the_detector(hover):

@@ -7,9 +7,14 @@ from autopilot.commander.battery import CRITICAL
 FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: arm or disarm whatever the checks say (PX4)
 
 
+TERMINATED = "flight terminated, restart the autopilot"  # latched (MAVLink: "until it has been power-cycled")
+
+
 def preflight_problems(commander) -> list[str]:
     """Every reason the vehicle may not arm now, most basic first (empty: ready)."""
     problems = []
+    if commander.terminated:  # latched until the autopilot restarts
+        problems.append(TERMINATED)
     if commander.sensor_link_problem:  # the simulator is silent (the HIL link's report)
         problems.append(commander.sensor_link_problem)
     if not commander.estimate_valid():

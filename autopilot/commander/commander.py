@@ -70,6 +70,9 @@ class Commander:
         self.geofence = next(m for m in self.monitors if isinstance(m, GeofenceBreach))
         self._deadline = -math.inf  # the earliest plant time a timed monitor could see its condition (-inf: ask now)
         self.armed = False
+        # the flight was terminated (DO_FLIGHTTERMINATION or a failsafe's): irreversible until the autopilot restarts
+        # (MAVLink's "until it has been power-cycled"); arming, forced or not, is refused
+        self.terminated = False
         self.mode = Mode.HOLD
         self.home: Vec3 | None = None  # local NED of home
         self.home_yaw = 0.0
@@ -116,6 +119,8 @@ class Commander:
     def arm(self, force: bool = False) -> CommandResult:
         if self.armed:
             return ACCEPTED
+        if self.terminated:
+            return denied("Arming denied: " + arming.TERMINATED)
         if not force:
             problems = self.preflight_problems()
             if problems:
@@ -156,6 +161,7 @@ class Commander:
             self.say(CRITICAL, FLIGHT_TERMINATION)
             self.disarm(force=True, reason="flight termination")
             self.failsafe = "flight termination"
+            self.terminated = True
         return ACCEPTED
 
     def actuator_report(self, t: float, commanded, reported) -> None:
@@ -423,6 +429,7 @@ class Commander:
         self.say(c.severity, c.message)
         if c.action is Action.TERMINATE:  # motors stopped: the flight is over
             self.disarm(force=True, reason=c.name)
+            self.terminated = True
         else:  # Hold in Hold enters it afresh: a goto under way brakes and holds
             self._enter(ACTION_MODES[c.action])
         self.failsafe = c.name
