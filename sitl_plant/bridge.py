@@ -18,7 +18,10 @@ Wire behaviour (PX4 lockstep, ``docs/sitl.md``, "The HIL link"):
   never flown and never a reason to redirect the stream; only when the
   paired autopilot has been silent for ``SILENCE_S`` (a restarted
   autopilot comes back on a new port) may another one pair, unless pinned.
-  Until then the physics free-runs at real time.
+  Until then the physics free-runs at real time; before anyone is heard
+  it does not run at all (the clock holds at its first step, so a
+  restarted plant's first sample is always older than the last one the
+  autopilot flew: a new session).
 - Each step goes out as TWO datagrams: the sample, [HIL_GPS at ``--gps-rate``],
   [BATTERY_STATUS at 10 Hz with a battery], HIL_SENSOR, which triggers the
   autopilot's iteration, and then the ground truth, HIL_STATE_QUATERNION of
@@ -400,6 +403,14 @@ class PlantBridge:
             while not self._stop:
                 if self.duration_steps is not None and core.step_index >= self.duration_steps:
                     break
+                if self.peer is None and self.pairings == 0:
+                    # nobody to send to yet: the clock holds at the first step (as a lockstep simulator waits
+                    # for its autopilot), so a restarted plant's first sample always reads as a restart
+                    if link.wait(0.02):
+                        self._drain()
+                    if self.peer is not None:
+                        self._reanchor(1.0)
+                    continue
                 if self.peer is not None:
                     self.answered = False
                     peer = self.peer

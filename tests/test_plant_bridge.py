@@ -486,10 +486,15 @@ def test_clean_exit_on_signals_while_spinning_in_lockstep(plant_proc, sig):
 
 @pytest.mark.sitl
 def test_duration_stops_and_quiet_prints_nothing(plant_proc):
+    """The clock holds until an autopilot is heard; then S simulated seconds and the plant stops."""
     p = plant_proc("--duration", "0.3")
+    p.ap.collect(0.3)
+    assert p.ap.last is None and p.alive()  # nobody heard: nothing sent, nothing simulated
+    p.ap.hello()
     out, _ = p.proc.communicate(timeout=10.0)
     assert p.proc.returncode == 0 and "0.300 s simulated" in out
     q = plant_proc("--duration", "0.1", "--quiet")
+    q.ap.hello()
     out, err = q.proc.communicate(timeout=10.0)
     assert q.proc.returncode == 0 and out == "" and err == ""
 
