@@ -84,3 +84,30 @@ def test_silent_peers_expire_and_a_talking_one_stays(link, senders):
     quiet.sendto(hb, link.local)  # a peer that comes back is a peer again
     assert _drain(link, t + 0.5, 1) == 1
     assert quiet.getsockname() in link.peers
+
+
+def test_an_undecoded_frame_is_kept_only_from_the_paired_peer(senders):
+    """The EKF's plant link leaves HIL_STATE_QUATERNION undecoded and keeps the last one (ground truth on request):
+    only one from its plant (the link's remote) is kept; anyone else's is logged, never served as the truth."""
+    plant, stranger = senders(2)
+    ln = UdpLink(("127.0.0.1", 0), plant.getsockname())
+    ln.undecoded = frozenset({mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION})
+    mav = mavlink.MAVLink(None, 1, 51)
+    truth = mavlink.MAVLink_hil_state_quaternion_message(7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0,
+                                                          0, 0)
+    try:
+        stranger.sendto(truth.pack(mav), ln.local)
+        for _ in range(200):
+            ln.poll(0.0)
+            if not ln.readable():
+                break
+        assert ln.latest_raw == {}
+        plant.sendto(truth.pack(mav), ln.local)
+        for _ in range(200):
+            ln.poll(0.0)
+            if ln.latest_raw:
+                break
+        raw = ln.latest_raw[mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION]
+        assert ln.mav.decode(bytearray(raw)).time_usec == 7
+    finally:
+        ln.close()

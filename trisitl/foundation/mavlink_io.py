@@ -141,7 +141,8 @@ class UdpLink:
         self.undecoded: frozenset[int] = frozenset()
         self._raw: list[bytes] = []
         self.signing_guard = None  # a StreamGuard once sign() set a key (trisitl.foundation.signing)
-        self.latest_raw: dict[int, bytes] = {}  # the last undecoded frame of each such id (decoded if wanted)
+        # the last undecoded frame of each such id (decoded if wanted), from the default remote only when there is one
+        self.latest_raw: dict[int, bytes] = {}
 
     # ------------------------------------------------------------------ send
     def pack(self, msg: MAVLinkMessage) -> bytes:
@@ -213,8 +214,7 @@ class UdpLink:
                         raise ValueError("truncated")
                     msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
                     if msgid in self.undecoded:
-                        self._raw.append(frame := data[i:i + size])
-                        self.latest_raw[msgid] = frame
+                        self._raw.append(data[i:i + size])
                         i += size
                         continue
                     layout = _LAYOUTS.get(msgid)
@@ -316,6 +316,9 @@ class UdpLink:
                 continue
             msgs = self.parse_datagram(data)
             if self._raw:
+                if self.remote is None or addr == self.remote:  # kept only from the paired peer (a plant's truth)
+                    for raw in self._raw:
+                        self.latest_raw[raw[7] | raw[8] << 8 | raw[9] << 16] = raw
                 if self.on_traffic is not None:
                     for raw in self._raw:
                         self.on_traffic(raw, True)
