@@ -92,8 +92,7 @@ def _autopilot(args, q):
     from trisitl.foundation.airframe import load_airframe
 
     pc = time.perf_counter_ns
-    ev = {"ready": {}, "start": {}, "sent": {}, "done": {}, "idle": {}, "packed": {}}
-    packed = ev["packed"]
+    ev = {"ready": {}, "start": {}, "sent": {}, "done": {}, "idle": {}}
     ready, start, sent, done, idle = ev["ready"], ev["start"], ev["sent"], ev["done"], ev["idle"]
     last = {"ready": 0, "key": None}
     on = [False]
@@ -122,15 +121,6 @@ def _autopilot(args, q):
         on_sensor(m, gps, plant_time_usec)
         if on[0]:
             done[k] = pc()
-
-    send_bytes = node.plant.send_bytes
-
-    def w_send_bytes(buf, addr=None):
-        if on[0] and last["key"] is not None:
-            packed.setdefault(last["key"], pc())
-        send_bytes(buf, addr)
-
-    node.plant.send_bytes = w_send_bytes
 
     def w_send(msg, addr=None):
         r = send(msg, addr)
@@ -173,10 +163,7 @@ def analyse(plant: dict, auto: dict) -> dict:
     pieces = {k: [] for k in ("hop_to_autopilot", "autopilot_read", "autopilot_answer", "hop_to_plant", "plant_apply",
                               "plant_physics", "plant_send", "autopilot_after", "autopilot_tail")}
     late = []
-    dt = None
-    for a, b in zip(period, period[1:]):
-        dt = b - a
-        break
+    dt = period[1] - period[0]  # the step, us (the keys are the plant's time_usec)
     for k in keys:
         if k not in auto["ready"] or k not in plant["physics"] or (k + dt) not in plant["sent"]:
             continue

@@ -134,22 +134,18 @@ class PlantCore:
         objects)."""
         readings = readings or self.readings()
         sq, se = _state_and_sensor()
-        msgs = self._fill_sample(readings, se)
         self._fill_truth(readings, sq)
-        msgs.insert(1 if readings[6] is not None else 0, sq)  # after the GPS fix, as one datagram had them
-        return msgs
+        return _one_datagram(self._fill_sample(readings, se), readings, sq)
 
     def wire_messages(self) -> list:
         """:meth:`messages` for one datagram (an in-process harness): the same numbers, written into the same
         two message objects every step (building them is a third of their cost). Valid until the next call."""
-        msgs = self.wire_sample()
-        msgs.insert(1 if self._readings[6] is not None else 0, self.wire_truth())
-        return msgs
+        return _one_datagram(self.wire_sample(), self._readings, self.wire_truth())
 
     def wire_sample(self) -> list:
         """The step's sample, what the autopilot answers: [HIL_GPS], [BATTERY_STATUS], HIL_SENSOR (reused
         message objects, valid until the next call). The socket loop sends it alone, first, and the ground
-        truth (:meth:`wire_truth`) after it, while the autopilot works (docs/sitl.md, "The plant's datagrams")."""
+        truth (:meth:`wire_truth`) after it, while the autopilot works (docs/sitl.md, "The HIL link")."""
         wire = self._wire
         if wire is None:
             wire = self._wire = _state_and_sensor()
@@ -228,6 +224,12 @@ def battery_message(b):
     """BATTERY_STATUS of the pack ``b`` (a :class:`sitl_plant.battery.Battery`) now (trisitl/foundation/hil.py,
     "Battery")."""
     return battery_status(b.voltage, b.current, b.consumed, b.energy, b.soc, b.spec.cells)
+
+
+def _one_datagram(sample: list, readings, truth) -> list:
+    """The sample's messages with the truth where one datagram has it: after the GPS fix, before the rest."""
+    sample.insert(1 if readings[6] is not None else 0, truth)
+    return sample
 
 
 def _state_and_sensor():
@@ -403,7 +405,8 @@ class PlantBridge:
             while not self._stop:
                 if self.duration_steps is not None and core.step_index >= self.duration_steps:
                     break
-                if self.peer is None and self.pairings == 0:
+                peer = self.peer
+                if peer is None:
                     # nobody to send to yet: the clock holds at the first step (as a lockstep simulator waits
                     # for its autopilot), so a restarted plant's first sample always reads as a restart
                     if link.wait(0.02):
@@ -411,17 +414,15 @@ class PlantBridge:
                     if self.peer is not None:
                         self._reanchor(1.0)
                     continue
-                if self.peer is not None:
-                    self.answered = False
-                    peer = self.peer
-                    if unanswered_since is None:
-                        # the sample first, the ground truth after it, built while the autopilot answers
-                        datagram = b"".join([pack(m) for m in core.wire_sample()])
-                        send(datagram, peer)
-                        truth = pack(core.wire_truth())
-                    else:
-                        send(datagram, peer)
-                    send(truth, peer)
+                self.answered = False
+                if unanswered_since is None:
+                    # the sample first, the ground truth after it, built while the autopilot answers
+                    datagram = b"".join([pack(m) for m in core.wire_sample()])
+                    send(datagram, peer)
+                    truth = pack(core.wire_truth())
+                else:
+                    send(datagram, peer)
+                send(truth, peer)
                 if self.lockstep:
                     r = self._await_answer(RESEND_SILENT_S if self.silent else self._resend_after)
                     if r == _STOPPED:

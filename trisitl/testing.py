@@ -316,7 +316,7 @@ class SitlPair:
         index, workers = _worker_index()
         if workers > 1 and self.count == 1 and "--pin" not in self.extra_args:
             # pytest-xdist: the workers' pairs share the cores; each worker's pair on a core of its own turn
-            # (docs/performance.md, "Pinned pairs")
+            # (docs/sitl.md, "Several vehicles")
             cmd += ["--pin", str(cpu.cpu_for(index))]
         return cmd + ["--exit-with", str(os.getpid())] + self.extra_args  # a killed test run leaves no vehicle
 

@@ -107,7 +107,6 @@ class HilLink:
         # in a datagram of its own after the sample (ours) has the sample wait for it (``_pending``)
         self.truth_first = False  # the estimator reads HIL_STATE_QUATERNION (set by the node)
         self._truth_separate = False  # the plant sends the truth apart from the sample (seen once)
-        self._truth_came = False  # the sample's own datagram carried its truth
         self._pending = None  # (HIL_SENSOR, its GPS fix, plant time_usec) waiting for its truth
         self._answer = mavlink.MAVLink_hil_actuator_controls_message(0, [0.0] * N_CONTROLS, HIL_MODE_CUSTOM,
                                                                      HIL_FLAG_LOCKSTEP)
@@ -140,9 +139,9 @@ class HilLink:
         if not 0 < t - self._last_t <= self._max_step and not self._off_clock(t):
             return True
         self._last_t = t
-        self._truth_came = False
         gps = self._rest(msgs, m) if len(msgs) > 1 or self._offset else None
-        if self.truth_first and self._truth_separate and not self._truth_came:
+        if self.truth_first and self._truth_separate and \
+                not any(type(x) is _HIL_STATE_QUATERNION for x, _ in msgs):  # its truth is still to come
             self._pending = (m, gps, t)  # the ground-truth estimator flies it with its HIL_STATE_QUATERNION
             return True
         self.on_hil_sensor(m, gps, t)
@@ -171,7 +170,6 @@ class HilLink:
             if kind is _HIL_STATE_QUATERNION:
                 if off:
                     msg.time_usec += off
-                self._truth_came = True
                 self.on_hil_state_quaternion(msg)
             elif kind is _HIL_GPS:
                 if off:

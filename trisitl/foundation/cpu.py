@@ -9,8 +9,8 @@ process, and a wake-up on another core costs an inter-processor interrupt
 to one core, the two processes of a pair take turns on it: the hand-over is a
 local wake-up, nothing migrates, and the pairs on the other cores are left
 alone. ``trisitl run --count N`` pins vehicle i's pair to core
-``instance % cores`` (``--pin auto``, the default, for N > 1; docs/performance.md,
-"Pinned pairs"), and ``trisitl plant``/``trisitl autopilot`` take ``--cpu N``.
+``instance % cores`` (``--pin auto``, the default, for N > 1; docs/sitl.md,
+"Several vehicles"), and ``trisitl plant``/``trisitl autopilot`` take ``--cpu N``.
 
 A process confined to one core never spins waiting for its peer
 (:class:`trisitl.foundation.mavlink_io.PeerWait`): its peer is pinned with it,
@@ -43,11 +43,6 @@ def pin(cpu: int) -> None:
         raise ValueError(f"--cpu {cpu}: not one of this machine's CPUs {cpus}")
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {cpu})
-
-
-def single_core() -> bool:
-    """Whether this process may run on one CPU only (then it must not spin for a peer)."""
-    return len(available()) == 1
 
 
 def add_cpu_argument(p) -> None:

@@ -22,6 +22,8 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: speak M
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from trisitl.foundation import cpu  # noqa: E402
+
 MAVLinkMessage = mavlink.MAVLink_message
 Address = tuple[str, int]
 
@@ -389,10 +391,7 @@ class PeerWait:
             self._poll.register(s.fileno(), select.POLLIN)
         self.busy = busy
         self.spin = math.inf if busy else self.SPIN_SHORT
-        try:
-            self.cores = len(os.sched_getaffinity(0))
-        except (AttributeError, OSError):
-            self.cores = os.cpu_count() or 1
+        self.cores = len(cpu.available())
         self.pinned = self.cores == 1 and not busy
         if self.pinned:
             self.spin = 0.0
