@@ -9,6 +9,8 @@ import threading
 
 import pytest
 
+from trisitl.testing import children, stop_process_group
+
 
 def start_mavproxy(master: str, cwd, out: list[str], modules: str = "cmdlong,arm,mode",
                    source_system: int = 250, extra: tuple[str, ...] = ()) -> subprocess.Popen:
@@ -20,14 +22,14 @@ def start_mavproxy(master: str, cwd, out: list[str], modules: str = "cmdlong,arm
     proc = subprocess.Popen([sys.executable, "-u", exe, f"--master={master}", "--no-state",
                              f"--default-modules={modules}", f"--source-system={source_system}", *extra],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            cwd=cwd, bufsize=1)
+                            cwd=cwd, bufsize=1, start_new_session=True)
 
     def read():
         for line in proc.stdout:
             out.append(line.rstrip())
 
     threading.Thread(target=read, daemon=True).start()
-    return proc
+    return children.track(proc, "MAVProxy")
 
 
 def say(proc: subprocess.Popen, text: str) -> None:
@@ -37,12 +39,14 @@ def say(proc: subprocess.Popen, text: str) -> None:
 
 
 def stop_mavproxy(proc: subprocess.Popen | None) -> None:
-    """``exit``, else kill."""
-    if proc is None or proc.poll() is not None:
+    """End of input (MAVProxy's clean shutdown: its ``exit`` command is off unless ``requireexit`` is set,
+    and SIGTERM leaves it blocked reading its input), then SIGTERM and SIGKILL to its process group.
+    Never raises: a test's ``finally`` goes on to stop the vehicles."""
+    if proc is None:
         return
     try:
-        say(proc, "exit")
+        proc.stdin.close()
         proc.wait(10)
     except (OSError, subprocess.TimeoutExpired):
-        proc.kill()
-        proc.wait(5)
+        pass
+    stop_process_group(proc, timeout=5.0)

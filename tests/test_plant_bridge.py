@@ -183,7 +183,7 @@ class FakeAutopilot:
             if self.link.wait(min(rest, 0.05)):
                 self._take()
 
-    def hello(self, timeout=10.0, before=None):
+    def hello(self, timeout=30.0, before=None):  # the plant process starting on a loaded machine
         """Heartbeats until the plant streams (it learns our address from them); ``before()`` runs before each."""
         end = time.monotonic() + timeout
         hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_TRICOPTER, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0, 3)

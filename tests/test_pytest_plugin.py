@@ -238,3 +238,38 @@ def test_instance_leases_are_exclusive_across_processes(tmp_path, monkeypatch):
     finally:
         child.kill()
         child.wait(10)
+
+
+def test_a_process_the_test_left_running_is_stopped_when_it_ends(pytester):
+    """A test that starts a SITL (here a stand-in process, tracked as trisitl.testing tracks ``trisitl
+    run`` and MAVProxy) and ends without stopping it: the plugin stops it, with a warning naming it, so it
+    does not fly on through the tests after it. A process a fixture keeps for its scope is left alone."""
+    pytester.makepyfile(test_leak="""
+        import subprocess, sys
+        import pytest
+        from trisitl.testing import children
+
+        def start(what):
+            return children.track(subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
+                                                   start_new_session=True), what)
+
+        @pytest.fixture(scope="module")
+        def kept():
+            proc = start("the module's")
+            yield proc
+            proc.kill()
+            proc.wait()
+
+        def test_leaks():
+            test_leaks.proc = start("stand-in SITL")
+
+        def test_after(kept):
+            assert test_leaks.proc.poll() is not None  # stopped when test_leaks ended
+            test_after.kept = kept
+
+        def test_fixture_kept_across_tests(kept):
+            assert kept is test_after.kept and kept.poll() is None
+    """)
+    r = _run(pytester, "-W", "default", timeout=120)
+    r.assert_outcomes(passed=3, warnings=1)
+    r.stdout.fnmatch_lines(["*the test left running, now stopped: stand-in SITL*"])

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import re
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
@@ -46,6 +47,7 @@ OPTION_NAMES = ("speed", "preset", "airframe", "home", "params", "sensor_noise",
                 "instance", "count", "spacing", "signing_key")
 _STARTED = "_trisitl_started"  # item attribute: the Sitl objects of the running test
 _REPORT = "_trisitl_report_"  # item attribute prefix: the setup / call reports
+_CALL_CHILDREN = "_trisitl_call_children"  # item attribute: the processes its call started
 
 
 def pytest_addoption(parser) -> None:
@@ -75,6 +77,34 @@ def pytest_runtest_makereport(item, call):
     started = getattr(item, _STARTED, None)
     if started and rep.failed and rep.when in ("setup", "call"):
         rep.sections.append(("trisitl", _describe_logs(item, started)))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    before = _children()
+    yield
+    setattr(item, _CALL_CHILDREN, {pid: pw for pid, pw in _children().items() if pid not in before})
+
+
+def _children() -> dict:
+    """The running processes trisitl.testing started (none while nobody imported it)."""
+    testing = sys.modules.get("trisitl.testing")
+    return testing.children.running() if testing is not None else {}
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_teardown(item, nextitem):
+    """A SITL (or a ground station) that the test's own code started and left running when the test has
+    ended is stopped here, with a warning: else it would fly on, and load the machine, through every test
+    after it. (A fixture's processes are its finalizer's to stop, at the end of the fixture's scope.)"""
+    yield
+    left = [(p, w) for p, w in getattr(item, _CALL_CHILDREN, {}).values() if p.poll() is None]
+    if not left:
+        return
+    stop = sys.modules["trisitl.testing"].stop_process_group
+    for proc, _ in left:
+        stop(proc, timeout=5.0)
+    item.warn(pytest.PytestWarning("the test left running, now stopped: " + ", ".join(w for _, w in left)))
 
 
 def _describe_logs(item, started) -> str:

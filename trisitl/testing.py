@@ -40,6 +40,27 @@ _held: dict[int, "InstanceLease"] = {}  # free_instance's leases: kept until the
 LOCK_DIR_ENV = "TRISITL_LOCK_DIR"
 
 
+class Children:
+    """The processes this test process started (``trisitl run``, a ground station such as MAVProxy): the
+    pytest plugin stops any that a test left running when it ends, so one test's leak never flies on
+    through the tests after it (trisitl/pytest_plugin.py)."""
+
+    def __init__(self):
+        self._procs: list[tuple[subprocess.Popen, str]] = []
+
+    def track(self, proc: subprocess.Popen, what: str) -> subprocess.Popen:
+        self._procs = [(p, w) for p, w in self._procs if p.poll() is None]
+        self._procs.append((proc, what))
+        return proc
+
+    def running(self) -> dict[int, tuple[subprocess.Popen, str]]:
+        """By process id, those still running."""
+        return {p.pid: (p, w) for p, w in self._procs if p.poll() is None}
+
+
+children = Children()
+
+
 def instance_ports(n: int) -> tuple[int, ...]:
     """The UDP ports a test's instance ``n`` needs to itself: the shared ground-station port (14550) is not
     one of them: the harness starts its vehicles with ``--gcs-port 0`` (a fleet: its first vehicle's own port)."""
@@ -330,7 +351,7 @@ class SitlPair:
         else:
             self.proc = subprocess.Popen(self.command(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                          text=True, start_new_session=True)
-        return self.proc
+        return children.track(self.proc, f"trisitl run (instance {self.instance})")
 
     def start(self, timeout: float = 30.0):
         from gcs_scripts.vehicle import Vehicle
@@ -362,7 +383,10 @@ class SitlPair:
                     os.killpg(self.proc.pid, signal.SIGKILL)
                 except ProcessLookupError:
                     pass
-                out, _ = self.proc.communicate(timeout=5)
+                try:
+                    out, _ = self.proc.communicate(timeout=5)
+                except subprocess.TimeoutExpired:  # never raise here: the caller goes on stopping the rest
+                    out = f"trisitl run (pid {self.proc.pid}) still running 5 s after SIGKILL"
             self.proc = None
         release_instance(self.instance)  # stopped: a session of many tests does not run out of instances
         if self.output is not None:
