@@ -64,7 +64,7 @@ import signal
 import sys
 import time
 
-from trisitl.foundation import cpu
+from trisitl.foundation import cpu, lifetime
 from trisitl.foundation.airframe import Airframe, AirframeError, load_airframe
 from trisitl.foundation.hil import (BATTERY_RATE, DEFAULT_HOME, PLANT_COMPONENT_ID, SENSOR_FIELDS,
                                     actuators_from_controls, battery_status, parse_home, ports_for)
@@ -719,6 +719,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="at max speed, spin on the socket while waiting for the autopilot, never block (by default "
                    "a short adaptive spin, then a blocking wait: pairs sharing the cores do not starve each other)")
     cpu.add_cpu_argument(p)
+    lifetime.add_exit_with_argument(p, "the plant")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -753,6 +754,7 @@ def run(args: argparse.Namespace) -> int:
             previous[sig] = signal.signal(sig, bridge.request_stop)
         except ValueError:  # not the main thread: the caller stops it with request_stop()
             pass
+    lifetime.exit_with(getattr(args, "exit_with", None))
     if hasattr(signal, "SIGUSR1"):
         try:
             previous[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, bridge.progress)

@@ -3,6 +3,7 @@ test_sitl.py's module-wide pair is stopped first and no third busy pair
 competes for the two cores while these compare flights."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -154,8 +155,41 @@ def test_a_pair_started_with_exit_with_stops_when_that_process_is_killed(tmp_pat
             os.killpg(run_pid, signal.SIGKILL)
 
 
+def test_a_launcher_killed_outright_leaves_no_plant_or_autopilot(tmp_path):
+    """`trisitl run` SIGKILLed (no handler runs: an OOM kill, a harness's kill -9): its plant and
+    autopilot were started with `--exit-with <its pid>` and stop within a second of it."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from trisitl.testing import free_instance
+
+    n = free_instance()
+    run = subprocess.Popen([sys.executable, "-m", "trisitl.cli", "run", "--instance", str(n), "--no-log", "--quiet",
+                            "--state-dir", str(tmp_path)], start_new_session=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        while len(_instance_processes(n)) < 3 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        children = [pid for pid in _instance_processes(n) if pid != run.pid]
+        assert len(children) == 2, _instance_processes(n)
+        run.send_signal(signal.SIGKILL)
+        run.wait(10)
+        deadline = time.monotonic() + 15.0
+        while any(_alive(pid) for pid in children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(pid) for pid in children), "a plant or autopilot outlived its launcher"
+    finally:
+        for pid in _instance_processes(n):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
 def _alive(pid: int) -> bool:
-    from trisitl.launcher import process_alive
+    from trisitl.foundation.lifetime import process_alive
 
     return process_alive(pid)
 

@@ -19,7 +19,7 @@ import subprocess
 import sys
 import time
 
-from trisitl.foundation import cpu
+from trisitl.foundation import cpu, lifetime
 from trisitl.foundation.airframe import AirframeError, load_airframe
 from trisitl.foundation.hil import DEFAULT_HOME, GCS_REMOTE_PORT, MAX_INSTANCE, parse_home, ports_for
 from trisitl.foundation.presets import preset
@@ -71,9 +71,7 @@ def add_arguments(p) -> None:
                    help="MAVLink 2 signing on the ground-station links with the key in FILE (64 hex digits, or a "
                    "passphrase as MAVProxy's 'signing key'); kept in the state dir; docs/safety.md")
     p.add_argument("--quiet", action="store_true", help="only errors")
-    p.add_argument("--exit-with", type=int, default=None, metavar="PID",
-                   help="stop the pair when process PID is gone (test harnesses pass their own: a killed "
-                   "test run leaves no vehicle behind)")
+    lifetime.add_exit_with_argument(p, "every process")
 
 
 def build_args(argv: list[str]):
@@ -125,7 +123,8 @@ def commands(args, instance: int | None = None, home: str | None = None,
         core = str(pin if isinstance(pin, int) else cpu.cpu_for(instance))
         plant += ["--cpu", core]
         auto += ["--cpu", core]
-    return plant, auto
+    me = ["--exit-with", str(os.getpid())]  # whoever starts these: killed, it leaves no process behind
+    return plant + me, auto + me
 
 
 def _pin(text: str):
@@ -260,7 +259,7 @@ def run(args) -> int:
         if not args.quiet:
             print(connect_help(args.instance, count, gcs_port, homes), flush=True)
         while not stopping:
-            if args.exit_with is not None and not process_alive(args.exit_with):
+            if args.exit_with is not None and not lifetime.process_alive(args.exit_with):
                 print(f"trisitl run: process {args.exit_with} is gone (--exit-with); stopping", file=sys.stderr)
                 return 1
             for (n, name), proc in list(procs.items()):
@@ -290,21 +289,6 @@ def run(args) -> int:
             _stop(proc)
         for s, h in old.items():
             signal.signal(s, h)
-
-
-def process_alive(pid: int) -> bool:
-    """Whether ``pid`` runs (a zombie, exited but not yet reaped, counts as gone)."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:  # no such process, or no /proc: ask the kernel
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return False
-        except PermissionError:
-            return True
-        return True
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> None:

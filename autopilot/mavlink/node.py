@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from trisitl.foundation import cpu
+from trisitl.foundation import cpu, lifetime
 from trisitl.foundation.airframe import Airframe
 from trisitl.foundation.hil import AUTOPILOT_COMPONENT_ID, GCS_REMOTE_PORT, LOOPBACK, ports_for
 from trisitl.foundation.mavlink_io import PeerWait, UdpLink, mavlink
@@ -299,6 +299,7 @@ def add_arguments(p) -> None:
                    help="spin on the sockets between samples, never block (default: a short adaptive spin, then a "
                    "blocking wait, so that pairs sharing the cores do not starve each other)")
     cpu.add_cpu_argument(p)
+    lifetime.add_exit_with_argument(p, "the autopilot")
     p.add_argument("--gcs-port", type=int, default=GCS_REMOTE_PORT, metavar="PORT",
                    help="the shared ground-station port the GCS link sends to, besides the instance's own 14550+N "
                    "(default 14550, as every PX4 SITL instance; 0: the own port only)")
@@ -352,6 +353,7 @@ def run(args) -> int:
         return 2
     signal.signal(signal.SIGTERM, node.stop)
     signal.signal(signal.SIGINT, node.stop)
+    lifetime.exit_with(getattr(args, "exit_with", None))
     if log_path is not None and not args.quiet:
         print(f"autopilot[{args.instance}]: logging to {log_path}", file=sys.stderr)
     return node.run()
