@@ -299,4 +299,7 @@ def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> None:
         proc.wait(timeout)
     except subprocess.TimeoutExpired:
         proc.kill()
-        proc.wait(timeout)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:  # the others are still stopped; the kernel reaps this one
+            print(f"trisitl run: process {proc.pid} still running {timeout:g} s after SIGKILL", file=sys.stderr)
