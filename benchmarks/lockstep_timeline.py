@@ -38,6 +38,8 @@ from pathlib import Path
 
 from benchmarks.lockstep_profile import INSTANCE
 
+PHASES = 250  # steps of the plant's 1 s cycle (250 Hz): the phase of a step, as telemetry and aiding see it
+
 
 def _plant(args, q):
     from sitl_plant import bridge as b
@@ -163,6 +165,8 @@ def analyse(plant: dict, auto: dict) -> dict:
     pieces = {k: [] for k in ("hop_to_autopilot", "autopilot_read", "autopilot_answer", "hop_to_plant", "plant_apply",
                               "plant_physics", "plant_send", "autopilot_after", "autopilot_tail")}
     late = []
+    by_phase: dict[int, list[float]] = {}  # step index mod PHASES -> the autopilot's work after the answer, ns
+    lateness: dict[int, list[float]] = {}
     dt = period[1] - period[0]  # the step, us (the keys are the plant's time_usec)
     for k in keys:
         if k not in auto["ready"] or k not in plant["physics"] or (k + dt) not in plant["sent"]:
@@ -170,8 +174,10 @@ def analyse(plant: dict, auto: dict) -> dict:
         p_sent = plant["sent"][k]
         a_ready = auto["ready"][k]
         prev_idle = auto["idle"].get(k - dt)
+        phase = (k // dt) % PHASES
         if prev_idle is not None and prev_idle > p_sent:
             late.append(prev_idle - p_sent)
+            lateness.setdefault((phase - 1) % PHASES, []).append(prev_idle - p_sent)  # the step that ran long
             pieces["hop_to_autopilot"].append(a_ready - prev_idle)
         else:
             pieces["hop_to_autopilot"].append(a_ready - p_sent)
@@ -184,11 +190,15 @@ def analyse(plant: dict, auto: dict) -> dict:
         pieces["autopilot_after"].append(auto["done"][k] - auto["sent"][k])
         if k in auto["idle"]:
             pieces["autopilot_tail"].append(auto["idle"][k] - auto["done"][k])
+            by_phase.setdefault(phase, []).append(auto["idle"][k] - auto["sent"][k])
     steps = [plant["sent"][b] - plant["sent"][a] for a, b in zip(period, period[1:])]
     out = {"steps": len(keys), "step_us": _median_mean([s / 1000 for s in steps])}
     for name, v in pieces.items():
         out[name] = _median_mean([x / 1000 for x in v])
     out["autopilot_late"] = {"steps": len(late), "mean_us": statistics.fmean(late) / 1000 if late else 0.0}
+    # the steps of the 1 s cycle whose after-answer work makes the next sample wait: where to look
+    out["late_phases"] = sorted(((ph, len(v), statistics.fmean(v) / 1000, statistics.fmean(by_phase.get(ph, [0])) / 1000)
+                                 for ph, v in lateness.items()), key=lambda x: -x[1] * x[2])[:8]
     return out
 
 
@@ -236,6 +246,9 @@ def main() -> None:
         print(f"  off path: {name:16s} {med:7.1f} us  ({mean:.1f})")
     late = r["autopilot_late"]
     print(f"  autopilot still busy when the sample came: {late['steps']} steps, {late['mean_us']:.1f} us on average")
+    for ph, n, mean_late, after in r["late_phases"]:
+        print(f"    after step {ph:3d} of each second: {n} times late, {mean_late:.1f} us; its after-answer work "
+              f"{after:.1f} us")
 
 
 if __name__ == "__main__":
