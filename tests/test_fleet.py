@@ -182,7 +182,9 @@ def _settled(v, target, seconds: float = 1.0, timeout: float = 120.0):
     since = None
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        m = v.gcs.vehicle.wait("LOCAL_POSITION_NED", timeout=10)
+        # 30 s: after a long flight by another client this station was silent, and the vehicle forgot it as a
+        # peer (10 s); its next HEARTBEAT (1 Hz while it waits) brings the telemetry back
+        m = v.gcs.vehicle.wait("LOCAL_POSITION_NED", timeout=30, what=f"vehicle {v.system_id}'s LOCAL_POSITION_NED")
         p = (m.x - hp.x, m.y - hp.y, m.z - hp.z)
         d = math.dist(p, goal)
         t = m.time_boot_ms * 1e-3
