@@ -142,7 +142,7 @@ def test_housekeeping_flushes_the_flight_log(tmp_path):
     assert HOUSEKEEPING_PERIOD <= 1.0
     log = TlogWriter(tmp_path / "x.tlog")
     ticks = []
-    node = SimpleNamespace(tlog=log, signing=SimpleNamespace(tick=ticks.append))
+    node = SimpleNamespace(tlog=log, signing=SimpleNamespace(tick=ticks.append), _check_log=lambda: None)
     log.write(b"\xfd" + bytes(20))
     assert (tmp_path / "x.tlog").stat().st_size == 0  # buffered
     AutopilotNode.housekeeping(node, 5.0)

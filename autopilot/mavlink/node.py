@@ -27,7 +27,7 @@ from trisitl.foundation.signing import SigningKeyError, read_key_file
 
 from autopilot.ekf import Ekf, ekf_from_params
 from autopilot.estimator import GroundTruthEstimator
-from autopilot.events import HOME_CHANGED, NOTICE, WARNING, FailsafeEvent, MissionItemReached, StatusText
+from autopilot.events import CRITICAL, HOME_CHANGED, NOTICE, WARNING, FailsafeEvent, MissionItemReached, StatusText
 from autopilot.fence_rally import validate_fence, validate_rally
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.commands import CommandHandlers, NodeServices
@@ -134,7 +134,9 @@ class AutopilotNode:
         self._mission_current_sent = None
         self._status_sent = None
         self._next_internals = 0.0
+        self._log_stop_said = False
         self.running = True
+        self._check_log()
 
     # ================================================================ traffic
     def _traffic(self, raw: bytes, incoming: bool) -> None:
@@ -206,7 +208,14 @@ class AutopilotNode:
         """Every HOUSEKEEPING_PERIOD of wall time: the flight log to the file, the signing timestamp's upkeep."""
         if self.tlog is not None:
             self.tlog.flush()
+            self._check_log()
         self.signing.tick(now)
+
+    def _check_log(self) -> None:
+        """Once, as PX4's logger: the flight log stopped (less than 50 MiB free, a failed write); flying goes on."""
+        if self.tlog is not None and self.tlog.stopped and not self._log_stop_said:
+            self._log_stop_said = True
+            self.fc.say(CRITICAL, f"[logger] {self.tlog.stopped}")
 
     def close(self) -> None:
         self._log(f"HIL link: {self.hil.counts()} (plant sessions {self.hil.sessions})")
