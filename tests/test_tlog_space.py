@@ -68,16 +68,11 @@ def test_a_failed_write_stops_the_log_and_does_not_raise(tmp_path):
     w = TlogWriter(tmp_path / "h.tlog", free=lambda path: 10_000 * MIB)
     w.write(_frame(0))
 
-    class Full:
-        closed = False
-
-        def write(self, data):
+    class Full:  # a file on a full disk: every call fails
+        def write(self, *_):
             raise OSError(errno.ENOSPC, "No space left on device")
 
-        flush = write
-
-        def close(self):
-            raise OSError(errno.ENOSPC, "No space left on device")
+        flush = close = write
 
     w._fh.close()
     w._fh = Full()

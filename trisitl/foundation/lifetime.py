@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 
 WATCH_PERIOD_S = 0.5
 
@@ -45,9 +46,8 @@ def exit_with(pid: int | None, period: float = WATCH_PERIOD_S) -> threading.Thre
         return None
 
     def watch():
-        event = threading.Event()
         while process_alive(pid):
-            event.wait(period)
+            time.sleep(period)
         os.kill(os.getpid(), signal.SIGTERM)
 
     thread = threading.Thread(target=watch, name=f"exit-with-{pid}", daemon=True)
