@@ -12,10 +12,15 @@ offset from the baro's, and the filter's height follows the barometer (PX4's
 ``dx = [dp, dv, dtheta, db_g, db_a, db_baro]`` with the attitude error in
 the body frame, ``R_true = R Exp(dtheta)``.
 
-- Prediction at every IMU sample: ``w = gyro - b_g``, ``f = accel - b_a``,
-  ``v += (R f + g e3) dt``, ``p += v dt + ...``, ``R <- R Exp(w dt)``;
-  ``P <- F P F^T + Q`` with ``dv' = -R [f]x dtheta - R db_a``,
-  ``dtheta' = -[w]x dtheta - db_g``, random-walk biases.
+- Prediction: the nominal state at every IMU sample (``w = gyro - b_g``,
+  ``f = accel - b_a``, ``v += (R f + g e3) dt``, ``p += v dt + ...``,
+  ``R <- R Exp(w dt)``: what the controller flies on is current at once); the
+  covariance ``P <- F P F^T + Q`` once per filter period (PX4's
+  EKF2_PREDICT_US, 10 ms: every third sample at 250 Hz), over the samples
+  since the last, with ``dv' = -R [f]x dtheta - R db_a``,
+  ``dtheta' = -[w]x dtheta - db_g``, random-walk biases, ``f`` and ``w``
+  their means over the period and ``R`` the attitude at its start (PX4's
+  EKF2 predicts on its down-sampled delta angles and velocities the same way).
 - Updates: GPS position and velocity (delayed by ``gps_delay``: the
   prediction of a fix taken ``gps_delay`` ago is ``p - v gps_delay``),
   barometric height, and the magnetometer vector against the Earth field
@@ -79,12 +84,15 @@ class EkfConfig:
     reset_after: float = 2.0  # s of rejected GPS before a reset to it
     no_aid_timeout: float = 5.0  # s without GPS before horizontal position is invalid
     height_reference: int = 1  # PX4's EKF2_HGT_REF: 0 the barometer, 1 GPS (the height b_baro is relative to)
+    predict_period: float = 0.01  # s: PX4's EKF2_PREDICT_US, the covariance prediction's period (whole IMU samples,
+    #                               the nearest: 3 at 250 Hz); 0: every sample
     mag_field_ned: Vec3 | None = None  # gauss, NED; None: the world model's field at the origin (trisitl/foundation/earth.py)
 
 
 def ekf_from_params(params) -> "Ekf":
-    """The EKF as the parameters configure it (EKF2_HGT_REF; the rest is EkfConfig's defaults)."""
-    return Ekf(EkfConfig(height_reference=params.get_int("EKF2_HGT_REF")))
+    """The EKF as the parameters configure it (EKF2_HGT_REF, EKF2_PREDICT_US; the rest is EkfConfig's defaults)."""
+    return Ekf(EkfConfig(height_reference=params.get_int("EKF2_HGT_REF"),
+                         predict_period=params.get_int("EKF2_PREDICT_US") * 1e-6))
 
 
 def _quat_mul(a, b):
@@ -149,7 +157,7 @@ class Ekf(Estimator):
         self._ba = [0.0, 0.0, 0.0]
         self.b_baro = 0.0  # m, down: baro height = p_z + b_baro
         self._P = np.zeros((N, N))
-        self._pending = None  # a covariance prediction not made yet: (F's changing entries, dt)
+        self._pending = None  # the covariance prediction not made yet: [R at its start, sum w dt, sum f dt, dt, n]
         self.t_imu: float | None = None
         self.omega = (0.0, 0.0, 0.0)
         self._acc_sum = np.zeros(3)
@@ -192,10 +200,11 @@ class Ekf(Estimator):
         self._P = value
 
     def flush(self) -> None:
-        """Make the pending covariance prediction now. The autopilot calls it after it has answered
-        the HIL_SENSOR, so the 16x16 product is off the lockstep's critical path; reading ``P`` or
-        any update does it anyway."""
-        if self._pending is not None:
+        """Make the pending covariance prediction once it spans the filter period (``predict_period``).
+        The autopilot calls it after it has answered the HIL_SENSOR, so the 16x16 product is off the
+        lockstep's critical path; reading ``P`` or any update makes it anyway, over the samples so far."""
+        pend = self._pending
+        if pend is not None and pend[4] >= max(1, int(self.cfg.predict_period * pend[4] / pend[3] + 0.5)):
             self._propagate()
 
     def _rot(self):
@@ -292,11 +301,10 @@ class Ekf(Estimator):
         self._predict(accel, gyro, dt)
 
     def _predict(self, a, w, dt: float) -> None:
-        """Strapdown step now; ``P <- F P F^T + Q`` (scalars except the one 16x16 product) when
-        P is next needed (:meth:`flush`): the nominal state the controller flies on is current at
-        once, the covariance only matters to the next update."""
-        if self._pending is not None:
-            self._propagate()
+        """Strapdown step now; the sample into the pending covariance prediction, made (scalars
+        except the one 16x16 product) once per filter period (:meth:`flush`) or when P is next
+        needed: the nominal state the controller flies on is current at once, the covariance only
+        matters to the next update."""
         bg, ba, p, v = self._bg, self._ba, self._p, self._v
         ox, oy, oz = w[0] - bg[0], w[1] - bg[1], w[2] - bg[2]
         fx, fy, fz = a[0] - ba[0], a[1] - ba[1], a[2] - ba[2]
@@ -328,20 +336,30 @@ class Ekf(Estimator):
         n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         self.q = (qw / n, qx / n, qy / n, qz / n)
         self.omega = (ox, oy, oz)
-        self._pending = (R, ox, oy, oz, fx, fy, fz, dt)  # F at the attitude this step started from
+        pend = self._pending
+        if pend is None:  # F at the attitude the period started from, w and f summed over it
+            self._pending = [R, (ox * dt, oy * dt, oz * dt), (fx * dt, fy * dt, fz * dt), dt, 1]
+        else:
+            (wx, wy, wz), (ux, uy, uz) = pend[1], pend[2]
+            pend[1] = (wx + ox * dt, wy + oy * dt, wz + oz * dt)
+            pend[2] = (ux + fx * dt, uy + fy * dt, uz + fz * dt)
+            pend[3] += dt
+            pend[4] += 1
 
     def _propagate(self) -> None:
-        ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)), ox, oy, oz, fx, fy, fz, dt = self._pending
+        """``P <- F P F^T + Q`` over the pending samples: one step of their summed dt, with the mean
+        w and f (their sums over dt: ``[w]x dt = [sum w dt]x``) and R at the first one's attitude."""
+        ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)), (rx, ry, rz), (fx, fy, fz), dt, _ = self._pending
         self._pending = None
         F = self._F
-        # -R [f]x dt, column by column: [f]x e_j gives (0, fz, -fy), (-fz, 0, fx), (fy, -fx, 0)
-        m = -dt
+        # -R [f]x dt = -R [sum f dt]x, column by column: [u]x e_j gives (0, uz, -uy), (-uz, 0, ux), (uy, -ux, 0)
+        m = -1.0
         self._F_flat[_F_FLAT] = (
             m * (r01 * fz - r02 * fy), m * (r02 * fx - r00 * fz), m * (r00 * fy - r01 * fx),
             m * (r11 * fz - r12 * fy), m * (r12 * fx - r10 * fz), m * (r10 * fy - r11 * fx),
             m * (r21 * fz - r22 * fy), m * (r22 * fx - r20 * fz), m * (r20 * fy - r21 * fx),
-            m * r00, m * r01, m * r02, m * r10, m * r11, m * r12, m * r20, m * r21, m * r22,
-            oz * dt, -oy * dt, -oz * dt, ox * dt, oy * dt, -ox * dt, dt, dt, dt, m, m, m)
+            -dt * r00, -dt * r01, -dt * r02, -dt * r10, -dt * r11, -dt * r12, -dt * r20, -dt * r21, -dt * r22,
+            rz, -ry, -rz, rx, ry, -rx, dt, dt, dt, -dt, -dt, -dt)
         P = np.dot(np.dot(F, self._P), F.T)
         P.ravel()[::N + 1] += self._Q_rate * dt
         P = P + P.T

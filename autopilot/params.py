@@ -153,6 +153,9 @@ def _defs() -> list[ParamDef]:
         # --- EKF height reference (autopilot/ekf.py; PX4's EKF2_HGT_REF values, 2 range and 3 vision not fitted)
         ParamDef("EKF2_HGT_REF", 1, 0, 1, i, "EKF height reference: 0 barometer, 1 GPS (the baro's offset estimated)",
                  reboot=True),
+        ParamDef("EKF2_PREDICT_US", 10000, 1000, 20000, i,
+                 "EKF covariance prediction period (us): the IMU samples in it are predicted as one step "
+                 "(the nearest whole number of samples: 3 at 250 Hz)", reboot=True),
     ]
 
 

@@ -7,6 +7,7 @@ clock (simulated seconds), like everything in the autopilot.
 
 from __future__ import annotations
 
+import heapq
 import math
 import zlib
 
@@ -374,7 +375,7 @@ class Streams:
         self.default = {name: 1.0 / hz for name, hz in rates_hz.items()}
         self.interval = dict(self.default)
         self.next_due = {name: stream_phase(name, iv) for name, iv in self.interval.items()}
-        self._next_any = 0.0
+        self._heap: list | None = None  # (next due, place in ``interval``, name): built at the next due()
 
     def set_interval(self, name: str, interval_us: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 stop, 0 default, else microseconds."""
@@ -388,19 +389,32 @@ class Streams:
         else:
             self.interval[name] = interval_us * 1e-6
         self.next_due[name] = 0.0
-        self._next_any = 0.0
+        self._heap = None
 
     def due(self, t: float) -> list[str]:
-        if t + 1e-9 < self._next_any:
+        """The streams due at ``t``, in the order of ``interval``; each one's next time set. A heap on the
+        next times: a step looks at the streams due, not at all of them (about twenty a link, 250 steps
+        a simulated second)."""
+        heap = self._heap
+        if heap is None:
+            next_due = self.next_due
+            heap = self._heap = [(next_due.get(name, 0.0), k, name) for k, name in enumerate(self.interval)]
+            heapq.heapify(heap)
+        if not heap or t + 1e-9 < heap[0][0]:
             return []
-        out = []
-        for name, iv in self.interval.items():
-            if t + 1e-9 >= self.next_due.get(name, 0.0):
-                out.append(name)
-                nd = self.next_due.get(name, 0.0) + iv
-                if nd <= t:  # behind (a start, a gap): the next one after t, in the stream's own phase
-                    nd += (math.floor((t - nd) / iv) + 1) * iv
-                self.next_due[name] = nd
-        self._next_any = min((self.next_due[n] for n in self.interval), default=math.inf)
-        return out
+        taken = []
+        interval, next_due = self.interval, self.next_due
+        while heap and t + 1e-9 >= heap[0][0]:
+            nd, k, name = heapq.heappop(heap)
+            iv = interval[name]
+            nd += iv
+            if nd <= t:  # behind (a start, a gap): the next one after t, in the stream's own phase
+                nd += (math.floor((t - nd) / iv) + 1) * iv
+            next_due[name] = nd
+            taken.append((k, name, nd))
+        for k, name, nd in taken:
+            heapq.heappush(heap, (nd, k, name))
+        if len(taken) > 1:
+            taken.sort()
+        return [name for _, name, _ in taken]
 
