@@ -353,11 +353,10 @@ class Ekf(Estimator):
         self._pending = None
         F = self._F
         # -R [f]x dt = -R [sum f dt]x, column by column: [u]x e_j gives (0, uz, -uy), (-uz, 0, ux), (uy, -ux, 0)
-        m = -1.0
         self._F_flat[_F_FLAT] = (
-            m * (r01 * fz - r02 * fy), m * (r02 * fx - r00 * fz), m * (r00 * fy - r01 * fx),
-            m * (r11 * fz - r12 * fy), m * (r12 * fx - r10 * fz), m * (r10 * fy - r11 * fx),
-            m * (r21 * fz - r22 * fy), m * (r22 * fx - r20 * fz), m * (r20 * fy - r21 * fx),
+            r02 * fy - r01 * fz, r00 * fz - r02 * fx, r01 * fx - r00 * fy,
+            r12 * fy - r11 * fz, r10 * fz - r12 * fx, r11 * fx - r10 * fy,
+            r22 * fy - r21 * fz, r20 * fz - r22 * fx, r21 * fx - r20 * fy,
             -dt * r00, -dt * r01, -dt * r02, -dt * r10, -dt * r11, -dt * r12, -dt * r20, -dt * r21, -dt * r22,
             rz, -ry, -rz, rx, ry, -rx, dt, dt, dt, -dt, -dt, -dt)
         P = np.dot(np.dot(F, self._P), F.T)
