@@ -132,7 +132,7 @@ def _inv3(S: np.ndarray):
 # dv/dtheta = -R [f]x dt (rows 3-5, cols 6-8), dv/db_a = -R dt (rows 3-5, cols 12-14), and the
 # off-diagonal of dtheta/dtheta = I - [w]x dt (rows 6-8, cols 6-8); then the dt-only entries dp/dv = dt
 # (rows 0-2, cols 3-5) and dtheta/db_g = -dt (rows 6-8, cols 9-11): the step's dt differs from the last one's
-# in its last bits nearly every step (a difference of float times), so they are written every step too.
+# in its last bits nearly every step (a difference of float times), so they are written at every prediction too.
 _F_ROWS = np.array([3, 3, 3, 4, 4, 4, 5, 5, 5] * 2 + [6, 6, 7, 7, 8, 8] + [0, 1, 2, 6, 7, 8])
 _F_COLS = np.array([6, 7, 8] * 3 + [12, 13, 14] * 3 + [7, 8, 6, 8, 6, 7] + [3, 4, 5, 9, 10, 11])
 _F_FLAT = _F_ROWS * 16 + _F_COLS  # the same entries in F.ravel() (a view: F is C-contiguous)
@@ -157,7 +157,8 @@ class Ekf(Estimator):
         self._ba = [0.0, 0.0, 0.0]
         self.b_baro = 0.0  # m, down: baro height = p_z + b_baro
         self._P = np.zeros((N, N))
-        self._pending = None  # the covariance prediction not made yet: [R at its start, sum w dt, sum f dt, dt, n]
+        # the covariance prediction not made yet: [R at its start, sum w dt (3), sum f dt (3), dt, samples, samples due]
+        self._pending = None
         self.t_imu: float | None = None
         self.omega = (0.0, 0.0, 0.0)
         self._acc_sum = np.zeros(3)
@@ -204,7 +205,7 @@ class Ekf(Estimator):
         The autopilot calls it after it has answered the HIL_SENSOR, so the 16x16 product is off the
         lockstep's critical path; reading ``P`` or any update makes it anyway, over the samples so far."""
         pend = self._pending
-        if pend is not None and pend[4] >= max(1, int(self.cfg.predict_period * pend[4] / pend[3] + 0.5)):
+        if pend is not None and pend[8] >= pend[9]:
             self._propagate()
 
     def _rot(self):
@@ -337,19 +338,24 @@ class Ekf(Estimator):
         self.q = (qw / n, qx / n, qy / n, qz / n)
         self.omega = (ox, oy, oz)
         pend = self._pending
-        if pend is None:  # F at the attitude the period started from, w and f summed over it
-            self._pending = [R, (ox * dt, oy * dt, oz * dt), (fx * dt, fy * dt, fz * dt), dt, 1]
+        if pend is None:  # F at the attitude the period started from, w and f summed over it; the period in
+            # whole samples, the nearest (a tie up: 10 ms of 4 ms samples is 3, whatever dt's last bits)
+            due = max(1, int(self.cfg.predict_period / dt + 0.5 + 1e-6))
+            self._pending = [R, ox * dt, oy * dt, oz * dt, fx * dt, fy * dt, fz * dt, dt, 1, due]
         else:
-            (wx, wy, wz), (ux, uy, uz) = pend[1], pend[2]
-            pend[1] = (wx + ox * dt, wy + oy * dt, wz + oz * dt)
-            pend[2] = (ux + fx * dt, uy + fy * dt, uz + fz * dt)
-            pend[3] += dt
-            pend[4] += 1
+            pend[1] += ox * dt
+            pend[2] += oy * dt
+            pend[3] += oz * dt
+            pend[4] += fx * dt
+            pend[5] += fy * dt
+            pend[6] += fz * dt
+            pend[7] += dt
+            pend[8] += 1
 
     def _propagate(self) -> None:
         """``P <- F P F^T + Q`` over the pending samples: one step of their summed dt, with the mean
         w and f (their sums over dt: ``[w]x dt = [sum w dt]x``) and R at the first one's attitude."""
-        ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)), (rx, ry, rz), (fx, fy, fz), dt, _ = self._pending
+        ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)), rx, ry, rz, fx, fy, fz, dt, _, _ = self._pending
         self._pending = None
         F = self._F
         # -R [f]x dt = -R [sum f dt]x, column by column: [u]x e_j gives (0, uz, -uy), (-uz, 0, ux), (uy, -ux, 0)

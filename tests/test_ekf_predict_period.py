@@ -12,24 +12,24 @@ from trisitl.headless import SimulatedVehicle
 
 
 def hover(predict_us: int, seconds: float = 10.0):
-    """A takeoff to the default 2.5 m and a hover; the vehicle, the number of covariance predictions made
-    in the last ``seconds`` and the number of IMU samples in them."""
+    """A takeoff to the default 2.5 m and a hover; the vehicle, how many IMU samples each covariance
+    prediction of the last ``seconds`` spanned (in order), and the number of IMU samples in them."""
     v = SimulatedVehicle(load_airframe(), estimator="ekf", sensor_noise="default", seed=3,
                          param_overrides={"EKF2_PREDICT_US": predict_us})
     v.run(2.0)
     assert v.commander.arm().ok and v.commander.takeoff().ok
     v.run(10.0)
     ekf = v.estimator
-    made = [0]
+    spans = []
     propagate = ekf._propagate
 
     def counted():
-        made[0] += 1
+        spans.append(ekf._pending[8])
         propagate()
 
     ekf._propagate = counted
     v.run(seconds)
-    return v, made[0], round(seconds / 0.004)
+    return v, spans, round(seconds / 0.004)
 
 
 def test_the_parameter_sets_the_filter_period():
@@ -46,10 +46,14 @@ def test_one_prediction_per_period_and_the_same_estimate():
     sample (4000 us), plus the ones the fusions ask for between (P read at a mag, baro or GPS update:
     25 + 25 + 10 a second). The flights agree: attitude within 0.05 deg, position within 5 mm, the
     covariance within 10 % on every state's sigma."""
-    fast, n_fast, samples = hover(4000)
-    slow, n_slow, _ = hover(10000)
-    assert n_fast == samples  # every sample
-    assert samples / 3 <= n_slow <= samples / 3 + 60 * 10 + 1
+    fast, fast_spans, samples = hover(4000)
+    slow, spans, _ = hover(10000)
+    assert len(fast_spans) == samples and set(fast_spans) == {1}  # every sample
+    assert sum(spans) in (samples - 2, samples - 1, samples)  # every sample in one prediction (some still pending)
+    assert max(spans) == 3  # never more than the period
+    shorter = sum(1 for n in spans if n < 3)  # cut short by an update reading P
+    assert shorter <= (25 + 25 + 10) * 10
+    assert len(spans) <= samples / 3 + shorter + 1
     a, b = fast.estimator, slow.estimator
     assert np.max(np.abs(a.p - b.p)) < 0.005
     qa, qb = np.array(a.q), np.array(b.q)
@@ -69,7 +73,7 @@ def test_reading_P_makes_the_pending_prediction():
     before = ekf.P.copy()
     ekf.update_imu(0.004, (0.0, 0.0, -9.81), (0.0, 0.0, 0.0))
     ekf.flush()  # one sample of three: nothing made yet
-    assert ekf._pending is not None and ekf._pending[4] == 1
+    assert ekf._pending is not None and ekf._pending[8] == 1
     P = ekf.P  # made now, over the one sample
     assert ekf._pending is None
     assert np.all(np.diag(P)[3:6] > np.diag(before)[3:6])  # the velocity grew by the accelerometer's noise
