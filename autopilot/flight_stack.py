@@ -24,8 +24,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from trisitl.foundation.airframe import Airframe
-from trisitl.foundation.hil import (
+from trisitl_foundation.airframe import Airframe
+from trisitl_foundation.hil import (
     FIELDS_ACCEL,
     FIELDS_BARO,
     FIELDS_GYRO,
@@ -34,17 +34,17 @@ from trisitl.foundation.hil import (
     controls_from_actuators,
 )
 
-from autopilot.allocation import ActuatorLimits
-from autopilot.baro_calibration import BaroCalibration
+from autopilot.control.allocation import ActuatorLimits
+from autopilot.estimation.baro_calibration import BaroCalibration
 from autopilot.commander import Commander
-from autopilot.controller import AttitudeReference, ControlOutput, Gains, GeometricController, ResolverConfig
-from autopilot.envelope import envelope_from_params, max_collective_thrust
-from autopilot.estimator import Estimator
-from autopilot.failure_injection import FailureInjector
-from autopilot.mission import MissionStore
-from autopilot.modes import LandedState
-from autopilot.outputs import ActuatorSet, OutputMap
-from autopilot.params import ParamStore
+from autopilot.control.controller import AttitudeReference, ControlOutput, Gains, GeometricController, ResolverConfig
+from autopilot.control.envelope import envelope_from_params, max_collective_thrust
+from autopilot.estimation.estimator import Estimator
+from autopilot.system.failure_injection import FailureInjector
+from autopilot.missions.mission import MissionStore
+from autopilot.system.modes import LandedState
+from autopilot.control.outputs import ActuatorSet, OutputMap
+from autopilot.system.params import ParamStore
 
 
 class ActuatorOutputs(NamedTuple):  # made every control step: cheaper to build than a frozen dataclass

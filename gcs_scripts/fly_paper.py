@@ -13,7 +13,7 @@ Steps:
    warning when the vehicle has no such parameter (then it flies its own
    reference and the score says how far that is from the paper's). Both are
    put back to their old values after the flight (``--keep-params``: not).
-2. build the mission from :data:`trisitl.foundation.paper_trajectory.PAPER_WAYPOINTS`
+2. build the mission from :data:`trisitl_foundation.paper_trajectory.PAPER_WAYPOINTS`
    around the vehicle's home (HOME_POSITION):
 
    - the table starts on the ground (``down = 0``), so the whole table is flown
@@ -97,8 +97,8 @@ from gcs_scripts.vehicle import (
     mode_name,
     signing_key_of,
 )
-from trisitl.foundation.geodesy import geodetic_to_ned, ned_to_geodetic
-from trisitl.foundation.paper_trajectory import PAPER_WAYPOINTS, SEGMENT_DURATION_S
+from trisitl_foundation.geodesy import geodetic_to_ned, ned_to_geodetic
+from trisitl_foundation.paper_trajectory import PAPER_WAYPOINTS, SEGMENT_DURATION_S
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 ALTITUDE_OFFSET_M = 3.0

@@ -389,7 +389,7 @@ class FlyResult:
 
 def _distance_to(item: MissionItem, v: Vehicle) -> float | None:
     """Straight-line distance from the vehicle to ``item``'s position (None when it has none we can tell)."""
-    from trisitl.foundation.geodesy import geodetic_to_ned
+    from trisitl_foundation.geodesy import geodetic_to_ned
 
     if item.command == CMD_NAV_RETURN_TO_LAUNCH:
         home, pos = v.last.get("HOME_POSITION"), v.last.get("LOCAL_POSITION_NED")

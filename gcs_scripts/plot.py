@@ -2,7 +2,7 @@
 
 Reads a MAVLink .tlog (what ``trisitl run`` writes, or any PX4 telemetry log)
 with :class:`gcs_scripts.tlog.Tlog` (pymavlink), or a ULog flight log (.ulg,
-the autopilot's own, read by ``trisitl.foundation.ulog``: the topics below in
+the autopilot's own, read by ``trisitl_foundation.ulog``: the topics below in
 brackets), and draws, on the vehicle's
 clock (``time_boot_ms`` / ``time_usec`` of the messages, simulated seconds
 in SITL; not the tlog's wall-clock stamps):
@@ -10,7 +10,7 @@ in SITL; not the tlog's wall-clock stamps):
 =====================  =========================================================
 ``position.png``       north, east, height: ground truth (HIL_STATE_QUATERNION,
                        converted to local NED about its first sample with
-                       ``trisitl.foundation.geodesy``; LOCAL_POSITION_NED without it
+                       ``trisitl_foundation.geodesy``; LOCAL_POSITION_NED without it
                        [vehicle_local_position]) and the controller's reference
                        (POSITION_TARGET_LOCAL_NED [vehicle_local_position_setpoint],
                        dashed), flight modes shaded [vehicle_status]
@@ -61,7 +61,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from trisitl.foundation import px4_modes, ulog  # noqa: E402
+from trisitl_foundation import px4_modes, ulog  # noqa: E402
 
 TYPES = [
     "HEARTBEAT",
@@ -450,7 +450,7 @@ def position(data: dict) -> tuple[np.ndarray, np.ndarray, str, list | None] | No
     geo = data["series"]["truth_geo"]
     lpos = data["series"]["lpos"]
     if len(geo):
-        from trisitl.foundation.geodesy import geodetic_to_ned
+        from trisitl_foundation.geodesy import geodetic_to_ned
 
         t, v = geo.arrays()
         home = tuple(float(c) for c in v[0])

@@ -4,7 +4,7 @@ Used by the ``trisitl gcs`` scripts, ``trisitl check`` and the tests: the one
 place for the waits (a heartbeat, the pre-arm health, a mode, the end of a
 takeoff, the disarm). Every wait has a timeout, wall-clock seconds or a
 :class:`Deadline` several steps share, and raises :class:`GcsError` with the
-reason. PX4's mode numbers come from :mod:`trisitl.foundation.px4_modes`.
+reason. PX4's mode numbers come from :mod:`trisitl_foundation.px4_modes`.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
     mavutil.set_dialect(mavutil.current_dialect)
 mavlink = mavutil.mavlink
 
-from trisitl.foundation import px4_modes  # noqa: E402
-from trisitl.foundation import signing  # noqa: E402
+from trisitl_foundation import px4_modes  # noqa: E402
+from trisitl_foundation import signing  # noqa: E402
 
 POSITION_YAW_MASK = 0b100111111000  # position + yaw (MAVSDK's set_position_ned)
 LANDED_IN_AIR = 2  # MAV_LANDED_STATE_IN_AIR
@@ -104,7 +104,7 @@ def _enlarge_receive_buffer(master) -> None:
 class Vehicle:
     """One connection (default ``udpin:127.0.0.1:14550``, what QGroundControl listens on). ``signing_key``:
     MAVLink 2 signing (pymavlink's ``setup_signing``), every frame sent signed, frames received checked under
-    the accept rules of :mod:`trisitl.foundation.signing` (``signing_counters`` counts the refused)."""
+    the accept rules of :mod:`trisitl_foundation.signing` (``signing_counters`` counts the refused)."""
 
     def __init__(
         self,

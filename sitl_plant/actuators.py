@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from trisitl.foundation.airframe import ActuatorSpec
+from trisitl_foundation.airframe import ActuatorSpec
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from trisitl.foundation.airframe import BatterySpec
+from trisitl_foundation.airframe import BatterySpec
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 CELL_NOMINAL = 3.7  # V: a LiPo cell's nominal voltage, where the motors reach rotor_speed_max

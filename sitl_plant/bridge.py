@@ -4,7 +4,7 @@ Split in two so the step logic can be tested and timed without sockets:
 
 - :class:`PlantCore` (no sockets, no clock): the plant, the sensors and the
   messages of the current step; ``apply_controls`` and ``advance``.
-- :class:`PlantBridge`: a :class:`~trisitl.foundation.mavlink_io.UdpLink` on
+- :class:`PlantBridge`: a :class:`~trisitl_foundation.mavlink_io.UdpLink` on
   ``bind:(4560 + instance)``, the lockstep/free-run loop and pacing.
 
 Wire behaviour (PX4 lockstep, ``docs/sitl.md``, "The HIL link"):
@@ -64,9 +64,9 @@ import signal
 import sys
 import time
 
-from trisitl.foundation import cpu, lifetime
-from trisitl.foundation.airframe import Airframe, AirframeError, load_airframe
-from trisitl.foundation.hil import (
+from trisitl_foundation import cpu, lifetime
+from trisitl_foundation.airframe import Airframe, AirframeError, load_airframe
+from trisitl_foundation.hil import (
     BATTERY_RATE,
     DEFAULT_HOME,
     PLANT_COMPONENT_ID,
@@ -76,8 +76,8 @@ from trisitl.foundation.hil import (
     parse_home,
     ports_for,
 )
-from trisitl.foundation.mavlink_io import PeerWait, UdpLink, mavlink
-from trisitl.foundation.view_wire import ViewPublisher, encode as view_datagram, geometry_of, truth_port
+from trisitl_foundation.mavlink_io import PeerWait, UdpLink, mavlink
+from trisitl_foundation.view_wire import ViewPublisher, encode as view_datagram, geometry_of, truth_port
 
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.battery import BatteryConfig
@@ -265,7 +265,7 @@ class PlantCore:
 
 
 def battery_message(b):
-    """BATTERY_STATUS of the pack ``b`` (a :class:`sitl_plant.battery.Battery`) now (trisitl/foundation/hil.py,
+    """BATTERY_STATUS of the pack ``b`` (a :class:`sitl_plant.battery.Battery`) now (trisitl_foundation/hil.py,
     "Battery")."""
     return battery_status(b.voltage, b.current, b.consumed, b.energy, b.soc, b.spec.cells)
 
@@ -339,7 +339,7 @@ class PlantBridge:
         self._stop = False
         self._anchor = (0.0, 0, 1.0)  # (wall, step, speed) the pacing counts from
         self.lockstep_from: tuple[float, int] | None = None  # (monotonic wall, step) when lockstep began
-        # the truth to a 3-D viewer at a fixed wall-clock rate (trisitl/foundation/view_wire.py): to the
+        # the truth to a 3-D viewer at a fixed wall-clock rate (trisitl_foundation/view_wire.py): to the
         # instance's truth port unless --truth-port says another (0: none)
         view_port = truth_port(instance) if view_port is None else view_port
         self.view = None if not view_port else ViewPublisher(view_port)
@@ -613,7 +613,7 @@ class PlantBridge:
 
     def progress(self, *_args) -> None:
         """One line: the step count, the simulated time and the monotonic wall clock (SIGUSR1; the fleet
-        benchmark reads the plant's own count from it, benchmarks/fleet_speed.py)."""
+        benchmark reads the plant's own count from it, trisitl/bench/fleet_speed.py)."""
         core = self.core
         self._say(
             f"plant: progress step {core.step_index} sim {core.sim_seconds:.6f} "

@@ -27,8 +27,8 @@ import math
 from dataclasses import dataclass
 from typing import cast
 
-from trisitl.foundation.airframe import Airframe
-from trisitl.foundation.rotations import Mat3, Quat, Vec3, quat_to_rot
+from trisitl_foundation.airframe import Airframe
+from trisitl_foundation.rotations import Mat3, Quat, Vec3, quat_to_rot
 
 from sitl_plant.actuators import ActuatorCommand, Actuators
 from sitl_plant.battery import Battery, BatteryConfig

@@ -28,18 +28,18 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple, cast
 
-from trisitl.foundation.geodesy import LocalFrame, local_frame
-from trisitl.foundation.hil import DEFAULT_HOME
-from trisitl.foundation.rotations import Vec3
+from trisitl_foundation.geodesy import LocalFrame, local_frame
+from trisitl_foundation.hil import DEFAULT_HOME
+from trisitl_foundation.rotations import Vec3
 
 from sitl_plant.dynamics import PlantOutputs
 
-# The Earth's field at the home, NED, gauss: WMM2025 at epoch 2026.0 (trisitl/foundation/earth.py, the one world
+# The Earth's field at the home, NED, gauss: WMM2025 at epoch 2026.0 (trisitl_foundation/earth.py, the one world
 # model both sides use; 48364 nT, declination 3.55 deg, inclination 63.52 deg at PX4's Zurich home).
-from trisitl.foundation.earth import MAG_FIELD_ZURICH_NED, magnetic_field_ned  # noqa: E402,F401
+from trisitl_foundation.earth import MAG_FIELD_ZURICH_NED, magnetic_field_ned  # noqa: E402,F401
 
-# The standard atmosphere of the barometer model: trisitl/foundation/atmosphere.py (the autopilot's too)
-from trisitl.foundation.atmosphere import isa_altitude, isa_pressure, isa_temperature  # noqa: E402,F401
+# The standard atmosphere of the barometer model: trisitl_foundation/atmosphere.py (the autopilot's too)
+from trisitl_foundation.atmosphere import isa_altitude, isa_pressure, isa_temperature  # noqa: E402,F401
 
 
 # ------------------------------------------------------------ noise numbers
@@ -302,7 +302,7 @@ class GpsFix(NamedTuple):
 
     lat: int  # deg * 1e7
     lon: int  # deg * 1e7
-    alt: int  # mm, AMSL (see trisitl.foundation.geodesy on the geoid)
+    alt: int  # mm, AMSL (see trisitl_foundation.geodesy on the geoid)
     vn: int  # cm/s
     ve: int
     vd: int

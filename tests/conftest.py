@@ -3,7 +3,7 @@ import re
 
 import pytest
 
-from trisitl.foundation.airframe import load_airframe
+from trisitl_foundation.airframe import load_airframe
 
 SITL_MODULE = re.compile(r"^pytestmark = pytest\.mark\.sitl\b", re.MULTILINE)  # every test of the module is sitl
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from autopilot.modes import LandedState, Mode
+from autopilot.system.modes import LandedState, Mode
 
 
 def take_off(v, settle: float = 0.2, climb: float = 6.0):

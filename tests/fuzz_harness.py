@@ -23,13 +23,13 @@ import math
 from pathlib import Path
 from unittest import mock
 
-from autopilot.fence_rally import validate_fence, validate_rally
+from autopilot.missions.fence_rally import validate_fence, validate_rally
 from autopilot.mavlink import node as node_module
 from autopilot.mavlink.commands import COMMANDS
 from autopilot.mavlink.gcs_links import Peer
-from autopilot.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, validate_mission
+from autopilot.missions.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, validate_mission
 from flight_helpers import take_off
-from trisitl.foundation.mavlink_io import UdpLink, mavlink
+from trisitl_foundation.mavlink_io import UdpLink, mavlink
 from trisitl.fuzz import FrameFuzzer, withheld
 from trisitl.headless import SimulatedVehicle
 

@@ -1,4 +1,4 @@
-"""PX4's actuator outputs on the in-process vehicle (autopilot/outputs.py): a spare output mapped to a
+"""PX4's actuator outputs on the in-process vehicle (autopilot/control/outputs.py): a spare output mapped to a
 peripheral (PWM_MAIN_FUNC5 = 305, "Peripheral via Actuator Set 5", as PX4's integration tests map it),
 driven by MAV_CMD_DO_SET_ACTUATOR as a command and as a mission item, read back as PWM in
 ACTUATOR_OUTPUT_STATUS; the rotors and the tail servo stay the controller's, bit for bit."""
@@ -7,17 +7,24 @@ import math
 
 import pytest
 
-from trisitl.foundation.hil import controls_from_actuators
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.hil import controls_from_actuators
+from trisitl_foundation.mavlink_io import mavlink
 from trisitl.headless import SimulatedVehicle
 
-from autopilot.command_result import Result
-from autopilot.events import MissionItemReached
+from autopilot.system.command_result import Result
+from autopilot.system.events import MissionItemReached
 from autopilot.mavlink.commands import CommandContext, NodeServices, run_command
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
-from autopilot.mission import DO_SET_ACTUATOR, FRAME_LOCAL_NED, FRAME_MISSION, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT
-from autopilot.modes import Mode
-from autopilot.params import ParamError
+from autopilot.missions.mission import (
+    DO_SET_ACTUATOR,
+    FRAME_LOCAL_NED,
+    FRAME_MISSION,
+    NAV_LAND,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+)
+from autopilot.system.modes import Mode
+from autopilot.system.params import ParamError
 from flight_helpers import take_off
 from test_mission_protocol import Link
 

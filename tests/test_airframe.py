@@ -3,7 +3,7 @@ import sys
 
 import pytest
 
-from trisitl.foundation.airframe import AirframeError, load_airframe
+from trisitl_foundation.airframe import AirframeError, load_airframe
 
 from conftest import GOOD_AIRFRAME_TOML
 

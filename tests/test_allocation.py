@@ -6,7 +6,7 @@ import random
 
 import pytest
 
-from autopilot.allocation import (
+from autopilot.control.allocation import (
     ActuatorLimits,
     AllocationModel,
     ClosedFormResolver,

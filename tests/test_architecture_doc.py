@@ -1,9 +1,10 @@
 """docs/architecture.md names every module of the packages, and names none that is gone.
 
-A module is a ``.py`` file under ``autopilot/``, ``sitl_plant/``, ``gcs_scripts/`` or ``trisitl/``
-(subpackages included) other than a package's ``__init__.py``; a subpackage without modules of its own
-(``trisitl/foundation/airframes/``) is named as its folder. The doc names each by its path in
-backticks, as its "Modules" tables do. Pure file reading: milliseconds.
+A module is a ``.py`` file under ``trisitl_foundation/``, ``autopilot/``, ``sitl_plant/``,
+``gcs_scripts/`` or ``trisitl/`` (subpackages included) other than a package's ``__init__.py``;
+a subpackage without modules of its own (``trisitl_foundation/airframes/``) is named as its
+folder. The doc names each by its path in backticks, as its "Modules" tables do. Pure file
+reading: milliseconds.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "architecture.md"
-PACKAGES = ("autopilot", "sitl_plant", "gcs_scripts", "trisitl")
+PACKAGES = ("trisitl_foundation", "autopilot", "sitl_plant", "gcs_scripts", "trisitl")
 
 
 def _modules() -> list[str]:
@@ -40,8 +41,8 @@ def _named_in_doc() -> set[str]:
 
 def test_the_package_walk_finds_modules():
     modules = _modules()
-    assert "autopilot/flight_stack.py" in modules and "trisitl/foundation/mavlink_io.py" in modules
-    assert "trisitl/foundation/airframes/" in modules
+    assert "autopilot/flight_stack.py" in modules and "trisitl_foundation/mavlink_io.py" in modules
+    assert "trisitl_foundation/airframes/" in modules
     assert not any(m.endswith("__init__.py") for m in modules)
 
 

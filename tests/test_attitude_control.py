@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.attitude_control import attitude_control, attitude_error, attitude_error_function
-from autopilot.controller import Gains, GeometricController, ReferenceSample, VehicleState
-from autopilot.position_control import desired_attitude
-from trisitl.foundation.rotations import quat_to_rot, rot_to_quat
+from autopilot.control.attitude_control import attitude_control, attitude_error, attitude_error_function
+from autopilot.control.controller import Gains, GeometricController, ReferenceSample, VehicleState
+from autopilot.control.position_control import desired_attitude
+from trisitl_foundation.rotations import quat_to_rot, rot_to_quat
 
 J = ((0.0095, 0.0, 0.0), (0.0, 0.0095, 0.0), (0.0, 0.0, 0.0186))
 K_R, K_W = 12.8, 7.2

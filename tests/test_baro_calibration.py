@@ -1,4 +1,4 @@
-"""SENS_BAR_AUTOCAL (autopilot/baro_calibration.py): the barometer's offset calibrated against the GNSS
+"""SENS_BAR_AUTOCAL (autopilot/estimation/baro_calibration.py): the barometer's offset calibrated against the GNSS
 altitude as PX4's sensors module does it, once per start on the ground, stored in CAL_BARO0_OFF, and the
 EKF told (as EKF2 resets its baro bias on a new calibration), on the in-process vehicle with the EKF and a
 barometer that reads 115 Pa low (10.04 m high at 488 m)."""
@@ -9,15 +9,15 @@ import math
 import pytest
 
 from sitl_plant.sensors import OFF
-from trisitl.foundation.atmosphere import isa_altitude, isa_pressure
+from trisitl_foundation.atmosphere import isa_altitude, isa_pressure
 from trisitl.headless import SimulatedVehicle
 
-from autopilot.baro_calibration import BaroCalibration
-from autopilot.ekf import HGT_REF_BARO, HGT_REF_GPS, Ekf, EkfConfig
-from autopilot.params import ParamStore
+from autopilot.estimation.baro_calibration import BaroCalibration
+from autopilot.estimation.ekf import HGT_REF_BARO, HGT_REF_GPS, Ekf, EkfConfig
+from autopilot.system.params import ParamStore
 from flight_helpers import take_off
-from trisitl.foundation.earth import MAG_FIELD_ZURICH_NED
-from trisitl.foundation.geodesy import LocalFrame
+from trisitl_foundation.earth import MAG_FIELD_ZURICH_NED
+from trisitl_foundation.geodesy import LocalFrame
 
 BIAS_PA = -115.0  # the plant's baro offset (Pa): it reads this much below the true pressure, 10.04 m high
 BIASED = dataclasses.replace(OFF, name="biased baro", baro_offset=BIAS_PA)  # ideal sensors but that offset
@@ -138,7 +138,7 @@ def test_a_calibrated_offset_is_announced_to_every_link_and_a_param_set_answered
     """PX4's parameter manager sends the values that changed: a ground station's copy of CAL_BARO0_OFF follows
     the calibration, and a PARAM_SET's change goes to every link after the reply to its sender.
     ParamsProtocol.changed is what the node calls on every change."""
-    from trisitl.foundation.mavlink_io import mavlink
+    from trisitl_foundation.mavlink_io import mavlink
 
     from autopilot.mavlink.params_protocol import ParamsProtocol
 

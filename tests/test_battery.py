@@ -8,16 +8,16 @@ import time
 
 import pytest
 
-from trisitl.foundation.airframe import AirframeError, parse_airframe
-from trisitl.foundation.hil import battery_reading
+from trisitl_foundation.airframe import AirframeError, parse_airframe
+from trisitl_foundation.hil import battery_reading
 from trisitl.headless import SimulatedVehicle
 
 import tomllib
 
 from autopilot.commander import battery as warning
-from autopilot.events import FailsafeEvent
-from autopilot.modes import LandedState, Mode
-from autopilot.params import ParamStore
+from autopilot.system.events import FailsafeEvent
+from autopilot.system.modes import LandedState, Mode
+from autopilot.system.params import ParamStore
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.battery import RPM_TO_RAD_S, Battery, BatteryConfig, cell_ocv, endurance, shaft_power
 from sitl_plant.bridge import battery_message

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks import rotorpy_reference
-from benchmarks.suite import EXTRA_KEYS, REQUIRED_KEYS, ROTORPY_KEYS, SIZES, bench_rotorpy, goals, missing_figures
+from trisitl.bench import rotorpy_reference
+from trisitl.bench.suite import EXTRA_KEYS, REQUIRED_KEYS, ROTORPY_KEYS, SIZES, bench_rotorpy, goals, missing_figures
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -130,7 +130,7 @@ def test_goals_and_missing_figures_with_rotorpy_absent():
 
 @pytest.mark.sitl
 def test_wire_pingpong_times_its_round_trips():
-    from benchmarks.wire_pingpong import STEP_S, measure
+    from trisitl.bench.wire_pingpong import STEP_S, measure
 
     r = measure(round_trips=200, warmup=20)
     d = r["details"]["wire_pingpong"]

@@ -12,9 +12,9 @@ import pytest
 
 from autopilot.mavlink.commands import CommandContext, NodeServices, run_command
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
-from autopilot.mission import FRAME_LOCAL_NED, NAV_RETURN_TO_LAUNCH, NAV_WAYPOINT, MissionItem, MissionStore
-from autopilot.modes import Mode
-from trisitl.foundation.mavlink_io import mavlink
+from autopilot.missions.mission import FRAME_LOCAL_NED, NAV_RETURN_TO_LAUNCH, NAV_WAYPOINT, MissionItem, MissionStore
+from autopilot.system.modes import Mode
+from trisitl_foundation.mavlink_io import mavlink
 from trisitl.headless import SimulatedVehicle
 from flight_helpers import take_off
 

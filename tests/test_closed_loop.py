@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.allocation import ActuatorLimits, AllocationModel, NewtonResolver
-from autopilot.controller import Gains, GeometricController, ResolverConfig
-from autopilot.reference import HoldReference
+from autopilot.control.allocation import ActuatorLimits, AllocationModel, NewtonResolver
+from autopilot.control.controller import Gains, GeometricController, ResolverConfig
+from autopilot.motion_planning.reference import HoldReference
 from sitl_plant.dynamics import PlantConfig
 from trisitl.headless import fly
 from trisitl.paper import CONTROL_RATE_HZ, PLANT_DT_S, PaperSettings

@@ -1,4 +1,4 @@
-"""Bounded commands (autopilot/command_limits.py, docs/safety.md), in-process.
+"""Bounded commands (autopilot/control/command_limits.py, docs/safety.md), in-process.
 
 Each case reproduces what the old vehicle accepted: NAV_TAKEOFF to 1e9 m,
 -1e9 m or 0 m AMSL, waypoints 1e9 m up or 5,000 km away, a DO_JUMP loop that
@@ -10,10 +10,10 @@ import math
 
 import pytest
 
-from autopilot.command_limits import MAX_DISTANCE, MAX_HEIGHT
-from autopilot.command_result import Result
-from autopilot.events import MissionItemReached
-from autopilot.mission import (
+from autopilot.control.command_limits import MAX_DISTANCE, MAX_HEIGHT
+from autopilot.system.command_result import Result
+from autopilot.system.events import MissionItemReached
+from autopilot.missions.mission import (
     DO_JUMP,
     FRAME_GLOBAL_RELATIVE_ALT_INT,
     FRAME_LOCAL_NED,
@@ -26,7 +26,7 @@ from autopilot.mission import (
     MissionStore,
     validate_mission,
 )
-from autopilot.modes import Mode
+from autopilot.system.modes import Mode
 from trisitl.headless import SimulatedVehicle
 
 
@@ -157,7 +157,7 @@ def test_a_loop_the_upload_check_cannot_see_stops_instead_of_spinning(airframe, 
 def test_a_mission_speed_above_the_limits_is_flown_at_the_limits(airframe):
     """DO_CHANGE_SPEED 20 m/s and a steep climbing leg: the legs fly at MPC_XY_VEL_MAX horizontally
     and MPC_Z_VEL_MAX_UP vertically, not at 20 m/s."""
-    from autopilot.mission import DO_CHANGE_SPEED
+    from autopilot.missions.mission import DO_CHANGE_SPEED
 
     rows = [
         (FRAME_LOCAL_NED, NAV_TAKEOFF, 0, 0, 0, math.nan, 0.0, 0.0, -3.0),

@@ -5,16 +5,16 @@ import math
 
 import pytest
 
-from trisitl.foundation.rotations import IDENTITY
+from trisitl_foundation.rotations import IDENTITY
 
-from autopilot.command_result import Result
+from autopilot.system.command_result import Result
 from autopilot.commander import Commander
-from autopilot.estimator import Estimate
-from autopilot.events import HomeChanged, StatusText
-from autopilot.mission import FRAME_LOCAL_NED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
-from autopilot.modes import LandedState, Mode
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.events import HomeChanged, StatusText
+from autopilot.missions.mission import FRAME_LOCAL_NED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
+from autopilot.system.modes import LandedState, Mode
 from autopilot.navigator.offboard import SetpointFrame
-from autopilot.params import ParamStore
+from autopilot.system.params import ParamStore
 
 ORIGIN = (47.397742, 8.545594, 488.0)
 

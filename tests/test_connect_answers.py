@@ -4,14 +4,14 @@ message requests, GET_MESSAGE_INTERVAL, DO_SET_ACTUATOR's answer, PX4's _HASH_CH
 import math
 import struct
 
-from trisitl.foundation.mavlink_io import mavlink
-from trisitl.foundation.mavlink_protocol_version import MAVLINK_MSG_ID_PROTOCOL_VERSION
+from trisitl_foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_protocol_version import MAVLINK_MSG_ID_PROTOCOL_VERSION
 
-from autopilot.command_result import Result
+from autopilot.system.command_result import Result
 from autopilot.flight_stack import GpsSample, SensorSample
 from autopilot.mavlink.commands import CommandContext, run_command
 from autopilot.mavlink.params_protocol import HASH_CHECK, HashValue, ParamsProtocol, float_bytes_to_int32, param_hash
-from autopilot.params import INT32, ParamStore
+from autopilot.system.params import INT32, ParamStore
 from test_node_commands import _services as node_services
 
 NAN = math.nan

@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-from autopilot.allocation import ActuatorLimits, AllocationModel, ClosedFormResolver, NewtonResolver, hover_trim
-from autopilot.controller import Gains, GeometricController
-from autopilot.reference import HoldReference
+from autopilot.control.allocation import ActuatorLimits, AllocationModel, ClosedFormResolver, NewtonResolver, hover_trim
+from autopilot.control.controller import Gains, GeometricController
+from autopilot.motion_planning.reference import HoldReference
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import PlantConfig, RigidBodyState, rotor_wrench
 from trisitl.headless import fly

@@ -10,14 +10,14 @@ import random
 import numpy as np
 import pytest
 
-from autopilot.controller import Gains, GeometricController, VehicleState
-from autopilot.ekf import Ekf, EkfConfig
+from autopilot.control.controller import Gains, GeometricController, VehicleState
+from autopilot.estimation.ekf import Ekf, EkfConfig
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState
-from trisitl.foundation.earth import MAG_FIELD_ZURICH_NED
-from trisitl.foundation.geodesy import LocalFrame
+from trisitl_foundation.earth import MAG_FIELD_ZURICH_NED
+from trisitl_foundation.geodesy import LocalFrame
 from trisitl.paper import paper_reference
-from trisitl.foundation.rotations import mat_t_mul, mat_t_vec, rotation_angle
+from trisitl_foundation.rotations import mat_t_mul, mat_t_vec, rotation_angle
 
 HOME = (47.397742, 8.545594, 488.0)
 DT = 0.004
@@ -245,8 +245,8 @@ def test_the_field_comes_from_the_world_model_at_the_home_and_heading_aligns_the
     EKF's reference both come from WMM2025 there, so a vehicle at rest facing 30 deg aligns to 30 deg."""
     from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState
     from sitl_plant.sensors import SensorModel
-    from trisitl.foundation.earth import magnetic_field_ned
-    from trisitl.foundation.rotations import euler_from_rot, rot_from_euler, rot_to_quat
+    from trisitl_foundation.earth import magnetic_field_ned
+    from trisitl_foundation.rotations import euler_from_rot, rot_from_euler, rot_to_quat
 
     home = (-33.86, 151.21, 30.0)
     field = magnetic_field_ned(*home)

@@ -1,4 +1,4 @@
-"""EKF2_HGT_REF (autopilot/ekf.py): which height sensor the EKF's height follows when the barometer
+"""EKF2_HGT_REF (autopilot/estimation/ekf.py): which height sensor the EKF's height follows when the barometer
 drifts from the GPS (the weather). A vehicle at rest where its first fix set the origin, ideal sensors
 but the baro, which drifts up 0.8 m over 30 s; pure data, no plant (well under a second)."""
 
@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from autopilot.ekf import HGT_REF_BARO, HGT_REF_GPS, Ekf, EkfConfig, ekf_from_params
-from autopilot.params import ParamStore
-from trisitl.foundation.earth import MAG_FIELD_ZURICH_NED
-from trisitl.foundation.geodesy import LocalFrame
+from autopilot.estimation.ekf import HGT_REF_BARO, HGT_REF_GPS, Ekf, EkfConfig, ekf_from_params
+from autopilot.system.params import ParamStore
+from trisitl_foundation.earth import MAG_FIELD_ZURICH_NED
+from trisitl_foundation.geodesy import LocalFrame
 
 HOME = (47.397742, 8.545594, 488.0)
 DT = 0.02  # s: a 50 Hz IMU is plenty for a vehicle at rest

@@ -1,13 +1,13 @@
-"""EKF2_PREDICT_US (autopilot/ekf.py): the covariance prediction once per filter period (PX4's 10 ms), over
+"""EKF2_PREDICT_US (autopilot/estimation/ekf.py): the covariance prediction once per filter period (PX4's 10 ms), over
 the IMU samples in it, while the nominal state is predicted at every sample. In-process: the whole vehicle
 on the EKF and the plant's default sensor models, seeded (about 2 s)."""
 
 import numpy as np
 import pytest
 
-from autopilot.ekf import Ekf, EkfConfig, ekf_from_params
-from autopilot.params import ParamStore
-from trisitl.foundation.airframe import load_airframe
+from autopilot.estimation.ekf import Ekf, EkfConfig, ekf_from_params
+from autopilot.system.params import ParamStore
+from trisitl_foundation.airframe import load_airframe
 from trisitl.headless import SimulatedVehicle
 
 

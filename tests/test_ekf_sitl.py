@@ -7,8 +7,8 @@ import pytest
 from pymavlink import mavutil
 
 from gcs_scripts.vehicle import mavlink
-from trisitl.foundation.geodesy import LocalFrame
-from trisitl.foundation.hil import DEFAULT_HOME
+from trisitl_foundation.geodesy import LocalFrame
+from trisitl_foundation.hil import DEFAULT_HOME
 from trisitl.testing import SitlPair
 
 pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)

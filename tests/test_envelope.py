@@ -1,18 +1,18 @@
-"""Thrust-vector envelope (autopilot/envelope.py): PX4's tilt and thrust limits of eq (15)'s A."""
+"""Thrust-vector envelope (autopilot/control/envelope.py): PX4's tilt and thrust limits of eq (15)'s A."""
 
 import math
 
 import numpy as np
 import pytest
 
-from autopilot.allocation import AllocationModel, hover_trim
-from autopilot.controller import Gains, GeometricController, ReferenceSample, VehicleState
-from autopilot.envelope import Envelope, envelope_from_params, max_collective_thrust
-from autopilot.params import ParamStore
-from autopilot.reference import HoldReference
+from autopilot.control.allocation import AllocationModel, hover_trim
+from autopilot.control.controller import Gains, GeometricController, ReferenceSample, VehicleState
+from autopilot.control.envelope import Envelope, envelope_from_params, max_collective_thrust
+from autopilot.system.params import ParamStore
+from autopilot.motion_planning.reference import HoldReference
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import PlantConfig
-from trisitl.foundation.rotations import IDENTITY
+from trisitl_foundation.rotations import IDENTITY
 from trisitl.headless import fly
 
 TILT = math.radians(45.0)

@@ -17,10 +17,10 @@ import math
 
 import pytest
 
-from autopilot.events import FailsafeEvent
-from autopilot.modes import LandedState, Mode
+from autopilot.system.events import FailsafeEvent
+from autopilot.system.modes import LandedState, Mode
 from autopilot.navigator.offboard import SetpointFrame
-from autopilot.params import ParamError
+from autopilot.system.params import ParamError
 from trisitl.headless import SimulatedVehicle
 
 DT = 0.004  # s, one control step

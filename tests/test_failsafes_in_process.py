@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from trisitl.foundation.rotations import rot_to_quat, rot_from_euler
+from trisitl_foundation.rotations import rot_to_quat, rot_from_euler
 
-from autopilot.failure_injection import TYPE_OFF, TYPE_OK, UNIT_GPS
-from autopilot.modes import Mode
+from autopilot.system.failure_injection import TYPE_OFF, TYPE_OK, UNIT_GPS
+from autopilot.system.modes import Mode
 from sitl_plant.dynamics import RigidBodyState
 from trisitl.headless import SimulatedVehicle
 from flight_helpers import take_off

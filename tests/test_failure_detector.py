@@ -2,7 +2,7 @@
 
 import math
 
-from trisitl.foundation.rotations import IDENTITY, rot_from_euler
+from trisitl_foundation.rotations import IDENTITY, rot_from_euler
 
 from autopilot.commander.failure_detector import (
     MOTOR_DEVIATION,

@@ -1,5 +1,5 @@
 """Injected failures flown in-process (no sockets): the whole flight stack on the plant's exact
-model, the failure injected as MAV_CMD_INJECT_FAILURE would (autopilot/failure_injection.py),
+model, the failure injected as MAV_CMD_INJECT_FAILURE would (autopilot/system/failure_injection.py),
 and what the vehicle does about it (docs/safety.md, "Failure injection")."""
 
 import copy
@@ -7,12 +7,12 @@ import math
 
 import pytest
 
-from trisitl.foundation.mavlink_io import mavlink
-from trisitl.foundation.rotations import euler_from_rot, quat_to_rot
+from trisitl_foundation.mavlink_io import mavlink
+from trisitl_foundation.rotations import euler_from_rot, quat_to_rot
 
-from autopilot.command_result import Result
+from autopilot.system.command_result import Result
 from autopilot.commander.commander import FLIGHT_TERMINATION
-from autopilot.failure_injection import (
+from autopilot.system.failure_injection import (
     TYPE_GARBAGE,
     TYPE_OFF,
     TYPE_STUCK,
@@ -27,7 +27,7 @@ from autopilot.failure_injection import (
 )
 from autopilot.mavlink.commands import CommandContext, NodeServices, run_command
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
-from autopilot.modes import Mode
+from autopilot.system.modes import Mode
 from trisitl.headless import SimulatedVehicle
 from flight_helpers import take_off
 

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import pytest
 from pymavlink import mavutil
 
-from autopilot.failure_injection import (
+from autopilot.system.failure_injection import (
     ATTRS,
     DELAY,
     GARBAGE_RANGE,
@@ -30,8 +30,8 @@ from autopilot.failure_injection import (
 )
 from autopilot.flight_stack import ActuatorOutputs
 from gcs_scripts.vehicle import mavlink, px4_custom_mode
-from trisitl.foundation.geodesy import LocalFrame
-from trisitl.foundation.hil import DEFAULT_HOME, FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG
+from trisitl_foundation.geodesy import LocalFrame
+from trisitl_foundation.hil import DEFAULT_HOME, FIELDS_ACCEL, FIELDS_BARO, FIELDS_GYRO, FIELDS_MAG
 from trisitl.testing import SitlPair
 
 GPS, MAG, BARO = mavlink.FAILURE_UNIT_SENSOR_GPS, mavlink.FAILURE_UNIT_SENSOR_MAG, mavlink.FAILURE_UNIT_SENSOR_BARO

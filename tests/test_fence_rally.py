@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from autopilot.fence_rally import (
+from autopilot.missions.fence_rally import (
     FENCE_CIRCLE_EXCLUSION,
     FENCE_CIRCLE_INCLUSION,
     FENCE_POLYGON_VERTEX_EXCLUSION,
@@ -17,19 +17,19 @@ from autopilot.fence_rally import (
     rally_ned,
 )
 from autopilot.mavlink.telemetry import CAPABILITIES
-from autopilot.mission import (
+from autopilot.missions.mission import (
     FRAME_GLOBAL_INT,
     FRAME_GLOBAL_RELATIVE_ALT_INT,
     FRAME_LOCAL_NED,
     NAV_WAYPOINT,
     MissionItem,
 )
-from autopilot.modes import Mode
+from autopilot.system.modes import Mode
 from autopilot.navigator.return_types import ReturnContext, direct_home_or_rally
-from autopilot.params import ParamError
+from autopilot.system.params import ParamError
 from test_mission_protocol import GCS, Link, _msg, local_items
-from trisitl.foundation.geodesy import ned_to_geodetic
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.geodesy import ned_to_geodetic
+from trisitl_foundation.mavlink_io import mavlink
 
 FENCE, RALLY, ALL = mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY, mavlink.MAV_MISSION_TYPE_ALL
 LAT, LON = 473977420, 85455940  # degE7
@@ -95,8 +95,8 @@ def test_three_types_upload_download_clear_each_with_its_own_store(link):
 
 
 def test_fence_and_rally_persist_through_the_node_stores(tmp_path):
-    from autopilot.fence_rally import validate_fence, validate_rally
-    from autopilot.mission import MissionStore
+    from autopilot.missions.fence_rally import validate_fence, validate_rally
+    from autopilot.missions.mission import MissionStore
 
     items = [
         MissionItem(i, r[0], r[1], 0, 1, r[2], r[3], r[4], r[5], r[6], r[7], r[8]) for i, r in enumerate(fence_rows())
@@ -215,7 +215,7 @@ def test_bad_fence_and_rally_items_are_refused_with_their_code(link, rows, missi
 def test_capabilities_and_rtl_type():
     assert CAPABILITIES & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
     assert CAPABILITIES & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-    from autopilot.params import ParamStore
+    from autopilot.system.params import ParamStore
 
     p = ParamStore(1.0)
     assert p.get_int("RTL_TYPE") == 0

@@ -14,7 +14,7 @@ from autopilot.mavlink.ftp import FtpServer, decode, encode
 from autopilot.mavlink.log_protocol import CHUNK, Chunker, log_entries
 from autopilot.mavlink.param_pack import BLOCK, pack_params, pack_store
 from autopilot.mavlink.vehicle_files import NotInTree, PathRefused, VehicleFiles, split_path
-from autopilot.params import ParamStore
+from autopilot.system.params import ParamStore
 
 INSTANCE = 3
 

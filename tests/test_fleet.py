@@ -14,10 +14,10 @@ import pytest
 
 from mavproxy_helpers import say, start_mavproxy, stop_mavproxy
 from trisitl import launcher
-from trisitl.foundation import cpu
-from trisitl.foundation.geodesy import geodetic_to_ned, ned_to_geodetic
-from trisitl.foundation.hil import DEFAULT_HOME, ports_for
-from trisitl.foundation.mavlink_io import PeerWait
+from trisitl_foundation import cpu
+from trisitl_foundation.geodesy import geodetic_to_ned, ned_to_geodetic
+from trisitl_foundation.hil import DEFAULT_HOME, ports_for
+from trisitl_foundation.mavlink_io import PeerWait
 from trisitl.testing import Sitl, instance_ports, reserve_instances
 
 COUNT = 3

@@ -20,11 +20,11 @@ import pytest
 pyulog = pytest.importorskip("pyulog")
 from pyulog import ULog  # noqa: E402
 
-from autopilot.log_topics import PROFILES, TOPICS, selected  # noqa: E402
+from autopilot.logger.log_topics import PROFILES, TOPICS, selected  # noqa: E402
 from autopilot.mavlink.ulogger import FlightLogger, log_name  # noqa: E402
-from autopilot.modes import Mode  # noqa: E402
-from trisitl.foundation import ulog  # noqa: E402
-from trisitl.foundation.airframe import load_airframe  # noqa: E402
+from autopilot.system.modes import Mode  # noqa: E402
+from trisitl_foundation import ulog  # noqa: E402
+from trisitl_foundation.airframe import load_airframe  # noqa: E402
 from trisitl.headless import SimulatedVehicle  # noqa: E402
 
 EPOCH_US = 1_766_000_000_000_000  # 2025-12-17 19:33:20 UTC

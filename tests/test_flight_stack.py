@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from autopilot.command_result import Result
+from autopilot.system.command_result import Result
 from autopilot.navigator.offboard import SetpointFrame
-from autopilot.setpoint_tracker import SetpointTracker
-from autopilot.modes import LandedState, Mode
+from autopilot.motion_planning.setpoint_tracker import SetpointTracker
+from autopilot.system.modes import LandedState, Mode
 from trisitl.headless import SimulatedVehicle
 
 

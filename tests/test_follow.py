@@ -14,14 +14,14 @@ import random
 
 import pytest
 
-from autopilot.follow_target import TargetEstimator
+from autopilot.navigator.follow_target import TargetEstimator
 from autopilot.mavlink.follow_target_input import CAP_POS, CAP_VEL, FollowTargetInput
 from autopilot.mavlink.telemetry import Telemetry
-from autopilot.modes import Mode, custom_mode
-from trisitl.foundation import px4_modes
-from trisitl.foundation.geodesy import ned_to_geodetic
-from trisitl.foundation.mavlink_io import mavlink
-from trisitl.foundation.rotations import euler_from_rot, quat_to_rot
+from autopilot.system.modes import Mode, custom_mode
+from trisitl_foundation import px4_modes
+from trisitl_foundation.geodesy import ned_to_geodetic
+from trisitl_foundation.mavlink_io import mavlink
+from trisitl_foundation.rotations import euler_from_rot, quat_to_rot
 from trisitl.headless import SimulatedVehicle
 from test_no_flip import TILT_MAX, Watch, assert_upright
 

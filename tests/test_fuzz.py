@@ -23,7 +23,7 @@ import struct
 import pytest
 
 from fuzz_harness import FuzzedVehicle, RecordingLink
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_io import mavlink
 from trisitl.fuzz import (
     ALL_CLASSES,
     COMMANDING,
@@ -124,7 +124,7 @@ def _accept(sitl, names_ranges):
 
 
 def _ranges():
-    from autopilot.params import ParamStore
+    from autopilot.system.params import ParamStore
 
     return {d.name: (d.minimum, d.maximum) for d in ParamStore(1.0).defs}
 

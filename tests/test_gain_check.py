@@ -1,6 +1,6 @@
 import pytest
 
-from autopilot.gain_check import Envelope, check_gains, w2_matrix
+from autopilot.control.gain_check import Envelope, check_gains, w2_matrix
 
 TABLE_2 = dict(k_x=5.6, k_v=2.8, k_i=1.2, k_R=12.8, k_Omega=7.2)
 MASS = 1.12

@@ -148,7 +148,7 @@ def offboard_positions(tlog: Path, sysid: int) -> list[tuple[float, float, float
     """(t, x, y, z) of the vehicle's LOCAL_POSITION_NED while its HEARTBEAT said OFFBOARD, from the log."""
     from gcs_scripts.tlog import Tlog
     from gcs_scripts.vehicle import mavlink
-    from trisitl.foundation import px4_modes
+    from trisitl_foundation import px4_modes
 
     offboard = px4_modes.custom_mode("OFFBOARD")
     mode = None

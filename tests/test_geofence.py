@@ -1,4 +1,4 @@
-"""The geofence: its geometry (autopilot/geofence.py) and, in-process (SimulatedVehicle, ground truth,
+"""The geofence: its geometry (autopilot/missions/geofence.py) and, in-process (SimulatedVehicle, ground truth,
 no sockets), the commander's GeofenceBreach monitor through the failsafe arbitration: a setpoint
 beyond the fence stops before the line with GF_PREDICT (and crosses it without), each GF_ACTION's
 mode, which of them the user may leave (PX4's rules), FENCE_STATUS, and a mission or a goto whose
@@ -16,15 +16,15 @@ import math
 
 import pytest
 
-from autopilot.command_result import Result
+from autopilot.system.command_result import Result
 from autopilot.commander.monitors import GEOFENCE
-from autopilot.fence_rally import (
+from autopilot.missions.fence_rally import (
     FENCE_CIRCLE_EXCLUSION,
     FENCE_CIRCLE_INCLUSION,
     FENCE_POLYGON_VERTEX_EXCLUSION,
     FENCE_POLYGON_VERTEX_INCLUSION,
 )
-from autopilot.geofence import (
+from autopilot.missions.geofence import (
     BREACH_BOUNDARY,
     BREACH_MAXALT,
     Fence,
@@ -35,10 +35,10 @@ from autopilot.geofence import (
     shaped_braking_distance,
 )
 from autopilot.mavlink.telemetry import Telemetry
-from autopilot.mission import FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT, MissionItem
-from autopilot.modes import Mode
+from autopilot.missions.mission import FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT, MissionItem
+from autopilot.system.modes import Mode
 from autopilot.navigator.offboard import SetpointFrame
-from trisitl.foundation.geodesy import ned_to_geodetic
+from trisitl_foundation.geodesy import ned_to_geodetic
 from trisitl.headless import SimulatedVehicle
 
 DT = 0.004

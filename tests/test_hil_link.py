@@ -7,14 +7,14 @@ import time
 
 import pytest
 
-from trisitl.foundation.airframe import load_airframe
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.airframe import load_airframe
+from trisitl_foundation.mavlink_io import mavlink
 
-from autopilot.estimator import GroundTruthEstimator
+from autopilot.estimation.estimator import GroundTruthEstimator
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.hil_link import LINK_LOST, NEW_SESSION_AFTER, PLANT_SENSORS, HilLink
 from autopilot.mavlink.telemetry import Telemetry
-from autopilot.params import ParamStore
+from autopilot.system.params import ParamStore
 from sitl_plant.bridge import PlantCore
 
 PLANT = ("127.0.0.1", 4560)

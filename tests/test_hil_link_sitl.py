@@ -17,7 +17,7 @@ import pytest
 
 from gcs_scripts.vehicle import Vehicle, mavlink
 from sitl_helpers import free_instance, free_udp_port
-from trisitl.foundation.hil import N_CONTROLS, ports_for
+from trisitl_foundation.hil import N_CONTROLS, ports_for
 from trisitl.launcher import build_args, commands
 
 pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)

@@ -3,7 +3,7 @@
 from types import SimpleNamespace
 
 from autopilot.commander.land_detector import CONTACT_TIME, LandDetector
-from autopilot.modes import LandedState
+from autopilot.system.modes import LandedState
 
 W = 1.12 * 9.81
 

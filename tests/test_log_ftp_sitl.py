@@ -306,7 +306,7 @@ def test_mavproxy_param_ftp_log_list_download_and_ftp_list(vehicle, tmp_path):
     try:
         mp.wait_for("Detected vehicle", 30)
         # MAVProxy fetches the parameters as @PARAM/param.pck?withdefaults=1 when FTP answers
-        from autopilot.params import ParamStore
+        from autopilot.system.params import ParamStore
 
         count = len(ParamStore(1.0))
         assert f"Received {count} parameters (ftp)" in mp.wait_for("parameters (ftp)", 60)

@@ -9,11 +9,11 @@ import math
 
 import pytest
 
-from trisitl.foundation.rotations import euler_from_rot, quat_to_rot
+from trisitl_foundation.rotations import euler_from_rot, quat_to_rot
 from trisitl.headless import SimulatedVehicle
 
-from autopilot.manual_input import ManualInput, deadzone
-from autopilot.modes import LandedState, Mode
+from autopilot.system.manual_input import ManualInput, deadzone
+from autopilot.system.modes import LandedState, Mode
 
 DT = 0.004
 
@@ -155,7 +155,7 @@ def test_altitude_mode_throttle_climbs_descends_and_lands(in_altitude_mode):
 def test_manual_control_message_goes_to_its_target_only(airframe):
     """MANUAL_CONTROL's ``target`` is the vehicle's system id (MAVSDK sets it); another's is ignored,
     a bad one is refused with a notice."""
-    from trisitl.foundation.mavlink_io import mavlink
+    from trisitl_foundation.mavlink_io import mavlink
 
     from autopilot.mavlink.manual_control import ManualControlInput
 

@@ -6,7 +6,7 @@ import random
 
 import pytest
 
-from trisitl.foundation.mavlink_io import FAST_DECODE_IDS, UdpLink, mavlink
+from trisitl_foundation.mavlink_io import FAST_DECODE_IDS, UdpLink, mavlink
 
 
 def _random_hil(rng: random.Random):

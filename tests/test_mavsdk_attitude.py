@@ -25,8 +25,8 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa:
 
 from mavsdk_support import autopilot, fly_with_mavsdk, land_and_disarm, take_off, until, until_velocity  # noqa: E402
 
-from autopilot.envelope import max_collective_thrust  # noqa: E402
-from trisitl.foundation.airframe import load_airframe  # noqa: E402
+from autopilot.control.envelope import max_collective_thrust  # noqa: E402
+from trisitl_foundation.airframe import load_airframe  # noqa: E402
 
 ROLL_DEG, YAW_DEG = 10.0, 60.0
 FORWARD = 2.0  # m/s, body x

@@ -26,8 +26,8 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa:
 
 from gcs_scripts.tlog import Tlog  # noqa: E402
 from mavsdk_support import autopilot, flown_with_mavsdk, land_and_disarm, take_off, until  # noqa: E402
-from trisitl.foundation import px4_modes  # noqa: E402
-from trisitl.foundation.geodesy import geodetic_to_ned, ned_to_geodetic  # noqa: E402
+from trisitl_foundation import px4_modes  # noqa: E402
+from trisitl_foundation.geodesy import geodetic_to_ned, ned_to_geodetic  # noqa: E402
 
 SPEED = 2.0  # m/s north, the target's
 DISTANCE, HEIGHT = 6.0, 8.0  # FLW_TGT_DST (not the default 8: MAVSDK must set it), FLW_TGT_HT

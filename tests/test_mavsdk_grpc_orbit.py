@@ -22,7 +22,7 @@ from gcs_scripts.tlog import Tlog  # noqa: E402
 from test_gcs_tools import Sitl  # noqa: E402
 from test_mavsdk_grpc import _first, _free_tcp_port, _until  # noqa: E402
 from test_orbit import approach_time  # noqa: E402
-from trisitl.foundation.geodesy import geodetic_to_ned  # noqa: E402
+from trisitl_foundation.geodesy import geodetic_to_ned  # noqa: E402
 from trisitl.testing import free_instance  # noqa: E402
 
 CENTRE = (47.398036222362471, 8.5450146439425509)  # MAVSDK's example

@@ -24,8 +24,8 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa:
 
 from gcs_scripts.tlog import Tlog  # noqa: E402
 from mavsdk_support import autopilot, flown_with_mavsdk, land_and_disarm, until  # noqa: E402
-from trisitl.foundation import px4_modes  # noqa: E402
-from trisitl.foundation.geodesy import geodetic_to_ned  # noqa: E402
+from trisitl_foundation import px4_modes  # noqa: E402
+from trisitl_foundation.geodesy import geodetic_to_ned  # noqa: E402
 
 RADIUS, SPEED = 10.0, 2.0
 ORBIT_VEHICLE_S = 25.0  # s of vehicle time orbiting: out to the circle, up to speed, then more than a lap's half

@@ -25,7 +25,7 @@ from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 
 from mavsdk_support import autopilot, fly_with_mavsdk, take_off, until  # noqa: E402
-from trisitl.foundation.geodesy import geodetic_to_ned, ned_to_geodetic  # noqa: E402
+from trisitl_foundation.geodesy import geodetic_to_ned, ned_to_geodetic  # noqa: E402
 
 ALT = 3.0  # m above home
 RALLY_N, HOLD_N = 10.0, 8.0  # m north of home

@@ -4,8 +4,8 @@ disarm after the landing disarms at once (COM_DISARM_LAND off, so the item is wh
 
 import math
 
-from autopilot.events import MissionItemReached
-from autopilot.mission import (
+from autopilot.system.events import MissionItemReached
+from autopilot.missions.mission import (
     COMPONENT_ARM_DISARM,
     FRAME_LOCAL_NED,
     FRAME_MISSION,
@@ -14,7 +14,7 @@ from autopilot.mission import (
     MissionItem,
     validate_item,
 )
-from autopilot.modes import LandedState, Mode
+from autopilot.system.modes import LandedState, Mode
 from test_mission_protocol import Link
 
 

@@ -1,4 +1,4 @@
-"""PX4's mission feasibility check (autopilot/mission_feasibility.py, docs/missions.md), in process:
+"""PX4's mission feasibility check (autopilot/missions/mission_feasibility.py, docs/missions.md), in process:
 uploads through the vehicle's mission protocol (MissionProtocol, no sockets), the checks' STATUSTEXTs
 in PX4's words, MISSION_ACK ACCEPTED for what the protocol can store (PX4's), and Mission mode refused
 for an infeasible mission; and fence uploads PX4 takes (a circle of radius 0: stored, left out of the
@@ -10,15 +10,19 @@ import math
 
 import pytest
 
-from autopilot.command_result import Result
-from autopilot.fence_rally import FENCE_CIRCLE_EXCLUSION, FENCE_CIRCLE_INCLUSION, FENCE_POLYGON_VERTEX_INCLUSION
-from autopilot.mission import FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT
-from autopilot.mission_feasibility import EARTH_RADIUS, check, great_circle
-from autopilot.geofence import Fence
-from autopilot.modes import Mode
+from autopilot.system.command_result import Result
+from autopilot.missions.fence_rally import (
+    FENCE_CIRCLE_EXCLUSION,
+    FENCE_CIRCLE_INCLUSION,
+    FENCE_POLYGON_VERTEX_INCLUSION,
+)
+from autopilot.missions.mission import FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT
+from autopilot.missions.mission_feasibility import EARTH_RADIUS, check, great_circle
+from autopilot.missions.geofence import Fence
+from autopilot.system.modes import Mode
 from test_mission_protocol import Link  # noqa: E402  (the in-process protocol driver)
-from trisitl.foundation.geodesy import ned_to_geodetic
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.geodesy import ned_to_geodetic
+from trisitl_foundation.mavlink_io import mavlink
 
 FENCE = mavlink.MAV_MISSION_TYPE_FENCE
 SQUARE = ((-40.0, -40.0), (40.0, -40.0), (40.0, 40.0), (-40.0, 40.0))
@@ -177,7 +181,7 @@ def test_the_previous_mission_stays_after_a_refused_upload_and_a_refused_start(l
 def test_check_is_pure_and_waits_for_home():
     origin = (47.4, 8.5, 500.0)
     lat, lon, _ = ned_to_geodetic(origin, 20000.0, 0.0, 0.0)
-    from autopilot.mission import MissionItem
+    from autopilot.missions.mission import MissionItem
 
     item = MissionItem(
         0, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT, 1, 1, 0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 5
@@ -211,7 +215,7 @@ def test_mavsdk_geofence_example_upload_is_taken_and_its_empty_circle_ignored(li
 def test_a_mission_stored_before_home_is_checked_once_home_is_set(airframe):
     """PX4 checks a mission it could not check (no home yet: after a restart, the stored mission) as soon
     as home is valid; the findings are said then."""
-    from autopilot.mission import MissionItem, MissionStore
+    from autopilot.missions.mission import MissionItem, MissionStore
     from trisitl.headless import SimulatedVehicle
 
     store = MissionStore()

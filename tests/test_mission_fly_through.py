@@ -23,15 +23,15 @@ import math
 
 import pytest
 
-from autopilot.auto_trajectory import (
+from autopilot.motion_planning.auto_trajectory import (
     VelocitySmoother,
     WaypointLimits,
     WaypointVelocity,
     corner_speed,
     max_speed_in_turn,
 )
-from autopilot.events import MissionItemReached
-from autopilot.mission import (
+from autopilot.system.events import MissionItemReached
+from autopilot.missions.mission import (
     DO_CHANGE_SPEED,
     DO_SET_ACTUATOR,
     FRAME_LOCAL_NED,
@@ -41,7 +41,7 @@ from autopilot.mission import (
     MissionItem,
     MissionStore,
 )
-from autopilot.modes import Mode
+from autopilot.system.modes import Mode
 from trisitl.headless import SimulatedVehicle
 
 ALT = -10.0  # m NED: 10 m above the ground

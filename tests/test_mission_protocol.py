@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from autopilot.mission import (
+from autopilot.missions.mission import (
     DO_CHANGE_SPEED,
     DO_JUMP,
     FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -19,11 +19,11 @@ from autopilot.mission import (
     SmoothLeg,
 )
 from autopilot.mavlink.mission_protocol import RETRY_S, TIMEOUT_S, MissionProtocol
-from autopilot.events import MissionItemReached
+from autopilot.system.events import MissionItemReached
 from conftest import NOTES_LATERAL_SS
-from autopilot.modes import LandedState, Mode
+from autopilot.system.modes import LandedState, Mode
 from trisitl.headless import SimulatedVehicle
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_io import mavlink
 
 GCS = (255, 190)
 
@@ -321,7 +321,7 @@ def test_do_jump_repeats(airframe):
 
 
 def test_enum_numbers_match_mavlink():
-    import autopilot.mission as M
+    import autopilot.missions.mission as M
 
     for name in (
         "UNSUPPORTED_FRAME",

@@ -53,8 +53,8 @@ from gcs_scripts.mission_files import (  # noqa: E402
     write_mission,
 )
 from gcs_scripts.vehicle import Vehicle, mavlink, mavutil  # noqa: E402
-from trisitl.foundation.geodesy import ned_to_geodetic  # noqa: E402
-from trisitl.foundation.paper_trajectory import PAPER_WAYPOINTS  # noqa: E402
+from trisitl_foundation.geodesy import ned_to_geodetic  # noqa: E402
+from trisitl_foundation.paper_trajectory import PAPER_WAYPOINTS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 HOME = (47.397742, 8.545594, 488.0)  # PX4's SITL home, trisitl's default

@@ -38,12 +38,12 @@ import math
 
 import pytest
 
-from autopilot.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
-from autopilot.modes import LandedState, Mode
+from autopilot.missions.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
+from autopilot.system.modes import LandedState, Mode
 from autopilot.navigator.offboard import SetpointFrame
 from autopilot.navigator.orbit import OrbitRequest
-from autopilot.setpoint_tracker import K_P
-from trisitl.foundation.rotations import rot_from_euler, rot_to_quat
+from autopilot.motion_planning.setpoint_tracker import K_P
+from trisitl_foundation.rotations import rot_from_euler, rot_to_quat
 from trisitl.headless import SimulatedVehicle
 
 DT = 0.004  # s, plant step = control period (TRI_CTRL_RATE 250 Hz)
@@ -590,7 +590,7 @@ def test_saturating_commands_keep_the_vehicle_upright_and_chi_frozen(airframe, c
 
 
 # ================================================== 5. missions flown through corners
-# A waypoint with no hold time is flown through at PX4's corner speed (autopilot/auto_trajectory.py):
+# A waypoint with no hold time is flown through at PX4's corner speed (autopilot/motion_planning/auto_trajectory.py):
 # the velocity turns at the corner through the jerk-limited tracker (MPC_ACC_HOR, MPC_JERK_AUTO).
 # Every turn from shallow to nearly back on itself, at this vehicle's cruise speed, at PX4's 5 m/s and
 # at 10 m/s with the operator's largest horizontal acceleration: the peak tilt within MPC_TILTMAX_AIR.

@@ -2,17 +2,17 @@
 
 import math
 
-from trisitl.foundation.airframe import load_airframe
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.airframe import load_airframe
+from trisitl_foundation.mavlink_io import mavlink
 
-from autopilot.command_result import Result
-from autopilot.estimator import GroundTruthEstimator
+from autopilot.system.command_result import Result
+from autopilot.estimation.estimator import GroundTruthEstimator
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.commands import CommandContext, NodeServices, run_command
 from autopilot.mavlink.offboard_input import NoticeLimiter
 from autopilot.mavlink.params_protocol import decode_param, float_bytes_to_int32, int32_to_float_bytes
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
-from autopilot.params import ParamStore
+from autopilot.system.params import ParamStore
 
 NAN = math.nan
 

@@ -16,13 +16,13 @@ import math
 
 import pytest
 
-from trisitl.foundation.mavlink_io import mavlink
-from trisitl.foundation.rotations import euler_from_rot, quat_to_rot, rot_from_euler, rot_to_quat
+from trisitl_foundation.mavlink_io import mavlink
+from trisitl_foundation.rotations import euler_from_rot, quat_to_rot, rot_from_euler, rot_to_quat
 from trisitl.headless import SimulatedVehicle
 
-from autopilot.controller import AttitudeReference
+from autopilot.control.controller import AttitudeReference
 from autopilot.mavlink.offboard_input import OffboardInput
-from autopilot.modes import LandedState, Mode
+from autopilot.system.modes import LandedState, Mode
 from autopilot.navigator.offboard import SetpointFrame
 from autopilot.navigator.offboard_attitude import AttitudeSetpoint
 
@@ -350,7 +350,7 @@ def test_attitude_setpoint_lifts_off_above_hover_and_lands_below_half_of_it(airf
 def test_body_ned_velocity_turns_by_the_heading_and_acceleration_by_the_attitude(hovering):
     """PX4's MAV_FRAME_BODY_NED: a velocity is turned by the heading only (level: its down stays
     down), an acceleration by the whole attitude (R times it); here Hold's 1.6 deg of roll trim."""
-    from trisitl.foundation.rotations import mat_vec
+    from trisitl_foundation.rotations import mat_vec
 
     c = copy.deepcopy(hovering).commander
     R = c.estimate.R

@@ -9,10 +9,10 @@ import math
 
 import pytest
 
-from autopilot.command_result import Result
+from autopilot.system.command_result import Result
 from autopilot.mavlink.commands import CommandContext, NodeServices, run_command
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
-from autopilot.modes import Mode, custom_mode
+from autopilot.system.modes import Mode, custom_mode
 from autopilot.navigator.orbit import (
     YAW_FRONT_TANGENT,
     YAW_FRONT_TO_CENTRE,
@@ -20,10 +20,10 @@ from autopilot.navigator.orbit import (
     YAW_RC_CONTROLLED,
     OrbitRequest,
 )
-from trisitl.foundation import px4_modes
-from trisitl.foundation.geodesy import geodetic_to_ned
-from trisitl.foundation.mavlink_io import mavlink
-from trisitl.foundation.rotations import euler_from_rot, quat_to_rot
+from trisitl_foundation import px4_modes
+from trisitl_foundation.geodesy import geodetic_to_ned
+from trisitl_foundation.mavlink_io import mavlink
+from trisitl_foundation.rotations import euler_from_rot, quat_to_rot
 from trisitl.headless import SimulatedVehicle
 from test_no_flip import Watch, assert_upright
 

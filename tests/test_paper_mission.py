@@ -3,7 +3,7 @@
 `trisitl gcs fly-paper` uploads the paper's section 4.2 trajectory as a mission (TRI_MIS_REF 1, the
 paper's linear legs) and scores the flight as `trisitl paper` scores its headless trajectory case.
 Here the same mission (gcs_scripts.fly_paper.paper_mission) is flown in-process by SimulatedVehicle
-with the paper preset (trisitl.foundation.presets: 60 Hz control, Newton-Raphson, ideal actuators, the
+with the paper preset (trisitl_foundation.presets: 60 Hz control, Newton-Raphson, ideal actuators, the
 plant at 240 Hz, ground truth) and recorded as fly-paper records it from the wire (the estimate, the
 vehicle's reference and the current item at 50 Hz), then scored by fly-paper's own scoring. The
 flight stack adds PX4's limits (the thrust-vector envelope, the bound of the desired-rate
@@ -20,13 +20,13 @@ from types import SimpleNamespace
 
 import pytest
 
-from autopilot.mission import MissionItem as VehicleItem
-from autopilot.mission import MissionStore
-from autopilot.modes import Mode
+from autopilot.missions.mission import MissionItem as VehicleItem
+from autopilot.missions.mission import MissionStore
+from autopilot.system.modes import Mode
 from gcs_scripts import fly_paper
 from sitl_plant.dynamics import PlantConfig
-from trisitl.foundation.hil import DEFAULT_HOME
-from trisitl.foundation.presets import preset
+from trisitl_foundation.hil import DEFAULT_HOME
+from trisitl_foundation.presets import preset
 from trisitl.headless import SimulatedVehicle
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -15,7 +15,7 @@ import pytest
 from autopilot.mavlink import node as node_module
 from autopilot.mavlink.params_protocol import float_bytes_to_int32, int32_to_float_bytes
 from fuzz_harness import RecordingLink
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_io import mavlink
 
 GCS_PEER = ("127.0.0.1", 40001)  # a ground station on the GCS link (its udpout port)
 API_PEER = ("127.0.0.1", 40002)  # a MAVSDK on the API link

@@ -8,8 +8,8 @@ import math
 
 import pytest
 
-from autopilot.modes import Mode
-from autopilot.params import ParamStore
+from autopilot.system.modes import Mode
+from autopilot.system.params import ParamStore
 from test_no_flip import TILT_MARGIN, Watch, hovering
 
 

@@ -1,4 +1,4 @@
-"""Every parameter the code reads by name is defined (autopilot/params.py): a typo in
+"""Every parameter the code reads by name is defined (autopilot/system/params.py): a typo in
 ``params["MPC_XY_CRUSE"]`` fails here, not in flight with a KeyError."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from autopilot.params import ParamStore
+from autopilot.system.params import ParamStore
 
 ROOT = Path(__file__).resolve().parents[1]
 # params["X"], p["X"], .get_int("X"), .set("X", ...), .definition("X"), param_get("X"), ... on PX4-style names

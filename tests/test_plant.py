@@ -6,8 +6,8 @@ import pytest
 
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState, rotor_wrench
-from trisitl.foundation.airframe import load_airframe
-from trisitl.foundation.rotations import orthonormality_error, rot_from_euler, rot_to_quat
+from trisitl_foundation.airframe import load_airframe
+from trisitl_foundation.rotations import orthonormality_error, rot_from_euler, rot_to_quat
 
 from conftest import GOOD_AIRFRAME_TOML
 
@@ -129,7 +129,7 @@ def test_a_tilted_vehicle_at_rest_settles_level_and_the_gyro_sees_it(airframe):
     for _ in range(250):
         p.step(STOP)
         turned += p.state.angular_velocity[0] * p.cfg.dt
-    from trisitl.foundation.rotations import euler_from_rot
+    from trisitl_foundation.rotations import euler_from_rot
 
     roll, pitch, yaw = euler_from_rot(p.R)
     assert abs(roll) < 1e-4 and abs(pitch) < 1e-4 and yaw == pytest.approx(math.radians(30.0), abs=1e-9)
@@ -141,7 +141,7 @@ def test_cg_offset_along_x_is_the_same_as_moving_the_arms():
     """A centre of gravity dx forward of the arms' origin: rotor 1 at l1 - dx, rotors 2, 3 at l2 + dx."""
     import dataclasses
 
-    from trisitl.foundation.airframe import load_airframe
+    from trisitl_foundation.airframe import load_airframe
     from sitl_plant.actuators import ActuatorCommand
     from sitl_plant.dynamics import Plant, PlantConfig
 

@@ -18,10 +18,10 @@ import pymap3d
 import pytest
 from pymavlink.generator.mavcrc import x25crc
 
-from trisitl.foundation import hil
-from trisitl.foundation.geodesy import LocalFrame, geodetic_to_ned, local_frame, ned_to_geodetic
-from trisitl.foundation.hil import DEFAULT_HOME
-from trisitl.foundation.mavlink_io import UdpLink, mavlink
+from trisitl_foundation import hil
+from trisitl_foundation.geodesy import LocalFrame, geodetic_to_ned, local_frame, ned_to_geodetic
+from trisitl_foundation.hil import DEFAULT_HOME
+from trisitl_foundation.mavlink_io import UdpLink, mavlink
 
 from sitl_plant.bridge import EPOCH_USEC, RESEND_MIN_S, RESEND_SILENT_S, RESEND_STEPS, SILENCE_S, PlantCore
 from sitl_plant.dynamics import PlantOutputs, RigidBodyState

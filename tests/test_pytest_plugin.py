@@ -132,7 +132,7 @@ def test_two_pairs_at_once(pytester):
         import threading
         import pytest
         from gcs_scripts.mission_files import MissionItem
-        from trisitl.foundation.geodesy import ned_to_geodetic
+        from trisitl_foundation.geodesy import ned_to_geodetic
         from trisitl.testing import ports_for
 
         def short_mission(home, north):

@@ -18,8 +18,8 @@ from gcs_scripts.mission import MissionClient
 from gcs_scripts.mission_files import MissionItem
 from gcs_scripts.vehicle import Vehicle, mavlink
 from sitl_helpers import SitlPair
-from trisitl.foundation.hil import ports_for
-from trisitl.foundation.mavlink_protocol_version import (
+from trisitl_foundation.hil import ports_for
+from trisitl_foundation.mavlink_protocol_version import (
     MAVLINK_MSG_ID_PROTOCOL_VERSION,
     MAVLink_protocol_version_message,
 )

@@ -2,8 +2,8 @@ import math
 
 import pytest
 
-from autopilot.reference import HoldReference, PiecewiseLinearReference
-from trisitl.foundation.paper_trajectory import PAPER_WAYPOINTS
+from autopilot.motion_planning.reference import HoldReference, PiecewiseLinearReference
+from trisitl_foundation.paper_trajectory import PAPER_WAYPOINTS
 
 
 def test_paper_table_shape():

@@ -9,15 +9,15 @@ import math
 
 import pytest
 
-from autopilot.fence_rally import (
+from autopilot.missions.fence_rally import (
     FENCE_CIRCLE_EXCLUSION,
     FENCE_POLYGON_VERTEX_EXCLUSION,
     FENCE_POLYGON_VERTEX_INCLUSION,
     RALLY_POINT,
 )
-from autopilot.geofence import Fence, Zone
-from autopilot.geofence_avoidance import avoidance_path, offset_polygon
-from autopilot.mission import (
+from autopilot.missions.geofence import Fence, Zone
+from autopilot.missions.geofence_avoidance import avoidance_path, offset_polygon
+from autopilot.missions.mission import (
     FRAME_GLOBAL_INT,
     FRAME_GLOBAL_RELATIVE_ALT_INT,
     FRAME_LOCAL_NED,
@@ -27,13 +27,13 @@ from autopilot.mission import (
     NAV_TAKEOFF,
     NAV_WAYPOINT,
 )
-from autopilot.modes import Mode
+from autopilot.system.modes import Mode
 from autopilot.navigator.return_types import ReturnContext, RETURN_TYPES, return_altitude
-from autopilot.params import ParamStore
+from autopilot.system.params import ParamStore
 from test_mission_protocol import Link
 from test_no_flip import Watch
-from trisitl.foundation.geodesy import ned_to_geodetic
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.geodesy import ned_to_geodetic
+from trisitl_foundation.mavlink_io import mavlink
 
 RALLY, FENCE = mavlink.MAV_MISSION_TYPE_RALLY, mavlink.MAV_MISSION_TYPE_FENCE
 L = FRAME_LOCAL_NED

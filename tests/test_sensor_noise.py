@@ -19,10 +19,10 @@ from pathlib import Path
 import pytest
 
 from trisitl import launcher
-from trisitl.foundation import hil
-from trisitl.foundation.geodesy import geodetic_to_ned
-from trisitl.foundation.hil import DEFAULT_HOME
-from trisitl.foundation.mavlink_io import UdpLink, mavlink
+from trisitl_foundation import hil
+from trisitl_foundation.geodesy import geodetic_to_ned
+from trisitl_foundation.hil import DEFAULT_HOME
+from trisitl_foundation.mavlink_io import UdpLink, mavlink
 
 from sitl_plant import bridge
 from sitl_plant.bridge import PlantCore

@@ -1,4 +1,4 @@
-"""MAVLink 2 signing: the accept rules (trisitl/foundation/signing.py), the vehicle's key handling
+"""MAVLink 2 signing: the accept rules (trisitl_foundation/signing.py), the vehicle's key handling
 (autopilot/mavlink/signing.py), in process. Frames are packed and checked by pymavlink; no clocks (a fixed
 one is passed), no waits."""
 
@@ -8,11 +8,11 @@ import json
 
 import pytest
 
-from autopilot.events import WARNING
+from autopilot.system.events import WARNING
 from autopilot.mavlink.gcs_links import Peer
 from autopilot.mavlink.signing import RESTORE_AHEAD, SAVE_EVERY, SigningControl, SigningStore, carries_key
-from trisitl.foundation import signing
-from trisitl.foundation.mavlink_io import UdpLink, mavlink
+from trisitl_foundation import signing
+from trisitl_foundation.mavlink_io import UdpLink, mavlink
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))

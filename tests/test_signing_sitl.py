@@ -11,8 +11,8 @@ import pytest
 
 from gcs_scripts.vehicle import Deadline, GcsError, Vehicle, mavlink
 from mavproxy_helpers import say, start_mavproxy, stop_mavproxy
-from trisitl.foundation import signing
-from trisitl.foundation.hil import ports_for
+from trisitl_foundation import signing
+from trisitl_foundation.hil import ports_for
 from trisitl.testing import SitlPair
 
 pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gcs_scripts.vehicle import decode_param, mavlink
-from trisitl.foundation import px4_modes
+from trisitl_foundation import px4_modes
 from sitl_helpers import SitlPair
 
 # the modes this vehicle flies: (main, sub) and HEARTBEAT.custom_mode from the repository's one definition
@@ -19,7 +19,7 @@ MODE_ARGS = {name: px4_modes.MODES[name] for name in FLOWN}
 
 
 def test_px4_mode_numbers_are_px4s():
-    """The one definition (trisitl.foundation.px4_modes) against the custom_mode values PX4 sends
+    """The one definition (trisitl_foundation.px4_modes) against the custom_mode values PX4 sends
     (docs/sitl.md: main << 16 | sub << 24)."""
     assert PX4_VALUES == {
         "POSCTL": 196608,

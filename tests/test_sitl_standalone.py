@@ -224,7 +224,7 @@ def test_a_launcher_killed_outright_leaves_no_plant_or_autopilot(tmp_path):
 
 
 def _alive(pid: int) -> bool:
-    from trisitl.foundation.lifetime import process_alive
+    from trisitl_foundation.lifetime import process_alive
 
     return process_alive(pid)
 

@@ -5,15 +5,15 @@ Reads source and docs only (no sockets)."""
 import re
 from pathlib import Path
 
-from trisitl.foundation.airframe import load_airframe
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.airframe import load_airframe
+from trisitl_foundation.mavlink_io import mavlink
 
-from autopilot.estimator import GroundTruthEstimator
+from autopilot.estimation.estimator import GroundTruthEstimator
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.commands import COMMANDS
 from autopilot.mavlink.mission_protocol import MissionProtocol
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Telemetry
-from autopilot.params import ParamStore
+from autopilot.system.params import ParamStore
 
 ROOT = Path(__file__).resolve().parents[1]
 SECTION = "## Every MAVLink message and command the vehicle answers"

@@ -12,12 +12,12 @@ import time
 import pytest
 from pymavlink.dialects.v20 import development as dev
 
-from autopilot.command_result import Result
+from autopilot.system.command_result import Result
 from autopilot.mavlink import standard_modes
 from autopilot.mavlink.commands import CommandContext, NodeServices, run_command
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
-from autopilot.modes import Mode, custom_mode
-from trisitl.foundation import px4_modes
+from autopilot.system.modes import Mode, custom_mode
+from trisitl_foundation import px4_modes
 from trisitl.headless import SimulatedVehicle
 
 N_MODES = 10
@@ -136,7 +136,7 @@ class _Gcs:
 @pytest.mark.sitl
 def test_standard_modes_over_the_wire(tmp_path):
     from sitl_helpers import SitlPair
-    from trisitl.foundation.hil import ports_for
+    from trisitl_foundation.hil import ports_for
 
     pair = SitlPair(tmp_path)
     gcs = _Gcs(ports_for(pair.instance).gcs_own)

@@ -1,4 +1,4 @@
-"""Crash-safe storage (autopilot/storage.py): ``kill -9`` at any moment of a write leaves the old or the
+"""Crash-safe storage (autopilot/system/storage.py): ``kill -9`` at any moment of a write leaves the old or the
 new parameters, mission, fence, rally points and signing key, never a broken file; the temporary files a
 killed write leaves are removed at the next start; the flight log loses at most the last second.
 
@@ -21,12 +21,12 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.fence_rally import FENCE_CIRCLE_INCLUSION, RALLY_POINT, validate_fence, validate_rally
+from autopilot.missions.fence_rally import FENCE_CIRCLE_INCLUSION, RALLY_POINT, validate_fence, validate_rally
 from autopilot.mavlink.signing import SigningStore
-from autopilot.mission import FRAME_GLOBAL_INT, FRAME_LOCAL_NED, NAV_WAYPOINT, MissionStore, validate_mission
-from autopilot.params import ParamStore
-from autopilot.storage import remove_stale_temps, stale_temps, write_json_atomic
-from trisitl.foundation import signing
+from autopilot.missions.mission import FRAME_GLOBAL_INT, FRAME_LOCAL_NED, NAV_WAYPOINT, MissionStore, validate_mission
+from autopilot.system.params import ParamStore
+from autopilot.system.storage import remove_stale_temps, stale_temps, write_json_atomic
+from trisitl_foundation import signing
 
 ROOT = Path(__file__).resolve().parents[1]
 KILLS = int(os.environ.get("TRISITL_KILLS", "50"))
@@ -70,7 +70,7 @@ def fork_writer(d: Path) -> tuple[int, int]:
 
 
 def mission(i: int):
-    from autopilot.mission import MissionItem
+    from autopilot.missions.mission import MissionItem
 
     return [
         MissionItem(s, FRAME_LOCAL_NED, NAV_WAYPOINT, int(s == 0), 1, 0, 0.5, 0, 0, 2.0 * s, 1.0, -3.0)
@@ -79,13 +79,13 @@ def mission(i: int):
 
 
 def fence(i: int):
-    from autopilot.mission import MissionItem
+    from autopilot.missions.mission import MissionItem
 
     return [MissionItem(0, FRAME_GLOBAL_INT, FENCE_CIRCLE_INCLUSION, 0, 1, 200.0 + i % 10, 0, 0, 0, LAT, LON, 0.0)]
 
 
 def rally(i: int):
-    from autopilot.mission import MissionItem
+    from autopilot.missions.mission import MissionItem
 
     return [MissionItem(0, FRAME_GLOBAL_INT, RALLY_POINT, 0, 1, 0, 0, 0, 0, LAT + 300, LON, 500.0 + i % 10)]
 
@@ -152,10 +152,10 @@ def test_housekeeping_flushes_the_flight_log_and_the_missions_current_item(tmp_p
     writes no file): while armed at most once per PROGRESS_WRITE_PERIOD of plant time, disarmed at once."""
     from types import SimpleNamespace
 
-    from autopilot.events import EventQueue
+    from autopilot.system.events import EventQueue
     from autopilot.mavlink.node import HOUSEKEEPING_PERIOD, AutopilotNode
-    from autopilot.mission import PROGRESS_WRITE_PERIOD, MissionProgress
-    from autopilot.tlog import TlogWriter
+    from autopilot.missions.mission import PROGRESS_WRITE_PERIOD, MissionProgress
+    from autopilot.logger.tlog import TlogWriter
 
     assert HOUSEKEEPING_PERIOD <= 1.0
     log = TlogWriter(tmp_path / "x.tlog")
@@ -263,7 +263,7 @@ def test_the_autopilot_killed_in_a_loop_while_parameters_missions_fence_rally_an
     from gcs_scripts.mission import MissionClient
     from gcs_scripts.mission_files import MissionItem as WireItem
     from gcs_scripts.vehicle import GcsError, Vehicle, mavlink
-    from trisitl.foundation.hil import ports_for
+    from trisitl_foundation.hil import ports_for
     from trisitl.testing import reserve_instance
 
     kills = int(os.environ.get("TRISITL_AUTOPILOT_KILLS", "5"))

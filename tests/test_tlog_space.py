@@ -1,4 +1,4 @@
-"""The flight log and a full disk (autopilot/tlog.py): as PX4's logger, no log is started, and a log
+"""The flight log and a full disk (autopilot/logger/tlog.py): as PX4's logger, no log is started, and a log
 stops, with less than 50 MiB free where it writes; a write that fails stops the log instead of raising
 into the flight; what was written stays readable; the autopilot says it once ("[logger] Not logging; ...",
 CRITICAL) and flies on. In-process: the free space is the test's, the node's links record what they send."""
@@ -10,12 +10,12 @@ from unittest import mock
 
 from pymavlink import mavutil
 
-from autopilot import tlog as tlog_module
-from autopilot.events import CRITICAL
+from autopilot.logger import tlog as tlog_module
+from autopilot.system.events import CRITICAL
 from autopilot.mavlink import node as node_module
-from autopilot.tlog import MIN_FREE_BYTES, TlogWriter
+from autopilot.logger.tlog import MIN_FREE_BYTES, TlogWriter
 from fuzz_harness import RecordingLink
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_io import mavlink
 
 MIB = 1024 * 1024
 

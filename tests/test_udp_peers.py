@@ -9,7 +9,7 @@ import socket
 
 import pytest
 
-from trisitl.foundation.mavlink_io import MAX_PEERS, PEER_TIMEOUT_S, QUIET_S, UdpLink, mavlink
+from trisitl_foundation.mavlink_io import MAX_PEERS, PEER_TIMEOUT_S, QUIET_S, UdpLink, mavlink
 
 pytestmark = pytest.mark.sitl  # UDP datagrams between sockets (tests/README.md)
 

@@ -18,11 +18,11 @@ import urllib.request
 import pytest
 
 from gcs_scripts.vehicle import mavlink
-from trisitl.foundation.airframe import load_airframe
-from trisitl.foundation.geodesy import ned_to_geodetic
-from trisitl.foundation.hil import DEFAULT_HOME
-from trisitl.foundation.px4_modes import custom_mode
-from trisitl.foundation.view_wire import VIEW_RATE_HZ, ViewPublisher, decode, encode, geometry_of
+from trisitl_foundation.airframe import load_airframe
+from trisitl_foundation.geodesy import ned_to_geodetic
+from trisitl_foundation.hil import DEFAULT_HOME
+from trisitl_foundation.px4_modes import custom_mode
+from trisitl_foundation.view_wire import VIEW_RATE_HZ, ViewPublisher, decode, encode, geometry_of
 from trisitl.view import replay
 from trisitl.view.replay import Player, ReplayError, log_events, tlog_events
 from trisitl.view.server import STATIC, ViewServer, _TruthProtocol
@@ -252,9 +252,9 @@ def test_a_log_the_viewer_cannot_read_says_so(tmp_path):
 
 
 def write_ulog(path, system_id=5, seconds=10.0):
-    """The autopilot's ULog of a climb to 5 m at 1 m/s from t = 1 s (its topics, trisitl.foundation.ulog)."""
-    from autopilot.log_topics import TOPICS
-    from trisitl.foundation import ulog
+    """The autopilot's ULog of a climb to 5 m at 1 m/s from t = 1 s (its topics, trisitl_foundation.ulog)."""
+    from autopilot.logger.log_topics import TOPICS
+    from trisitl_foundation import ulog
 
     names = ("vehicle_status", "vehicle_local_position", "vehicle_attitude", "home_position", "tri_controller_status")
     blob = [ulog.header(0), ulog.flag_bits(), ulog.info("sys_uuid", f"trisitl-{system_id:04d}")]
@@ -497,7 +497,7 @@ def test_campaign_replay_view_plays_the_trials_flight_with_its_own_airframe(tmp_
 
 
 def test_the_tap_is_a_ground_station_it_decodes_only_what_it_shows_and_downloads_the_lists():
-    from trisitl.foundation.hil import ports_for
+    from trisitl_foundation.hil import ports_for
     from trisitl.testing import free_instance, release_instance
     from trisitl.view.mavlink_tap import DEBUG_VECT_INTERVAL_US, VehicleTap
     from trisitl.view.state import VehicleView

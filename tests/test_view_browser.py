@@ -132,7 +132,7 @@ def _mission_fence_rally(v):
     """A square 12 m a side at 5 m, a fence polygon around it, a rally point: uploaded to ``v``."""
     from gcs_scripts.mission import MissionClient
     from gcs_scripts.mission_files import CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT, MissionItem
-    from trisitl.foundation.geodesy import ned_to_geodetic
+    from trisitl_foundation.geodesy import ned_to_geodetic
 
     home = v.wait("HOME_POSITION", timeout=30)
     geo = (home.latitude * 1e-7, home.longitude * 1e-7, home.altitude * 1e-3)

@@ -12,7 +12,7 @@ from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState
 from sitl_plant.wind import FOOT, KNOT, Gust, TurbulenceConfig, WindField, check_wind_acts, low_altitude, psd_u, psd_vw
 from trisitl import launcher
-from trisitl.foundation.airframe import load_airframe
+from trisitl_foundation.airframe import load_airframe
 
 STOP = ActuatorCommand.stopped()
 

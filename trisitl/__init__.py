@@ -1,3 +1,3 @@
 """trisitl: a PX4-style MAVLink software-in-the-loop autopilot for a single tri-rotor."""
 
-from trisitl.foundation import VERSION as __version__  # noqa: F401
+from trisitl_foundation import VERSION as __version__  # noqa: F401

@@ -307,7 +307,7 @@ def _prepare(args, report: dict):
         params[name.strip().upper()] = value.strip()
     report["settings"]["params"] = params
     if args.airframe is not None:
-        from trisitl.foundation.airframe import AirframeError, load_airframe
+        from trisitl_foundation.airframe import AirframeError, load_airframe
 
         try:
             load_airframe(args.airframe)
@@ -321,7 +321,7 @@ def _prepare(args, report: dict):
 
         try:
             home = resolve_home(home)
-            from trisitl.foundation.hil import parse_home
+            from trisitl_foundation.hil import parse_home
 
             parse_home(home)  # type: ignore[arg-type]  # (a home given: resolved to one)
         except (SitlOptionError, ValueError) as exc:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from trisitl.foundation.airframe import AirframeError, load_airframe
+from trisitl_foundation.airframe import AirframeError, load_airframe
 
 
 def _add_airframe(p: argparse.ArgumentParser) -> None:
@@ -47,7 +47,7 @@ def _cmd_paper(args) -> int:
 
 
 def _cmd_check_gains(args) -> int:
-    from autopilot.gain_check import Envelope, check_gains
+    from autopilot.control.gain_check import Envelope, check_gains
 
     airframe = load_airframe(args.airframe)
     env = None
@@ -126,7 +126,7 @@ def _add_campaign(p) -> None:
 
 
 def _add_bench(p) -> None:
-    from benchmarks import suite
+    from trisitl.bench import suite
 
     suite.add_arguments(p)
     p.set_defaults(func=suite.run)
@@ -168,8 +168,8 @@ def _add_paper(p) -> None:
 
 
 def _add_check_gains(p) -> None:
-    from autopilot.controller import Gains
-    from autopilot.gain_check import Envelope
+    from autopilot.control.controller import Gains
+    from autopilot.control.gain_check import Envelope
 
     _add_airframe(p)
     gains = Gains()

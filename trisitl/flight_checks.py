@@ -8,7 +8,7 @@ flight from the autopilot's ``.tlog`` (:func:`read_tlog`):
   metres NED about ``home``. The plant sends it to the autopilot only, so it
   is in the autopilot's ``.tlog`` and not on the ground-station link; its
   latitude / longitude are degE7 (about 1 cm) and its altitude mm, converted
-  with :func:`trisitl.foundation.geodesy.geodetic_to_ned` about the home.
+  with :func:`trisitl_foundation.geodesy.geodetic_to_ned` about the home.
 - ``home``: the vehicle's home (HOME_POSITION, where it armed), the origin of
   the NED frame; ``home_local`` is the same point in the autopilot's local
   frame (LOCAL_POSITION_NED's).
@@ -123,7 +123,7 @@ def item_ned(item: MissionItem, home: Vec3, home_local: Vec3 = (0.0, 0.0, 0.0)) 
     to home with ``home_local`` (HOME_POSITION x, y, z). A NAV_TAKEOFF /
     NAV_LAND with latitude and longitude 0 has no horizontal position (NaN).
     """
-    from trisitl.foundation.geodesy import geodetic_to_ned
+    from trisitl_foundation.geodesy import geodetic_to_ned
 
     if item.is_global:
         ll = item.lat_lon_deg()
@@ -412,7 +412,7 @@ def landing_point(flight: Flight) -> Vec3:
 
 
 def landing_latlon(flight: Flight) -> tuple[float, float, float]:
-    from trisitl.foundation.geodesy import ned_to_geodetic
+    from trisitl_foundation.geodesy import ned_to_geodetic
 
     return ned_to_geodetic(flight.home, *landing_point(flight))
 
@@ -521,7 +521,7 @@ def assert_landed_within(
 ) -> float:
     """Came to rest within ``metres`` (horizontally) of a point: ``ned`` (north, east metres about home),
     ``latlon`` (degrees), or by default the planned landing point. Returns the distance."""
-    from trisitl.foundation.geodesy import geodetic_to_ned
+    from trisitl_foundation.geodesy import geodetic_to_ned
 
     if latlon is not None:
         n, e, _ = geodetic_to_ned(flight.home, latlon[0], latlon[1], flight.home[2])
@@ -741,7 +741,7 @@ def read_tlog(path, system_id: int | None = None, t_from: float | None = None, t
     A record cut short at the end of the file (a log still being written) is ignored.
     """
     from gcs_scripts.tlog import Tlog
-    from trisitl.foundation.geodesy import local_frame
+    from trisitl_foundation.geodesy import local_frame
 
     path = Path(path)
     types = [

@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from trisitl.foundation import px4_modes
-from trisitl.foundation.mavlink_io import mavlink, parse_robust
+from trisitl_foundation import px4_modes
+from trisitl_foundation.mavlink_io import mavlink, parse_robust
 
 FLOAT_MAX = struct.unpack("<f", struct.pack("<I", 0x7F7FFFFF))[0]
 FLOAT_TINY = struct.unpack("<f", struct.pack("<I", 0x00000001))[0]  # the smallest denormal
@@ -618,7 +618,7 @@ def main(argv=None) -> int:
         ap.error(f"unknown port {bad[0]!r} (gcs, api, plant)")
 
     from autopilot.mavlink.commands import COMMANDS
-    from autopilot.params import ParamStore
+    from autopilot.system.params import ParamStore
 
     params = ParamStore(1.0)
     ranges = {d.name: (d.minimum, d.maximum) for d in params.defs}

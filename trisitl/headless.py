@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trisitl.foundation.airframe import Airframe
-from trisitl.foundation.hil import BATTERY_RATE
-from trisitl.foundation.rotations import (
+from trisitl_foundation.airframe import Airframe
+from trisitl_foundation.hil import BATTERY_RATE
+from trisitl_foundation.rotations import (
     euler_from_rot,
     mat_t_mul,
     norm,
@@ -25,7 +25,7 @@ from trisitl.foundation.rotations import (
     rotation_angle,
 )
 
-from autopilot.controller import GeometricController, VehicleState
+from autopilot.control.controller import GeometricController, VehicleState
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.battery import BatteryConfig
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState
@@ -95,7 +95,7 @@ class OnSensors:
     control step."""
 
     def __init__(self, noise="default", seed: int = 0, home=None, settle_s: float = 30.0):
-        from trisitl.foundation.hil import DEFAULT_HOME
+        from trisitl_foundation.hil import DEFAULT_HOME
 
         self.noise, self.seed = noise, seed
         self.home = home or DEFAULT_HOME
@@ -103,9 +103,9 @@ class OnSensors:
         self.errors: list[tuple[float, float, float]] = []
 
     def start(self, plant: Plant) -> None:
-        from autopilot.ekf import Ekf
+        from autopilot.estimation.ekf import Ekf
         from sitl_plant.sensors import SensorModel
-        from trisitl.foundation.geodesy import LocalFrame
+        from trisitl_foundation.geodesy import LocalFrame
 
         self.frame = LocalFrame(self.home)
         self.sensors = SensorModel(self.home, seed=self.seed, noise=self.noise, rate=1.0 / plant.cfg.dt)
@@ -280,13 +280,13 @@ class SimulatedVehicle:
         seed: int = 0,
         truth: Airframe | None = None,
     ):
-        from autopilot.ekf import ekf_from_params
-        from autopilot.estimator import GroundTruthEstimator
+        from autopilot.estimation.ekf import ekf_from_params
+        from autopilot.estimation.estimator import GroundTruthEstimator
         from autopilot.flight_stack import FlightStack
-        from autopilot.params import ParamStore
+        from autopilot.system.params import ParamStore
         from sitl_plant.sensors import SensorModel
-        from trisitl.foundation.geodesy import LocalFrame
-        from trisitl.foundation.hil import DEFAULT_HOME
+        from trisitl_foundation.geodesy import LocalFrame
+        from trisitl_foundation.hil import DEFAULT_HOME
 
         self.af = airframe
         self.params = params or ParamStore(airframe.mass, None, param_overrides)
@@ -317,7 +317,7 @@ class SimulatedVehicle:
         """Advance ``seconds`` of simulated time; ``each_step(self)`` runs before every step."""
         from autopilot.flight_stack import GpsSample, SensorSample
         from sitl_plant.bridge import battery_message
-        from trisitl.foundation.hil import SENSOR_FIELDS
+        from trisitl_foundation.hil import SENSOR_FIELDS
 
         p, stack, est, frame = self.plant, self.stack, self.estimator, self.frame
         use_ekf, read = self.use_ekf, self.sensors.read
@@ -352,7 +352,7 @@ class SimulatedVehicle:
 
     def statustexts(self) -> list[tuple[float, int, str]]:
         """What the vehicle said (STATUSTEXT), in order: (time, severity, text)."""
-        from autopilot.events import StatusText
+        from autopilot.system.events import StatusText
 
         return [(t, ev.severity, ev.text) for t, ev in self.events if isinstance(ev, StatusText)]
 

@@ -19,10 +19,10 @@ import subprocess
 import sys
 import time
 
-from trisitl.foundation import cpu, lifetime
-from trisitl.foundation.airframe import AirframeError, load_airframe
-from trisitl.foundation.hil import DEFAULT_HOME, GCS_REMOTE_PORT, MAX_INSTANCE, parse_home, ports_for
-from trisitl.foundation.presets import preset
+from trisitl_foundation import cpu, lifetime
+from trisitl_foundation.airframe import AirframeError, load_airframe
+from trisitl_foundation.hil import DEFAULT_HOME, GCS_REMOTE_PORT, MAX_INSTANCE, parse_home, ports_for
+from trisitl_foundation.presets import preset
 
 from sitl_plant.bridge import (
     add_battery_arguments,
@@ -266,7 +266,7 @@ def fleet_homes(args) -> list[str | None]:
     spacing = getattr(args, "spacing", DEFAULT_SPACING)
     if not math.isfinite(spacing) or spacing < 0.0:
         raise ValueError(f"--spacing must be >= 0 m, got {spacing}")
-    from trisitl.foundation.geodesy import ned_to_geodetic
+    from trisitl_foundation.geodesy import ned_to_geodetic
 
     origin = parse_home(args.home) if args.home is not None else DEFAULT_HOME
     return [
@@ -336,7 +336,7 @@ def run(args) -> int:
         check_wind(args)
         homes = fleet_homes(args)
         if getattr(args, "signing_key", None):
-            from trisitl.foundation.signing import read_key_file
+            from trisitl_foundation.signing import read_key_file
 
             read_key_file(args.signing_key)  # a missing or empty key file is refused before any process starts
         gcs_port = getattr(args, "gcs_port", GCS_REMOTE_PORT)

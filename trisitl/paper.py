@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from trisitl.foundation.airframe import Airframe
+from trisitl_foundation.airframe import Airframe
 from trisitl.headless import FlightLog, OnSensors, fly
-from trisitl.foundation.paper_trajectory import PAPER_WAYPOINTS
+from trisitl_foundation.paper_trajectory import PAPER_WAYPOINTS
 
-from autopilot.allocation import hover_trim
-from autopilot.controller import Gains, GeometricController, ResolverConfig
-from autopilot.reference import HoldReference, PiecewiseLinearReference
+from autopilot.control.allocation import hover_trim
+from autopilot.control.controller import Gains, GeometricController, ResolverConfig
+from autopilot.motion_planning.reference import HoldReference, PiecewiseLinearReference
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import PlantConfig, RigidBodyState
 from sitl_plant.wind import TurbulenceConfig

@@ -27,13 +27,13 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, cast
 
-from trisitl.foundation import cpu
-from trisitl.foundation.hil import ports_for
+from trisitl_foundation import cpu
+from trisitl_foundation.hil import ports_for
 
 if TYPE_CHECKING:
     from gcs_scripts.vehicle import Vehicle
-from trisitl.foundation.signing import read_key_file
-from trisitl.foundation.view_wire import truth_port
+from trisitl_foundation.signing import read_key_file
+from trisitl_foundation.view_wire import truth_port
 
 try:
     import fcntl
@@ -390,7 +390,7 @@ class SitlPair:
 
     def start(self, timeout: float = 30.0):
         from gcs_scripts.vehicle import Vehicle
-        from trisitl.foundation.signing import read_key_file
+        from trisitl_foundation.signing import read_key_file
 
         key = read_key_file(self.signing_key) if self.signing_key is not None else None
         self.vehicle = Vehicle(self.url, timeout=timeout, signing_key=key)  # listen before the vehicle sends
@@ -457,7 +457,7 @@ class SitlPair:
 
 # ====================================================================== Sitl
 DEFAULT_STARTUP_TIMEOUT = 60.0
-TLOG_BUFFER = 1 << 16  # autopilot/tlog.py writes through a 64 KiB buffer
+TLOG_BUFFER = 1 << 16  # autopilot/logger/tlog.py writes through a 64 KiB buffer
 _run_options: set[str] | None = None
 
 
@@ -994,7 +994,7 @@ class Sitl:
         gcs = cast(GroundStation, self.gcs)  # (started)
         home = gcs.home
         if plan_home is not None and home is not None:
-            from trisitl.foundation.geodesy import geodetic_to_ned
+            from trisitl_foundation.geodesy import geodetic_to_ned
 
             n, e, _ = geodetic_to_ned(home, plan_home[0], plan_home[1], home[2])
             if math.hypot(n, e) > 50.0:

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 from autopilot.commander.failsafe import Action, Condition
-from autopilot.events import CRITICAL as SEVERITY_CRITICAL, EMERGENCY as SEVERITY_EMERGENCY, WARNING
+from autopilot.system.events import CRITICAL as SEVERITY_CRITICAL, EMERGENCY as SEVERITY_EMERGENCY, WARNING
 
 NONE, LOW, CRITICAL, EMERGENCY = range(4)  # PX4's battery_status WARNING_*; MAV_BATTERY_CHARGE_STATE is this + 1
 

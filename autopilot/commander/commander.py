@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import math
 
-from trisitl.foundation.rotations import Vec3, euler_from_rot
+from trisitl_foundation.rotations import Vec3, euler_from_rot
 
-from autopilot.command_limits import MIN_TAKEOFF_HEIGHT, target_refusal
-from autopilot.command_result import ACCEPTED, CommandResult, Result, denied, rejected
+from autopilot.control.command_limits import MIN_TAKEOFF_HEIGHT, target_refusal
+from autopilot.system.command_result import ACCEPTED, CommandResult, Result, denied, rejected
 from autopilot.commander import arming, failure_detector
 from autopilot.commander.failsafe import Action, Condition, FailsafeArbiter
 from autopilot.commander.failure_detector import MOTOR_MESSAGE, FailureDetector, MotorFailureDetector
@@ -30,18 +30,18 @@ from autopilot.commander.monitors import (
     default_monitors,
 )
 from autopilot.commander.mode_rules import entry_refusal
-from autopilot.controller import AttitudeReference, ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.fence_rally import validate_fence, validate_rally
-from autopilot.geofence import Fence
-from autopilot.events import CRITICAL, HOME_CHANGED, INFO, NOTICE, WARNING, EventQueue, FailsafeEvent
-from autopilot.mission import MissionProgress, MissionStore
-from autopilot.mission_feasibility import Finding, MissionFeasibility
-from autopilot.modes import LandedState, Mode
+from autopilot.control.controller import AttitudeReference, ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.missions.fence_rally import validate_fence, validate_rally
+from autopilot.missions.geofence import Fence
+from autopilot.system.events import CRITICAL, HOME_CHANGED, INFO, NOTICE, WARNING, EventQueue, FailsafeEvent
+from autopilot.missions.mission import MissionProgress, MissionStore
+from autopilot.missions.mission_feasibility import Finding, MissionFeasibility
+from autopilot.system.modes import LandedState, Mode
 from autopilot.navigator.navigator import Navigator
 from autopilot.navigator.offboard import OffboardInput, SetpointFrame
 from autopilot.navigator.orbit import OrbitRequest
-from autopilot.params import ParamStore
+from autopilot.system.params import ParamStore
 
 ESTIMATE_LOST = Condition(
     "estimate lost", Action.LAND, "Failsafe: state estimate lost, landing", CRITICAL, user_can_override=False
@@ -132,7 +132,9 @@ class Commander:
         self.manual_link = next(m for m in self.monitors if isinstance(m, ManualControlLoss))
         self.battery = next(m for m in self.monitors if isinstance(m, BatteryMonitor)).estimate
         self.geofence = next(m for m in self.monitors if isinstance(m, GeofenceBreach))
-        self.feasibility = MissionFeasibility()  # PX4's mission feasibility check (autopilot/mission_feasibility.py)
+        self.feasibility = (
+            MissionFeasibility()
+        )  # PX4's mission feasibility check (autopilot/missions/mission_feasibility.py)
         self._deadline = -math.inf  # the earliest plant time a timed monitor could see its condition (-inf: ask now)
         self.armed = False
         # the flight was terminated (DO_FLIGHTTERMINATION or a failsafe's): irreversible until the autopilot restarts
@@ -349,7 +351,7 @@ class Commander:
         return self.offboard.accept_attitude(self.time, q, body_rates, yaw_rate, thrust)
 
     def manual_control(self, x: float, y: float, z: float, r: float) -> CommandResult:
-        """One MANUAL_CONTROL in PX4's scaling (:class:`autopilot.manual_input.ManualInput`)."""
+        """One MANUAL_CONTROL in PX4's scaling (:class:`autopilot.system.manual_input.ManualInput`)."""
         result = self.navigator.manual.accept(self.time, x, y, z, r)
         if result.ok:
             self._heard(self.manual_link)

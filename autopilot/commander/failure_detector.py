@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from trisitl.foundation.rotations import Mat3, Vec3
+from trisitl_foundation.rotations import Mat3, Vec3
 
 TILT_COS = math.cos(math.radians(60.0))
 TRIGGER_TIME = 0.5  # s
@@ -45,7 +45,7 @@ class MotorFailureDetector:
     """PX4's actuator failure detection (FD_ACT_EN, FD_ACT_MOT_TOUT), from ESC telemetry: a motor
     whose reported speed stays more than MOTOR_DEVIATION of the maximum speed away from its
     command for the timeout has failed. This vehicle's ESC report is its actuator output after
-    failure injection (autopilot/failure_injection.py): a stopped motor reports 0, a jammed one
+    failure injection (autopilot/system/failure_injection.py): a stopped motor reports 0, a jammed one
     the speed it holds. A tri-rotor has no spare rotor to fly on, so the commander terminates."""
 
     __slots__ = ("threshold", "_since", "failed", "watching")

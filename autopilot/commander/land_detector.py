@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from autopilot.modes import LandedState
+from autopilot.system.modes import LandedState
 
 CONTACT_TIME = 1.0  # s of low thrust and no motion before the vehicle counts as landed
 LOW_THRUST = 0.6  # of the weight

@@ -7,9 +7,9 @@ mission loaded, no offboard stream); Mission mode also PX4's mission feasibility
 
 from __future__ import annotations
 
-from autopilot.command_result import CommandResult, denied, rejected
-from autopilot.mission_feasibility import refusal
-from autopilot.modes import Mode
+from autopilot.system.command_result import CommandResult, denied, rejected
+from autopilot.missions.mission_feasibility import refusal
+from autopilot.system.modes import Mode
 
 
 def entry_refusal(commander, mode: Mode) -> CommandResult | None:
@@ -21,7 +21,7 @@ def entry_refusal(commander, mode: Mode) -> CommandResult | None:
         return rejected(f"{'Mission' if mode is Mode.MISSION else mode.value} denied: no position estimate")
     if needs_home and commander.home is None:
         return rejected("Return denied: no home position")
-    if mode is Mode.MISSION:  # PX4's feasibility check (autopilot/mission_feasibility.py): a mission not valid
+    if mode is Mode.MISSION:  # PX4's feasibility check (autopilot/missions/mission_feasibility.py): a mission not valid
         bad = refusal(commander.mission_findings())
         if bad is not None:
             return denied(bad)

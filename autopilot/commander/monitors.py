@@ -19,9 +19,9 @@ import math
 
 from autopilot.commander.battery import BatteryMonitor
 from autopilot.commander.failsafe import Action, Condition
-from autopilot.events import CRITICAL, WARNING
-from autopilot.geofence import BREACH_NONE, Breach, Fence, fence_from_items, predicted_position
-from autopilot.modes import LandedState, Mode
+from autopilot.system.events import CRITICAL, WARNING
+from autopilot.missions.geofence import BREACH_NONE, Breach, Fence, fence_from_items, predicted_position
+from autopilot.system.modes import LandedState, Mode
 
 LINK_LOSS_ACTIONS = {1: Action.HOLD, 2: Action.RTL, 3: Action.LAND, 5: Action.TERMINATE, 6: Action.TERMINATE}
 ACTION_NAMES = {
@@ -149,7 +149,7 @@ GEOFENCE_IDLE_PERIOD = 0.1  # s (plant): how often a disabled geofence looks whe
 
 class GeofenceBreach:
     """In the air, the position (with GF_PREDICT also where braking now would stop,
-    ``autopilot/geofence.py``) outside the fence: GF_ACTION. Looked at every GEOFENCE_PERIOD while a
+    ``autopilot/missions/geofence.py``) outside the fence: GF_ACTION. Looked at every GEOFENCE_PERIOD while a
     fence is enabled (fence items, GF_MAX_HOR_DIST or GF_MAX_VER_DIST), every
     GEOFENCE_IDLE_PERIOD otherwise (to see an upload or a parameter set); between looks, what the
     last one saw. The user may leave the Hold, Return or Land it chose (PX4: "ensure the user can

@@ -13,22 +13,22 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-from trisitl.foundation import px4_modes
-from trisitl.foundation.geodesy import geodetic_to_ned
-from trisitl.foundation.mavlink_io import mavlink
-from trisitl.foundation.mavlink_protocol_version import MAVLINK_MSG_ID_PROTOCOL_VERSION
+from trisitl_foundation import px4_modes
+from trisitl_foundation.geodesy import geodetic_to_ned
+from trisitl_foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_protocol_version import MAVLINK_MSG_ID_PROTOCOL_VERSION
 
-from autopilot.command_result import CommandResult, Result
+from autopilot.system.command_result import CommandResult, Result
 from autopilot.commander.arming import FORCE_ARM_MAGIC
-from autopilot.events import INFO, NOTICE, WARNING
+from autopilot.system.events import INFO, NOTICE, WARNING
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.frames import altitude_amsl
 from autopilot.mavlink import standard_modes
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 from autopilot.mavlink.telemetry import Streams, Telemetry
-from autopilot.modes import Mode, mode_from_px4, px4_mode_name
+from autopilot.system.modes import Mode, mode_from_px4, px4_mode_name
 from autopilot.navigator.orbit import OrbitRequest
-from autopilot.params import ParamStore
+from autopilot.system.params import ParamStore
 
 MAV_RESULT = {
     Result.ACCEPTED: mavlink.MAV_RESULT_ACCEPTED,
@@ -276,7 +276,7 @@ def set_actuator(c: CommandContext) -> CommandOutcome:
     As PX4: the command is ACCEPTED (its commander answers so unconditionally); index 0 sets all six values
     (a NaN one puts its output at the disarmed value), another index changes nothing; the outputs configured
     as a peripheral (PWM_MAIN_FUNCn 301..306) follow while armed. The rotors and the tail servo never do
-    (autopilot/outputs.py). COMMAND_INT: param5 and param6 are x and y * 1e-7 (both INT32_MAX: NaN), as PX4's
+    (autopilot/control/outputs.py). COMMAND_INT: param5 and param6 are x and y * 1e-7 (both INT32_MAX: NaN), as PX4's
     mavlink_receiver turns every COMMAND_INT's x and y into a vehicle command's."""
     p = c.p
     if c.frame is not None:

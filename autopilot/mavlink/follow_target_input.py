@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from trisitl.foundation.geodesy import geodetic_to_ned
+from trisitl_foundation.geodesy import geodetic_to_ned
 
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 

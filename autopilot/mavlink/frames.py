@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_io import mavlink
 
 ABSOLUTE = (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT)
 RELATIVE = (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)

@@ -36,7 +36,7 @@ import zlib
 from pathlib import Path
 from typing import BinaryIO, Callable, NamedTuple, cast
 
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_io import mavlink
 
 from autopilot.mavlink.log_protocol import send_unlogged
 from autopilot.mavlink.vehicle_files import NotInTree, PathRefused, VehicleFiles, split_path

@@ -16,10 +16,10 @@ import math
 import time
 from typing import Callable, NamedTuple
 
-from trisitl.foundation.hil import AUTOPILOT_COMPONENT_ID
-from trisitl.foundation.mavlink_io import Address, UdpLink
+from trisitl_foundation.hil import AUTOPILOT_COMPONENT_ID
+from trisitl_foundation.mavlink_io import Address, UdpLink
 
-from autopilot.events import WARNING
+from autopilot.system.events import WARNING
 
 GCS_POLL_PERIOD = 0.001  # s of wall time between polls of the GCS sockets
 

@@ -34,17 +34,17 @@ from __future__ import annotations
 import math
 import time
 
-from trisitl.foundation.airframe import Airframe
-from trisitl.foundation.hil import (
+from trisitl_foundation.airframe import Airframe
+from trisitl_foundation.hil import (
     HIL_FLAG_LOCKSTEP,
     HIL_MODE_ARMED,
     HIL_MODE_CUSTOM,
     N_CONTROLS,
     controls_from_actuators,
 )
-from trisitl.foundation.mavlink_io import UdpLink, mavlink
+from trisitl_foundation.mavlink_io import UdpLink, mavlink
 
-from autopilot.events import INFO, NOTICE, WARNING
+from autopilot.system.events import INFO, NOTICE, WARNING
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.telemetry import (
     SENSOR_ACCEL,

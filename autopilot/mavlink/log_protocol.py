@@ -31,9 +31,9 @@ import math
 import time
 from typing import Callable
 
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_io import mavlink
 
-from autopilot.events import WARNING
+from autopilot.system.events import WARNING
 from autopilot.mavlink.vehicle_files import LogFile, VehicleFiles
 
 CHUNK = 90  # LOG_DATA.data

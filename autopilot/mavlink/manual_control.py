@@ -1,10 +1,10 @@
 """MANUAL_CONTROL off the wire (a ground station's joystick, MAVSDK's manual_control plugin) into
-the commander's manual input, in PX4's scaling (autopilot/manual_input.py). Refusals reach the
+the commander's manual input, in PX4's scaling (autopilot/system/manual_input.py). Refusals reach the
 sender at most once a second."""
 
 from __future__ import annotations
 
-from autopilot.events import WARNING
+from autopilot.system.events import WARNING
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 from autopilot.mavlink.offboard_input import REFUSAL_NOTICE_PERIOD, NoticeLimiter
 

@@ -6,7 +6,7 @@ Download: MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST_INT -> MISSION_
 Clear: MISSION_CLEAR_ALL of one type, or of MAV_MISSION_TYPE_ALL (all three).
 The legacy float forms (MISSION_ITEM, MISSION_REQUEST) are accepted and
 answered in kind, as the spec allows. Every item is validated on arrival
-(missions: ``autopilot/mission.py``; fence and rally: ``autopilot/fence_rally.py``);
+(missions: ``autopilot/missions/mission.py``; fence and rally: ``autopilot/missions/fence_rally.py``);
 a refused item, an out-of-sequence item, or an upload that times out ends
 the transfer with a MISSION_ACK naming the reason (and a STATUSTEXT), and
 the items already on the vehicle stay untouched and active. Only a
@@ -27,12 +27,19 @@ from __future__ import annotations
 import math
 from typing import cast
 
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_io import mavlink
 
 from autopilot.commander import Commander
-from autopilot.events import INFO, WARNING
-from autopilot.fence_rally import validate_fence, validate_fence_item, validate_rally, validate_rally_item
-from autopilot.mission import FRAME_MISSION, MAX_ITEMS, GLOBAL_FRAMES, MissionItem, validate_item, validate_mission
+from autopilot.system.events import INFO, WARNING
+from autopilot.missions.fence_rally import validate_fence, validate_fence_item, validate_rally, validate_rally_item
+from autopilot.missions.mission import (
+    FRAME_MISSION,
+    MAX_ITEMS,
+    GLOBAL_FRAMES,
+    MissionItem,
+    validate_item,
+    validate_mission,
+)
 
 RETRY_S = 1.5  # MAVLink's suggested item timeout: the missing item is requested again
 TIMEOUT_S = 5.0  # PX4's mission protocol timeout: an upload silent this long is abandoned

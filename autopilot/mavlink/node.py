@@ -20,16 +20,24 @@ import sys
 import time
 from pathlib import Path
 
-from trisitl.foundation import cpu, lifetime
-from trisitl.foundation.airframe import Airframe
-from trisitl.foundation.hil import AUTOPILOT_COMPONENT_ID, GCS_REMOTE_PORT, LOOPBACK, ports_for
-from trisitl.foundation.mavlink_io import PeerWait, UdpLink, mavlink
-from trisitl.foundation.signing import SigningKeyError, read_key_file
+from trisitl_foundation import cpu, lifetime
+from trisitl_foundation.airframe import Airframe
+from trisitl_foundation.hil import AUTOPILOT_COMPONENT_ID, GCS_REMOTE_PORT, LOOPBACK, ports_for
+from trisitl_foundation.mavlink_io import PeerWait, UdpLink, mavlink
+from trisitl_foundation.signing import SigningKeyError, read_key_file
 
-from autopilot.ekf import Ekf, ekf_from_params
-from autopilot.estimator import GroundTruthEstimator
-from autopilot.events import CRITICAL, HOME_CHANGED, NOTICE, WARNING, FailsafeEvent, MissionItemReached, StatusText
-from autopilot.fence_rally import validate_fence, validate_rally
+from autopilot.estimation.ekf import Ekf, ekf_from_params
+from autopilot.estimation.estimator import GroundTruthEstimator
+from autopilot.system.events import (
+    CRITICAL,
+    HOME_CHANGED,
+    NOTICE,
+    WARNING,
+    FailsafeEvent,
+    MissionItemReached,
+    StatusText,
+)
+from autopilot.missions.fence_rally import validate_fence, validate_rally
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink.commands import CommandHandlers, NodeServices
 from autopilot.mavlink.file_services import FileServices
@@ -44,10 +52,10 @@ from autopilot.mavlink.tunes import TuneInput
 from autopilot.mavlink.ulogger import FlightLogger
 from autopilot.mavlink.signing import SigningControl, carries_key
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
-from autopilot.mission import MissionStore
-from autopilot.params import ParamError, ParamStore
-from autopilot.storage import remove_stale_temps
-from autopilot.tlog import TlogWriter
+from autopilot.missions.mission import MissionStore
+from autopilot.system.params import ParamError, ParamStore
+from autopilot.system.storage import remove_stale_temps
+from autopilot.logger.tlog import TlogWriter
 
 INTERNALS_PERIOD = 0.02  # s: controller internals into the log at 50 Hz
 HOUSEKEEPING_PERIOD = 1.0  # s of wall time: the flight log flushed (a crash loses at most this), signing upkeep
@@ -471,8 +479,8 @@ def log_file_name(instance: int) -> str:
 
 
 def run(args) -> int:
-    from trisitl.foundation.airframe import load_airframe
-    from trisitl.foundation.presets import preset
+    from trisitl_foundation.airframe import load_airframe
+    from trisitl_foundation.presets import preset
 
     if getattr(args, "cpu", None) is not None:
         try:

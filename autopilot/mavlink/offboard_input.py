@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import math
 
-from trisitl.foundation.geodesy import geodetic_to_ned
+from trisitl_foundation.geodesy import geodetic_to_ned
 
-from autopilot.events import WARNING
+from autopilot.system.events import WARNING
 from autopilot.mavlink.frames import altitude_amsl
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
 from autopilot.navigator.offboard import SetpointFrame

@@ -76,7 +76,7 @@ def pack_params(params: Iterable[tuple[str, bool, float, float]], query: str = "
 
 
 def pack_store(store, query: str = "") -> bytes:
-    """A :class:`autopilot.params.ParamStore`'s parameters, in its PARAM_VALUE order."""
-    from autopilot.params import INT32
+    """A :class:`autopilot.system.params.ParamStore`'s parameters, in its PARAM_VALUE order."""
+    from autopilot.system.params import INT32
 
     return pack_params(((d.name, d.kind == INT32, store[d.name], float(d.default)) for d in store.defs), query)

@@ -11,12 +11,12 @@ from __future__ import annotations
 import math
 import struct
 
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_io import mavlink
 
-from autopilot.events import WARNING
+from autopilot.system.events import WARNING
 from autopilot.mavlink.ftp import crc32_px4
 from autopilot.mavlink.gcs_links import GcsLinks, Peer
-from autopilot.params import INT32, ParamError, ParamStore
+from autopilot.system.params import INT32, ParamError, ParamStore
 
 INT_TYPES = (
     mavlink.MAV_PARAM_TYPE_INT32,

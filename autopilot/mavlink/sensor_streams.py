@@ -14,7 +14,7 @@
   harness); streamed only to a link that asks for it with SET_MESSAGE_INTERVAL.
 - ACTUATOR_OUTPUT_STATUS: as PX4's stream of actuator_outputs: ``active`` the
   number of outputs (8, PWM_MAIN 1..8), ``actuator[0..7]`` their PWM (us):
-  rotors 1-3, the tail servo, the peripherals (autopilot/outputs.py).
+  rotors 1-3, the tail servo, the peripherals (autopilot/control/outputs.py).
 - PROTOCOL_VERSION: MAVLink 2 (on request only).
 
 Every builder runs after the lockstep answer, at its stream's rate on the
@@ -26,8 +26,8 @@ from __future__ import annotations
 import math
 import time
 
-from trisitl.foundation.mavlink_io import mavlink
-from trisitl.foundation.mavlink_protocol_version import MAVLink_protocol_version_message
+from trisitl_foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_protocol_version import MAVLink_protocol_version_message
 
 UNKNOWN_COVARIANCE = [math.nan] + [0.0] * 20  # MAVLink: NaN in the first element, covariance unknown
 DIAGONAL = (0, 6, 11, 15, 18, 20)  # the diagonal's places in a 6x6 upper triangle, row-major

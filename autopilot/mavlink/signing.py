@@ -3,7 +3,7 @@
 The key and the last timestamp live in ``STATE_DIR/signing.json`` (written atomically, as parameters and
 missions: a ``kill -9`` leaves the old or the new file). Once a key is set every frame sent on those links
 is signed and every frame received is checked by pymavlink under the accept rules of
-:mod:`trisitl.foundation.signing` (replays and forgeries refused without moving the sender's stream,
+:mod:`trisitl_foundation.signing` (replays and forgeries refused without moving the sender's stream,
 unsigned frames refused but for PX4's short allowlist).
 
 Timestamps follow the wall clock (10 us since 2015; the MAVLink signing guide): every
@@ -27,11 +27,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from trisitl.foundation import signing
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation import signing
+from trisitl_foundation.mavlink_io import mavlink
 
-from autopilot.events import NOTICE, WARNING
-from autopilot.storage import write_json_atomic
+from autopilot.system.events import NOTICE, WARNING
+from autopilot.system.storage import write_json_atomic
 
 SAVE_EVERY = 10 * signing.TICKS_PER_S  # saved when ours has moved this far since the last save
 RESTORE_AHEAD = (

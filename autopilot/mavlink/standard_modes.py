@@ -15,10 +15,10 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import development as dialect
 
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.mavlink_io import mavlink
 
-from autopilot.command_result import CommandResult, Result
-from autopilot.modes import Mode, custom_mode
+from autopilot.system.command_result import CommandResult, Result
+from autopilot.system.modes import Mode, custom_mode
 
 NON_STANDARD = mavlink.MAV_STANDARD_MODE_NON_STANDARD
 # (mode, standard mode, PX4's name, properties), in PX4's nav_state order

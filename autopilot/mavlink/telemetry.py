@@ -11,17 +11,17 @@ import heapq
 import math
 import zlib
 
-from trisitl.foundation import VERSION as __version__
-from trisitl.foundation.geodesy import ned_to_geodetic
-from trisitl.foundation.hil import battery_status
-from trisitl.foundation.mavlink_io import mavlink
-from trisitl.foundation.rotations import euler_from_rot, rot_to_quat
+from trisitl_foundation import VERSION as __version__
+from trisitl_foundation.geodesy import ned_to_geodetic
+from trisitl_foundation.hil import battery_status
+from trisitl_foundation.mavlink_io import mavlink
+from trisitl_foundation.rotations import euler_from_rot, rot_to_quat
 
-from autopilot.controller import AttitudeReference
+from autopilot.control.controller import AttitudeReference
 from autopilot.flight_stack import FlightStack
 from autopilot.mavlink import standard_modes
 from autopilot.mavlink.sensor_streams import SensorStreams
-from autopilot.modes import Mode, custom_mode
+from autopilot.system.modes import Mode, custom_mode
 
 CAPABILITIES = (
     mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -361,7 +361,7 @@ class Telemetry:
         g = self.stack.gps
         if g is None:
             return None
-        # the extensions: alt_ellipsoid (the model's altitudes are ellipsoidal: trisitl/foundation/geodesy.py),
+        # the extensions: alt_ellipsoid (the model's altitudes are ellipsoidal: trisitl_foundation/geodesy.py),
         # h_acc / v_acc in mm from the fix's eph / epv (cm, PX4's reading of HIL_GPS); HIL_GPS carries no speed
         # or heading accuracy, and no GPS yaw: 0, unknown
         h_acc = g.eph * 10 if g.eph != 65535 else 0
@@ -405,7 +405,7 @@ class Telemetry:
 
     def servo_output_raw(self):
         """SERVO_OUTPUT_RAW port 0: the PWM of outputs 1..8 (after motor and servo failures), as PX4's
-        actuator outputs (autopilot/outputs.py)."""
+        actuator outputs (autopilot/control/outputs.py)."""
         pwm = self.stack.output_pwm()
         return mavlink.MAVLink_servo_output_raw_message(int(self.fc.time * 1e6) & 0xFFFFFFFF, 0, *pwm[:8])
 

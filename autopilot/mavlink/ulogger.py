@@ -1,7 +1,7 @@
 """The flight log as PX4's logger writes it: a ULog file per flight under LOG_DIR/YYYY-MM-DD/HH_MM_SS.ulg.
 
 Owned by the node. ``step(t)`` runs after every answered sample (never on
-the critical path): it samples the topics that are due (:mod:`autopilot.log_topics`,
+the critical path): it samples the topics that are due (:mod:`autopilot.logger.log_topics`,
 at the intervals of the ``SDLOG_PROFILE`` sets) from the flight stack and
 appends their ``D`` messages to a buffer in memory; ``flush()`` (the node's
 once-a-second housekeeping, and at disarm) writes the buffer to the file
@@ -16,7 +16,7 @@ disarming (a file per flight, the default); 1 from boot until the first
 disarm; 2 from boot until shutdown; 3 while the AUX1 input is above 30 %
 (this vehicle's manual input has no AUX1: never); 4 from the first arming
 until shutdown. A full disk stops the log as the .tlog's
-(:mod:`autopilot.tlog`: less than 50 MiB free, or a failed write: ``stopped``
+(:mod:`autopilot.logger.tlog`: less than 50 MiB free, or a failed write: ``stopped``
 says why, the vehicle flies on). When the file cannot keep up (the buffer
 past :data:`MAX_BUFFER`: a stalled disk) data is dropped until the next
 flush, which writes a dropout ``O`` with the log time lost.
@@ -29,12 +29,12 @@ import time
 from pathlib import Path
 from typing import BinaryIO
 
-from trisitl.foundation import VERSION
-from trisitl.foundation import ulog
+from trisitl_foundation import VERSION
+from trisitl_foundation import ulog
 
-from autopilot.log_topics import NESTED, SOURCE, TOPICS, Samplers, selected
-from autopilot.params import INT32
-from autopilot.tlog import MIN_FREE_BYTES, free_bytes
+from autopilot.logger.log_topics import NESTED, SOURCE, TOPICS, Samplers, selected
+from autopilot.system.params import INT32
+from autopilot.logger.tlog import MIN_FREE_BYTES, free_bytes
 
 MAX_BUFFER = 16 * 1024 * 1024  # bytes waiting for the file before data is dropped
 MAX_PENDING = 32  # texts and commands kept between two samples while not logging

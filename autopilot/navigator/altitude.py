@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import math
 
-from trisitl.foundation.rotations import rot_from_euler
+from trisitl_foundation.rotations import rot_from_euler
 
-from autopilot.controller import AttitudeReference
-from autopilot.estimator import Estimate
-from autopilot.modes import Mode
+from autopilot.control.controller import AttitudeReference
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.modes import Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.offboard_attitude import CLIMB_TARGET, attitude_reference
 

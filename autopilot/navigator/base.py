@@ -13,10 +13,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from autopilot.command_result import CommandResult
-from autopilot.controller import AttitudeReference, ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.modes import Mode
+from autopilot.system.command_result import CommandResult
+from autopilot.control.controller import AttitudeReference, ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.modes import Mode
 
 if TYPE_CHECKING:
     from autopilot.navigator.navigator import Navigator

@@ -4,7 +4,7 @@ station reports with FOLLOW_TARGET, FLW_TGT_DST away, FLW_TGT_HT up, at FLW_TGT_
 As PX4's FlightTaskAutoFollowTarget:
 
 - The target: its reports smoothed by the alpha-beta-gamma
-  :class:`autopilot.follow_target.TargetEstimator` (FLW_TGT_RS). PX4 passes that estimate
+  :class:`autopilot.navigator.follow_target.TargetEstimator` (FLW_TGT_RS). PX4 passes that estimate
   through a second-order filter (1 rad/s) as well; here the :class:`SetpointTracker`'s limits
   keep the place flown to feasible, and without that filter a 1 Hz target with 1 m of noise is
   followed within 5.6 m instead of 11.3 m in PX4's own test (tests/test_follow.py).
@@ -35,17 +35,17 @@ from __future__ import annotations
 
 import math
 
-from trisitl.foundation.rotations import Vec3
+from trisitl_foundation.rotations import Vec3
 
-from autopilot.command_result import CommandResult, rejected
-from autopilot.controller import ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.follow_target import TargetEstimator
-from autopilot.modes import LandedState, Mode
+from autopilot.system.command_result import CommandResult, rejected
+from autopilot.control.controller import ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.navigator.follow_target import TargetEstimator
+from autopilot.system.modes import LandedState, Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
-from autopilot.ramp import max_speed_from_distance, ramp
-from autopilot.setpoint_tracker import ZERO, SetpointTracker
+from autopilot.motion_planning.ramp import max_speed_from_distance, ramp
+from autopilot.motion_planning.setpoint_tracker import ZERO, SetpointTracker
 
 TARGET_SPEED_FOR_COURSE = 1.0  # m/s: slower, the target's course is not updated (PX4's deadzone)
 ALT_ACCEPTANCE = 3.0  # m: farther than this from the follow height, only the height is flown (PX4)

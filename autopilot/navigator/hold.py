@@ -12,14 +12,14 @@ from __future__ import annotations
 import math
 from typing import cast
 
-from trisitl.foundation.rotations import Vec3
+from trisitl_foundation.rotations import Vec3
 
-from autopilot.controller import ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.modes import Mode
+from autopilot.control.controller import ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.modes import Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
-from autopilot.setpoint_tracker import ZERO, SetpointTracker
+from autopilot.motion_planning.setpoint_tracker import ZERO, SetpointTracker
 
 
 class HoldMode(NavigatorMode):

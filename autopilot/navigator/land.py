@@ -4,10 +4,10 @@ calls for."""
 
 from __future__ import annotations
 
-from autopilot.controller import ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.events import INFO
-from autopilot.modes import LandedState, Mode
+from autopilot.control.controller import ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.events import INFO
+from autopilot.system.modes import LandedState, Mode
 from autopilot.navigator.base import NavigatorMode
 
 

@@ -1,12 +1,12 @@
 """Mission (PX4 AUTO_MISSION): fly the stored items from the current one.
 
 The mode owns its legs (the leg flown now, its clock, the hold at its end);
-:class:`autopilot.mission.MissionProgress` owns which item is current. Two
+:class:`autopilot.missions.mission.MissionProgress` owns which item is current. Two
 references along the legs (``TRI_MIS_REF``): the paper's linear legs
 (:class:`LinearLeg`, straight on into the next leg without stopping) and the
 default, flown as PX4 flies them: a waypoint with no hold time followed by
 another waypoint or loiter item is flown through (:class:`TrackedLeg` with the
-next waypoint: PX4's speed through the corner, ``autopilot/auto_trajectory.py``);
+next waypoint: PX4's speed through the corner, ``autopilot/motion_planning/auto_trajectory.py``);
 a leg that ends in a stop (hold time, the last item, a loiter item, before a
 landing or a COMPONENT_ARM_DISARM item) is a jerk-limited rest-to-rest
 :class:`SmoothLeg` from rest, or a :class:`TrackedLeg` braking to the point
@@ -19,15 +19,15 @@ from __future__ import annotations
 import math
 from typing import Any, cast
 
-from trisitl.foundation.rotations import Vec3
+from trisitl_foundation.rotations import Vec3
 
-from autopilot.auto_trajectory import VelocitySmoother, WaypointLimits, WaypointVelocity
-from autopilot.command_limits import MAX_JUMPS_PER_SECOND, MIN_HEIGHT, MIN_TAKEOFF_HEIGHT, target_refusal
-from autopilot.command_result import CommandResult, denied
-from autopilot.controller import ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.events import INFO, WARNING
-from autopilot.mission import (
+from autopilot.motion_planning.auto_trajectory import VelocitySmoother, WaypointLimits, WaypointVelocity
+from autopilot.control.command_limits import MAX_JUMPS_PER_SECOND, MIN_HEIGHT, MIN_TAKEOFF_HEIGHT, target_refusal
+from autopilot.system.command_result import CommandResult, denied
+from autopilot.control.controller import ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.events import INFO, WARNING
+from autopilot.missions.mission import (
     NAV_LAND,
     NAV_LOITER_TIME,
     NAV_LOITER_UNLIM,
@@ -38,7 +38,7 @@ from autopilot.mission import (
     MissionItem,
     SmoothLeg,
 )
-from autopilot.modes import LandedState, Mode
+from autopilot.system.modes import LandedState, Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
 from autopilot.navigator.rtl import ReturnPhases

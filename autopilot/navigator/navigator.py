@@ -11,17 +11,17 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, cast
 
-from trisitl.foundation.rotations import Vec3, euler_from_rot
+from trisitl_foundation.rotations import Vec3, euler_from_rot
 
-from autopilot.command_result import CommandResult
-from autopilot.controller import AttitudeReference, ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.events import EventQueue
-from autopilot.manual_input import ManualInput
-from autopilot.modes import LandedState, Mode
+from autopilot.system.command_result import CommandResult
+from autopilot.control.controller import AttitudeReference, ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.events import EventQueue
+from autopilot.system.manual_input import ManualInput
+from autopilot.system.modes import LandedState, Mode
 from autopilot.navigator.base import NavigatorMode
-from autopilot.params import ParamStore
-from autopilot.setpoint_shaper import SetpointShaper
+from autopilot.system.params import ParamStore
+from autopilot.motion_planning.setpoint_shaper import SetpointShaper
 
 if TYPE_CHECKING:  # (the modes import this module)
     from autopilot.navigator.follow import FollowTargetMode

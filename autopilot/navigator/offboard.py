@@ -15,17 +15,17 @@ import enum
 import math
 from dataclasses import dataclass, replace
 
-from trisitl.foundation.rotations import Vec3, euler_from_rot, mat_vec
+from trisitl_foundation.rotations import Vec3, euler_from_rot, mat_vec
 
-from autopilot.command_limits import MAX_DISTANCE, MAX_HEIGHT
-from autopilot.command_result import ACCEPTED, CommandResult, denied, rejected
-from autopilot.controller import ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.modes import Mode
+from autopilot.control.command_limits import MAX_DISTANCE, MAX_HEIGHT
+from autopilot.system.command_result import ACCEPTED, CommandResult, denied, rejected
+from autopilot.control.controller import ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.modes import Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
 from autopilot.navigator.offboard_attitude import AttitudeSetpoint, OffboardAttitude, attitude_setpoint
-from autopilot.setpoint_tracker import SetpointTracker
+from autopilot.motion_planning.setpoint_tracker import SetpointTracker
 
 MAX_SETPOINT_SPEED = 20.0  # m/s
 MAX_SETPOINT_ACCEL = 20.0  # m/s^2

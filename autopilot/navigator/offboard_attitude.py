@@ -30,12 +30,12 @@ import math
 from dataclasses import dataclass
 from typing import cast
 
-from trisitl.foundation.rotations import Mat3, Vec3, euler_from_rot, log_so3, mat_t_mul, quat_to_rot
+from trisitl_foundation.rotations import Mat3, Vec3, euler_from_rot, log_so3, mat_t_mul, quat_to_rot
 
-from autopilot.command_result import CommandResult, denied
-from autopilot.controller import AttitudeReference
-from autopilot.envelope import limit_tilt
-from autopilot.estimator import Estimate
+from autopilot.system.command_result import CommandResult, denied
+from autopilot.control.controller import AttitudeReference
+from autopilot.control.envelope import limit_tilt
+from autopilot.estimation.estimator import Estimate
 
 MAX_BODY_RATE = math.radians(360.0)  # rad/s, per axis: faster setpoints are refused
 LEASH = math.radians(30.0)  # rad: how far an integrated body-rate attitude may run ahead of the vehicle

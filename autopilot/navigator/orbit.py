@@ -28,17 +28,17 @@ import math
 from dataclasses import dataclass
 from typing import cast
 
-from trisitl.foundation.rotations import Vec3, euler_from_rot
+from trisitl_foundation.rotations import Vec3, euler_from_rot
 
-from autopilot.command_limits import target_refusal
-from autopilot.command_result import ACCEPTED, CommandResult, Result, denied
-from autopilot.controller import ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.modes import Mode
+from autopilot.control.command_limits import target_refusal
+from autopilot.system.command_result import ACCEPTED, CommandResult, Result, denied
+from autopilot.control.controller import ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.modes import Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.navigator import wrap
-from autopilot.ramp import ramp
-from autopilot.setpoint_tracker import SetpointTracker
+from autopilot.motion_planning.ramp import ramp
+from autopilot.motion_planning.setpoint_tracker import SetpointTracker
 
 RADIUS_MIN = 1.0  # m, PX4's smallest orbit radius
 RADIUS_MAX = 1000.0  # m, PX4's MC_ORBIT_RAD_MAX default

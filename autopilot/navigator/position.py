@@ -1,6 +1,6 @@
 """Position (PX4 POSCTL, its FlightTaskManualPosition) from MANUAL_CONTROL sticks.
 
-The sticks (:class:`autopilot.manual_input.ManualInput`, past MPC_HOLD_DZ) command velocities
+The sticks (:class:`autopilot.system.manual_input.ManualInput`, past MPC_HOLD_DZ) command velocities
 along the heading: pitch forward / back and roll right / left up to MPC_VEL_MANUAL, throttle above
 centre climbs up to MPC_Z_VEL_MAX_UP and below it descends up to MPC_Z_VEL_MAX_DN, yaw turns at
 up to MPC_MAN_Y_MAX; all through the :class:`SetpointTracker`, so within MPC_XY_VEL_MAX,
@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import math
 
-from autopilot.controller import ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.manual_input import CENTRED
-from autopilot.modes import Mode
+from autopilot.control.controller import ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.manual_input import CENTRED
+from autopilot.system.modes import Mode
 from autopilot.navigator.hold import HoldMode
 
 

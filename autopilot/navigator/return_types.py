@@ -7,7 +7,8 @@ landing and its position items, all in local NED) and gives a :class:`ReturnPlan
 a candidate replaces the best so far only when it is MIN_DIST_THRESHOLD (2 m) closer; a rally point within
 LAND_APPROACH_ASSOCIATION (10 m) of home is home's and is skipped, except by types 5 and 6; the mission's
 landing counts only when the mission has a landing item. A direct return (:data:`DIRECT`) climbs to the
-return altitude (:func:`return_altitude`), flies straight (around the fence, ``autopilot/geofence_avoidance.py``),
+return altitude (:func:`return_altitude`), flies straight (around the fence:
+``autopilot/missions/geofence_avoidance.py``),
 descends to RTL_DESCEND_ALT above the destination, waits RTL_LAND_DELAY and lands; to the mission's landing
 it lands on arrival (the landing item is flown as the mission flies it). A mission return
 (:data:`MISSION_FORWARD`, :data:`MISSION_REVERSE`) flies the mission's position items at their own
@@ -21,7 +22,7 @@ import math
 from dataclasses import dataclass, field
 from typing import cast
 
-from trisitl.foundation.rotations import Vec3
+from trisitl_foundation.rotations import Vec3
 
 MIN_DIST_THRESHOLD = 2.0  # m: how much closer a destination must be to replace the best so far (PX4's)
 LAND_APPROACH_ASSOCIATION = 10.0  # m: a rally point this close to home counts as home's (PX4's)

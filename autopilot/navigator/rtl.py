@@ -3,7 +3,7 @@ flown as PX4's RTL_DIRECT and mission returns fly them.
 
 :class:`ReturnPhases` is the sequence itself: for a direct return, climb to the return altitude (RTL_RETURN_ALT
 above the destination, the RTL_CONE_ANG cone within RTL_MIN_DIST of it), round the geofence
-(``autopilot/geofence_avoidance.py``) when the straight line crosses it, fly to the destination, descend to
+(``autopilot/missions/geofence_avoidance.py``) when the straight line crosses it, fly to the destination, descend to
 RTL_DESCEND_ALT above it, wait RTL_LAND_DELAY (-1: loiter there), land; for a mission return, the mission's
 position items at their own altitudes, then the landing. The mission's RETURN_TO_LAUNCH items fly the same
 return (PX4 switches to Return at one); its LAND items fly :meth:`ReturnPhases.fly_to` and
@@ -12,14 +12,14 @@ return (PX4 switches to Return at one); its LAND items fly :meth:`ReturnPhases.f
 
 from __future__ import annotations
 
-from trisitl.foundation.rotations import Vec3
+from trisitl_foundation.rotations import Vec3
 
-from autopilot.controller import ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.events import CRITICAL, INFO
-from autopilot.fence_rally import rally_ned
-from autopilot.geofence_avoidance import avoidance_path, node_count
-from autopilot.mission import (
+from autopilot.control.controller import ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.events import CRITICAL, INFO
+from autopilot.missions.fence_rally import rally_ned
+from autopilot.missions.geofence_avoidance import avoidance_path, node_count
+from autopilot.missions.mission import (
     GLOBAL_FRAMES,
     NAV_LAND,
     NAV_LOITER_TIME,
@@ -28,7 +28,7 @@ from autopilot.mission import (
     NAV_WAYPOINT,
     RELATIVE_FRAMES,
 )
-from autopilot.modes import Mode
+from autopilot.system.modes import Mode
 from autopilot.navigator.base import NavigatorMode
 from autopilot.navigator.return_types import DIRECT, RETURN_TYPES, ReturnContext, ReturnPlan, return_altitude
 

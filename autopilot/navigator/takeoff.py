@@ -3,10 +3,10 @@ altitude the command gave), then Hold."""
 
 from __future__ import annotations
 
-from autopilot.controller import ReferenceSample
-from autopilot.estimator import Estimate
-from autopilot.events import INFO
-from autopilot.modes import Mode
+from autopilot.control.controller import ReferenceSample
+from autopilot.estimation.estimator import Estimate
+from autopilot.system.events import INFO
+from autopilot.system.modes import Mode
 from autopilot.navigator.base import NavigatorMode
 
 

@@ -78,8 +78,8 @@ def _replay(argv: list[str]) -> int:
             print(f"trial {a.trial}: nothing to show ({row.get('outcome_detail', row['outcome'])})", file=sys.stderr)
             return 1
         from trisitl.campaign.trials import setup
-        from trisitl.foundation.hil import DEFAULT_HOME
-        from trisitl.foundation.view_wire import geometry_of
+        from trisitl_foundation.hil import DEFAULT_HOME
+        from trisitl_foundation.view_wire import geometry_of
         from trisitl.view.cli import serve_replay
         from trisitl.view.replay import flight_log_events
         from trisitl.view.state import Fleet

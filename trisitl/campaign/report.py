@@ -7,7 +7,7 @@
   from above;
 - ``gain_plane.png`` (when two gains vary): where flights stayed stable in the gain plane, with the
   region where the gains meet the paper's sufficient conditions (eq 22-26,
-  :func:`autopilot.gain_check.check_gains`) shaded;
+  :func:`autopilot.control.gain_check.check_gains`) shaded;
 - ``summary.md`` embedding them.
 """
 
@@ -173,8 +173,8 @@ def _gain_pair(spec: CampaignSpec) -> tuple[str, str] | None:
 
 def check_region(spec: CampaignSpec, pair: tuple[str, str], xs, ys, rows: list[dict]) -> np.ndarray:
     """check_gains over a grid of the pair (the other gains as the campaign's first trial had them)."""
-    from autopilot.controller import Gains
-    from autopilot.gain_check import check_gains
+    from autopilot.control.controller import Gains
+    from autopilot.control.gain_check import check_gains
     from trisitl.campaign.trials import nominal_airframe
 
     base = {k: getattr(Gains(), k) for k in ("k_x", "k_v", "k_i", "k_R", "k_Omega")}
@@ -213,7 +213,7 @@ def gain_plane(spec: CampaignSpec, rows: list[dict], path: Path, resolution: int
     ax.scatter(x[stable], y[stable], s=36, color="tab:green", marker="o", label=f"flown, stable ({stable.sum()})")
     ax.scatter(x[~stable], y[~stable], s=40, color="tab:red", marker="x", label=f"flown, not ({(~stable).sum()})")
     ax.plot([], [], color="tab:blue", lw=6, alpha=0.3, label="meets eq 22-26 (trisitl check-gains)")
-    from autopilot.controller import Gains
+    from autopilot.control.controller import Gains
 
     d = Gains()
     px, py = getattr(d, pair[0].split(".")[1]), getattr(d, pair[1].split(".")[1])

@@ -309,7 +309,7 @@ def parse_spec(text: str, source: str = "<spec>", base: Path | None = None, nomi
         except OSError as exc:
             raise SpecError(f"{source}: campaign.airframe_file {path}: {exc.strerror or exc}") from None
         try:
-            from trisitl.foundation.airframe import AirframeError, parse_airframe
+            from trisitl_foundation.airframe import AirframeError, parse_airframe
 
             nominal_drag = parse_airframe(tomllib.loads(airframe_text), airframe_source).drag_coefficient
         except (AirframeError, tomllib.TOMLDecodeError) as exc:

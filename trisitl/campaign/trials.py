@@ -22,12 +22,12 @@ from typing import Any
 import numpy as np
 
 from trisitl.campaign.spec import PAPER_SCENARIOS, CampaignSpec, sample
-from trisitl.foundation.airframe import Airframe, load_airframe, parse_airframe
-from trisitl.foundation.rotations import euler_from_rot, mat_t_mul, norm, quat_to_rot, rotation_angle
+from trisitl_foundation.airframe import Airframe, load_airframe, parse_airframe
+from trisitl_foundation.rotations import euler_from_rot, mat_t_mul, norm, quat_to_rot, rotation_angle
 from trisitl.headless import FlightLog
 from trisitl.paper import CONTROL_RATE_HZ, PaperSettings, fly_case, metrics
 
-from autopilot.controller import Gains
+from autopilot.control.controller import Gains
 from sitl_plant.dynamics import PlantConfig, RigidBodyState
 
 OUTCOMES = ("completed", "lost control", "failsafe", "timeout")
@@ -98,7 +98,7 @@ def _airframe(nominal: Airframe, values: dict, section: str) -> Airframe:
 
 def setup(spec: CampaignSpec, values: dict) -> TrialSetup:
     """The flight a trial's values describe (pure)."""
-    from trisitl.foundation.rotations import rot_from_euler, rot_to_quat
+    from trisitl_foundation.rotations import rot_from_euler, rot_to_quat
 
     nominal = nominal_airframe(spec)
     truth = _airframe(nominal, values, "airframe")
@@ -255,8 +255,8 @@ def _run_until(v, rec, done, t_end: float, chunk: float = 0.25) -> bool:
 
 def _fly_stack(spec: CampaignSpec, s: TrialSetup) -> tuple[FlightLog, str, str]:
     """Mission or offboard step through the whole flight stack, arming to landing."""
-    from autopilot.mission import MissionItem, MissionStore
-    from autopilot.modes import LandedState, Mode
+    from autopilot.missions.mission import MissionItem, MissionStore
+    from autopilot.system.modes import LandedState, Mode
     from autopilot.navigator.offboard import SetpointFrame
     from trisitl.headless import SimulatedVehicle
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from trisitl.foundation import lifetime
+from trisitl_foundation import lifetime
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,8 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def replay_fleet(airframe_path: str | None):
-    from trisitl.foundation.airframe import load_airframe
-    from trisitl.foundation.view_wire import geometry_of
+    from trisitl_foundation.airframe import load_airframe
+    from trisitl_foundation.view_wire import geometry_of
     from trisitl.view.state import Fleet
 
     return Fleet(geometry_of(load_airframe(airframe_path)))
@@ -54,7 +54,7 @@ def serve_replay(events, fleet, port: int | None, speed: float = 1.0) -> int:
 
 
 def run(args) -> int:
-    from trisitl.foundation.hil import MAX_INSTANCE
+    from trisitl_foundation.hil import MAX_INSTANCE
     from trisitl.view.server import ViewServer
 
     lifetime.exit_with(getattr(args, "exit_with", None))

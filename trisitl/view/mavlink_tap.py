@@ -22,8 +22,8 @@ from __future__ import annotations
 import socket
 import time
 
-from trisitl.foundation.hil import AUTOPILOT_COMPONENT_ID, ports_for
-from trisitl.foundation.mavlink_io import mavlink
+from trisitl_foundation.hil import AUTOPILOT_COMPONENT_ID, ports_for
+from trisitl_foundation.mavlink_io import mavlink
 
 from trisitl.view.state import FENCE, MISSION, RALLY, VehicleView
 

@@ -5,7 +5,7 @@ A replay is a time-ordered list of events, each ``(t, sysid, kind, payload)``: `
 ``"items"`` a mission list. :class:`Player` applies them up to its clock; the page's slider seeks (a seek
 back replays from the start, which is milliseconds for a flight's events), pauses and sets the speed.
 
-- A ``.ulg`` (the autopilot's ULog) is read by :mod:`trisitl.foundation.ulog` and turned into the same
+- A ``.ulg`` (the autopilot's ULog) is read by :mod:`trisitl_foundation.ulog` and turned into the same
   messages (:func:`ulog_events`).
 - A ``.tlog`` (the autopilot's, :mod:`gcs_scripts.tlog`) holds what the vehicle told its ground station
   and its controller's internals (DEBUG_VECT E_X, E_R, CHI, RPM; NAMED_VALUE_FLOAT TAIL), not the plant's
@@ -19,7 +19,7 @@ from __future__ import annotations
 import bisect
 import math
 
-from trisitl.foundation.rotations import rot_from_euler, rot_to_quat
+from trisitl_foundation.rotations import rot_from_euler, rot_to_quat
 
 from trisitl.view.state import Fleet
 
@@ -65,7 +65,7 @@ class ReplayError(ValueError):
 
 
 def ulog_events(path) -> list[tuple]:
-    """The events of the autopilot's ULog (``.ulg``, :mod:`trisitl.foundation.ulog`), as the MAVLink messages
+    """The events of the autopilot's ULog (``.ulg``, :mod:`trisitl_foundation.ulog`), as the MAVLink messages
     a ground station would have been sent (:func:`tlog_events`'s kind): vehicle_status as HEARTBEAT,
     vehicle_local_position, vehicle_attitude, vehicle_local_position_setpoint, home_position, mission_result;
     tri_controller_status as DEBUG_VECT ``E_X``, ``E_R``, ``CHI``, ``RPM`` and NAMED_VALUE_FLOAT ``TAIL``.
@@ -73,8 +73,8 @@ def ulog_events(path) -> list[tuple]:
     from pathlib import Path
 
     from gcs_scripts.plot import NAV_STATE_MODES
-    from trisitl.foundation import px4_modes, ulog
-    from trisitl.foundation.mavlink_io import mavlink
+    from trisitl_foundation import px4_modes, ulog
+    from trisitl_foundation.mavlink_io import mavlink
 
     try:
         u = ulog.read(Path(path).read_bytes())

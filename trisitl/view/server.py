@@ -6,7 +6,7 @@
   the current state) and then :data:`PAGE_RATE_HZ` times a wall second. A page whose socket is backed up
   is skipped (no queue grows for a slow or hung page); a page may send ``{"replay": ...}`` commands.
 - UDP ``19570 + instance`` for each instance watched: its plant's truth datagrams
-  (:mod:`trisitl.foundation.view_wire`).
+  (:mod:`trisitl_foundation.view_wire`).
 - :class:`~trisitl.view.mavlink_tap.VehicleTap` per live vehicle: what its autopilot knows (its socket
   drained at each push, not watched by the event loop).
 
@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from trisitl.foundation.view_wire import VIEW_HOST, decode, truth_port
+from trisitl_foundation.view_wire import VIEW_HOST, decode, truth_port
 
 from trisitl.view.state import Fleet
 

@@ -1,6 +1,6 @@
 """What the 3-D view shows of each vehicle, merged from its two sources; no sockets, no clock.
 
-- the plant's truth (:mod:`trisitl.foundation.view_wire` datagrams): pose, rotor speeds, tail angle,
+- the plant's truth (:mod:`trisitl_foundation.view_wire` datagrams): pose, rotor speeds, tail angle,
   battery, simulated time and pacing;
 - what the autopilot knows, as a ground station learns it over MAVLink (:mod:`trisitl.view.mavlink_tap`,
   or a flight log's messages in a replay): mode, armed, estimate (LOCAL_POSITION_NED), setpoint
@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import math
 
-from trisitl.foundation.geodesy import geodetic_to_ned, ned_to_geodetic
-from trisitl.foundation.px4_modes import name as mode_name
-from trisitl.foundation.view_wire import geometry_of  # noqa: F401  (the replay's geometry)
+from trisitl_foundation.geodesy import geodetic_to_ned, ned_to_geodetic
+from trisitl_foundation.px4_modes import name as mode_name
+from trisitl_foundation.view_wire import geometry_of  # noqa: F401  (the replay's geometry)
 
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MISSION, FENCE, RALLY = 0, 1, 2  # MAV_MISSION_TYPE

@@ -1,0 +1,1 @@
+"""Estimation: the estimator interface, ground truth, the EKF and the barometer calibration."""

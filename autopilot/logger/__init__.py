@@ -1,0 +1,1 @@
+"""Flight logs: the ULog topics and their samplers, the .tlog writer."""

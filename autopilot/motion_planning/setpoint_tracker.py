@@ -1,0 +1,157 @@
+"""A reference that follows a stream of setpoints within speed, acceleration and jerk limits.
+
+Offboard setpoints come as any mix of position, velocity and acceleration,
+and a client may send anything: a position 50 m away, a velocity step from
+rest, a trajectory it shaped itself. :class:`SetpointTracker` turns each
+into a reference (p, v, a) for the geometric controller the way PX4's
+position controller treats its setpoints, as a cascade:
+
+- position error -> velocity: ``v_des = v_sp + u s(d)`` toward the setpoint
+  at distance ``d``, with ``s = min(k_p d, sqrt(a_max d))`` (proportional
+  near, a braking profile at half the acceleration limit far away, so it
+  stops without overshoot); velocity alone: ``v_des = v_sp``;
+- ``v_des`` within MPC_XY_VEL_MAX (horizontal norm) and MPC_Z_VEL_MAX_UP /
+  _DN;
+- velocity error -> acceleration: ``a_des = a_sp + k_v (v_des - v)``, within
+  MPC_ACC_HOR / MPC_ACC_VERT, and falling toward zero as a speed limit
+  nears (``k_v`` times the speed left); acceleration alone: ``a_des = a_sp``;
+- the reference's acceleration moves toward ``a_des`` at most MPC_JERK_MAX.
+
+A consistent trajectory (``p = p_sp``, ``v = v_sp``, ``a = a_sp``, inside
+the limits) is followed exactly, with no lag; anything else is reached as
+fast as the limits allow. With ``k_v = 4 k_p`` the linear part is critically
+damped.
+"""
+
+from __future__ import annotations
+
+import math
+
+from typing import cast
+
+from trisitl_foundation.rotations import Vec3
+
+K_P = 1.0  # 1/s, position error -> velocity
+K_V = 4.0  # 1/s, velocity error -> acceleration
+REST_POSITION_SQ = 1e-8  # (1e-4 m)^2: within this of a position setpoint, still, the reference rests on it
+REST_SPEED_SQ = 1e-8
+REST_ACCEL_SQ = 1e-6
+ZERO = _ZERO = (0.0, 0.0, 0.0)  # one tuple: ``v is ZERO`` tells a resting reference cheaply
+
+
+class SetpointTracker:
+    def __init__(self):
+        self.p: Vec3 = _ZERO
+        self.v: Vec3 = _ZERO
+        self.a: Vec3 = _ZERO
+        self.set_limits(5.0, 2.0, 1.0, 2.0, 2.0, 8.0)
+
+    def set_limits(self, v_xy: float, v_up: float, v_down: float, a_xy: float, a_z: float, jerk: float) -> None:
+        self.v_xy, self.v_up, self.v_down, self.a_xy, self.a_z, self.jerk = v_xy, v_up, v_down, a_xy, a_z, jerk
+
+    def _toward_speed_limits(self, v: Vec3, a: Vec3) -> Vec3:
+        """No acceleration that would carry the speed past a limit: approaching one, the
+        acceleration along it falls as ``K_V`` times the speed still left (so it reaches zero
+        smoothly, within the jerk limit, instead of being cut at the limit)."""
+        ax, ay, az = a
+        az = min(az, K_V * (self.v_down - v[2]))
+        az = max(az, K_V * (-self.v_up - v[2]))
+        h = math.hypot(v[0], v[1])
+        if h > 1e-9:
+            ux, uy = v[0] / h, v[1] / h
+            along = ax * ux + ay * uy
+            cap = K_V * (self.v_xy - h)
+            if along > cap:
+                ax, ay = ax - (along - cap) * ux, ay - (along - cap) * uy
+        return ax, ay, az
+
+    def braked(self) -> bool:
+        """Still (below 5 cm/s)."""
+        v = self.v
+        return v[0] * v[0] + v[1] * v[1] + v[2] * v[2] < 0.0025
+
+    def reset(self, position: Vec3, velocity: Vec3 = _ZERO, acceleration: Vec3 = _ZERO) -> None:
+        self.p, self.v, self.a = (
+            cast(Vec3, tuple(position)),
+            cast(Vec3, tuple(velocity)),
+            cast(Vec3, tuple(acceleration)),
+        )
+
+    def _speed_limited(self, v: Vec3) -> Vec3:
+        h = math.hypot(v[0], v[1])
+        vx, vy = (v[0], v[1]) if h <= self.v_xy else (v[0] * self.v_xy / h, v[1] * self.v_xy / h)
+        return vx, vy, max(-self.v_up, min(self.v_down, v[2]))
+
+    def _accel_limited(self, a: Vec3) -> Vec3:
+        h = math.hypot(a[0], a[1])
+        ax, ay = (a[0], a[1]) if h <= self.a_xy else (a[0] * self.a_xy / h, a[1] * self.a_xy / h)
+        return ax, ay, max(-self.a_z, min(self.a_z, a[2]))
+
+    def step(
+        self,
+        dt: float,
+        position: Vec3 | None,
+        velocity: Vec3 | None,
+        acceleration: Vec3 | None,
+        speed: float | None = None,
+    ) -> tuple[Vec3, Vec3, Vec3]:
+        """Advance ``dt`` s toward the setpoint (None: not given); returns (p, v, a). ``speed``
+        caps the speed toward a position (a goto's or a mission's speed)."""
+        p, v, a = self.p, self.v, self.a
+        if position is not None and velocity is None and acceleration is None:
+            if p == position and v == _ZERO and a == _ZERO:  # at rest on the setpoint: nothing to do
+                return p, v, a
+            ex, ey, ez = position[0] - p[0], position[1] - p[1], position[2] - p[2]
+            if (
+                ex * ex + ey * ey + ez * ez < REST_POSITION_SQ
+                and v[0] * v[0] + v[1] * v[1] + v[2] * v[2] < REST_SPEED_SQ
+                and a[0] * a[0] + a[1] * a[1] + a[2] * a[2] < REST_ACCEL_SQ
+            ):
+                # arrived: snap (a step of at most 1e-4 m, 1e-4 m/s, 1e-3 m/s^2), then rest
+                self.p, self.v, self.a = cast(Vec3, tuple(position)), _ZERO, _ZERO
+                return self.p, _ZERO, _ZERO
+        a_ff = acceleration or _ZERO
+        if position is not None:
+            v_ff = velocity or _ZERO
+            ex, ey, ez = position[0] - p[0], position[1] - p[1], position[2] - p[2]
+            d = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if d > 1e-9:
+                a_line = min(self.a_xy, self.a_z)
+                s = min(K_P * d, math.sqrt(a_line * d))
+                if speed is not None and speed > 0.0:
+                    s = min(s, speed)
+                s /= d
+                v_des: Vec3 | None = (v_ff[0] + ex * s, v_ff[1] + ey * s, v_ff[2] + ez * s)
+            else:
+                v_des = v_ff
+        else:
+            v_des = velocity
+        if v_des is not None:
+            v_des = self._speed_limited(v_des)
+            a_des = (
+                a_ff[0] + K_V * (v_des[0] - v[0]),
+                a_ff[1] + K_V * (v_des[1] - v[1]),
+                a_ff[2] + K_V * (v_des[2] - v[2]),
+            )
+        else:
+            a_des = a_ff
+        return self._integrate(dt, self._accel_limited(self._toward_speed_limits(v, a_des)))
+
+    def _integrate(self, dt: float, a_des: Vec3) -> tuple[Vec3, Vec3, Vec3]:
+        """The acceleration toward ``a_des`` at most ``jerk dt``, the speed within its limits, the
+        position by the trapezoid rule; the new (p, v, a)."""
+        p, v, a = self.p, self.v, self.a
+        dax, day, daz = a_des[0] - a[0], a_des[1] - a[1], a_des[2] - a[2]
+        n = math.sqrt(dax * dax + day * day + daz * daz)
+        lim = self.jerk * dt
+        if n > lim:
+            dax, day, daz = dax * lim / n, day * lim / n, daz * lim / n
+        a = (a[0] + dax, a[1] + day, a[2] + daz)
+        v_new = self._speed_limited((v[0] + a[0] * dt, v[1] + a[1] * dt, v[2] + a[2] * dt))
+        p = (
+            p[0] + 0.5 * (v[0] + v_new[0]) * dt,
+            p[1] + 0.5 * (v[1] + v_new[1]) * dt,
+            p[2] + 0.5 * (v[2] + v_new[2]) * dt,
+        )
+        self.p, self.v, self.a = p, v_new, a
+        return p, v_new, a

@@ -1,0 +1,128 @@
+"""The viewer's truth datagram: what a plant tells a 3-D viewer (``trisitl view``, docs/view.md) about itself.
+
+Every plant sends one UDP datagram to 127.0.0.1:(:data:`TRUTH_PORT_BASE` + instance) (``--truth-port PORT``
+elsewhere, 0 never) at a fixed wall-clock rate (:data:`VIEW_RATE_HZ`) whatever the simulation speed: one
+non-blocking ``sendto`` of about 400 bytes, dropped by the kernel when nobody listens, so a viewer started
+at any time (``trisitl view``) finds the truth of every running vehicle on its instance's port. The payload
+is JSON (one object, the keys of :func:`encode`): the viewer forwards it to its pages as it is, and at 30
+datagrams a second its format costs nothing that matters; the plant's loop only reads the clock once a step.
+
+Frames as everywhere (docs/flight-model.md): position and velocity NED in metres from the plant's
+origin, the quaternion Hamilton ``(w, x, y, z)`` body FRD -> NED, rotor speeds in rpm, the tail
+servo angle in radians.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+
+VIEW_RATE_HZ = 30.0  # truth datagrams a wall second
+VIEW_HOST = "127.0.0.1"
+TRUTH_PORT_BASE = 19570  # + instance: where a plant's truth datagrams go (beside PX4's 18570 + instance GCS ports)
+
+
+def truth_port(instance: int) -> int:
+    """The UDP port instance ``instance``'s plant sends its truth to."""
+    return TRUTH_PORT_BASE + instance
+
+
+def geometry_of(airframe) -> dict:
+    """The arms of an :class:`~trisitl_foundation.airframe.Airframe` as the viewer draws them: rotor 1 (the tail,
+    tilting about body x) at (l1, 0, 0), rotors 2 and 3 at (-l2, +-l3, 0), the servo's limit and the top speed."""
+    return {
+        "l1": airframe.l1,
+        "l2": airframe.l2,
+        "l3": airframe.l3,
+        "servo_max": airframe.actuators.servo_angle_max,
+        "rpm_max": airframe.actuators.rotor_speed_max,
+        "name": airframe.name,
+    }
+
+
+def encode(
+    system_id: int,
+    instance: int,
+    sim_time: float,
+    step: int,
+    speed: float,
+    position,
+    velocity,
+    quaternion,
+    rotor_speeds,
+    servo_angle: float,
+    on_ground: bool,
+    geometry: dict,
+    battery: tuple[float, float] | None,
+    home: tuple[float, float, float],
+) -> bytes:
+    """One datagram. ``speed``: the plant's pacing (inf: max, sent as 0); ``geometry``: the airframe's
+    arms (``l1``, ``l2``, ``l3`` m, ``servo_max`` rad, ``rpm_max``); ``battery``: (volts, state of charge 0..1) or
+    None; ``home``: the plant's origin (lat deg, lon deg, alt m)."""
+    return json.dumps(
+        {
+            "sysid": system_id,
+            "instance": instance,
+            "t": round(sim_time, 6),
+            "step": step,
+            "wall": round(time.time(), 4),
+            "speed": 0.0 if speed == float("inf") else speed,
+            "x": [round(v, 4) for v in position],
+            "v": [round(v, 3) for v in velocity],
+            "q": [round(v, 6) for v in quaternion],
+            "rpm": [round(v, 1) for v in rotor_speeds],
+            "tail": round(servo_angle, 5),
+            "ground": bool(on_ground),
+            "geom": geometry,
+            "battery": None if battery is None else [round(battery[0], 3), round(battery[1], 4)],
+            "home": list(home),
+        },
+        separators=(",", ":"),
+    ).encode()
+
+
+def decode(data: bytes) -> dict | None:
+    """The datagram's object, or None when it is not one (anything else on the port is ignored)."""
+    try:
+        obj = json.loads(data)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(obj, dict) or not isinstance(obj.get("sysid"), int) or "x" not in obj:
+        return None
+    return obj
+
+
+class ViewPublisher:
+    """The plant's side: ``due(now)`` says whether a datagram is due at wall time ``now`` (monotonic);
+    ``send(payload)`` sends it without ever blocking or raising (nobody listening is the normal case)."""
+
+    def __init__(self, port: int, rate_hz: float = VIEW_RATE_HZ, host: str = VIEW_HOST):
+        if not 0 < port < 65536:
+            raise ValueError(f"view port must be 1..65535, got {port}")
+        self.address = (host, port)
+        self.period = 1.0 / rate_hz
+        self.next_due = 0.0
+        self.sent = 0
+        self.dropped = 0
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+
+    def due(self, now: float) -> bool:
+        if now < self.next_due:
+            return False
+        # fixed rate on the wall clock; after a gap (a stalled machine) the next one a period from now, not at
+        # once (no burst to catch up)
+        nxt = self.next_due + self.period
+        self.next_due = nxt if nxt > now else now + self.period
+        return True
+
+    def send(self, payload: bytes) -> None:
+        try:
+            self.sock.sendto(payload, self.address)
+            self.sent += 1
+        except OSError:  # ECONNREFUSED from an earlier datagram nobody took, a full buffer: drop it
+            self.dropped += 1
+
+    def close(self) -> None:
+        self.sock.close()
