@@ -1,4 +1,5 @@
 import math
+import os
 import re
 
 import pytest
@@ -20,6 +21,31 @@ def pytest_ignore_collect(collection_path, config):
     ):
         return True
     return None
+
+
+STRICT_SKIPS = "TRISITL_STRICT_SKIPS"  # set by .ci/run: where every extra is installed, a skip is a failure
+
+
+def _strict(report) -> None:
+    """A skipped report made a failure, with its reason, under TRISITL_STRICT_SKIPS=1."""
+    if report.skipped and os.environ.get(STRICT_SKIPS) == "1" and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        report.outcome = "failed"
+        report.longrepr = f"skipped under {STRICT_SKIPS}=1 (CI runs every test): {reason}"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """With TRISITL_STRICT_SKIPS=1 (CI installs every test extra and chromium) a skipped test fails with
+    its reason: a client that stopped importing, a port that was never free, a browser that is gone
+    must not pass as "skipped". Without it (a developer's machine lacking an extra) skips stay skips."""
+    _strict((yield).get_result())
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector):
+    """The same for a module skipped whole (``pytest.importorskip`` or ``skip(allow_module_level=True)``)."""
+    _strict((yield).get_result())
 
 
 @pytest.fixture(scope="session")
