@@ -34,11 +34,15 @@ FLAGS = [
     "--use-angle=swiftshader",
     "--enable-unsafe-swiftshader",
     "--disable-dev-shm-usage",
-    "--window-size=1280,800",
     "--mute-audio",
     "--remote-debugging-port=0",
     "--remote-allow-origins=*",
 ]
+
+
+# The docs' screenshots (TRISITL_VIEW_SCREENSHOTS=DIR) at a desktop's size; otherwise a smaller window: WebGL
+# runs in software here, and a frame of 800 x 500 costs the 2-core machine 2.6 times less than 1280 x 800
+SIZE = (1280, 800) if os.environ.get("TRISITL_VIEW_SCREENSHOTS") else (800, 500)
 
 
 class BrowserError(RuntimeError):
@@ -55,7 +59,7 @@ class Browser:
         self.profile = tempfile.TemporaryDirectory(prefix="trisitl-chromium-", ignore_cleanup_errors=True)
         self._log = open(Path(self.profile.name) / "chromium.log", "wb")  # never a pipe nobody drains
         self.proc = subprocess.Popen(
-            [CHROMIUM, *FLAGS, f"--user-data-dir={self.profile.name}", url],
+            [CHROMIUM, *FLAGS, f"--window-size={SIZE[0]},{SIZE[1]}", f"--user-data-dir={self.profile.name}", url],
             stdout=subprocess.DEVNULL,
             stderr=self._log,
             start_new_session=True,

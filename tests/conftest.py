@@ -26,6 +26,13 @@ def pytest_ignore_collect(collection_path, config):
 STRICT_SKIPS = "TRISITL_STRICT_SKIPS"  # set by .ci/run: where every extra is installed, a skip is a failure
 
 
+def pytest_collection_modifyitems(session, config, items):
+    """The tests that fly the real processes (``sitl``, seconds to a minute each) run first, the in-process
+    ones (milliseconds to seconds) after them: pytest-xdist's workers then end together, the short tests
+    filling the gaps, instead of one worker finishing a long flight alone at the end."""
+    items.sort(key=lambda item: item.get_closest_marker("sitl") is None)
+
+
 def _strict(report) -> None:
     """A skipped report made a failure, with its reason, under TRISITL_STRICT_SKIPS=1."""
     if report.skipped and os.environ.get(STRICT_SKIPS) == "1" and not hasattr(report, "wasxfail"):

@@ -25,7 +25,7 @@ pytestmark = pytest.mark.sitl  # real SITL processes over UDP (tests/README.md)
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-OLD_LOG_BYTES = 3_000_000  # a multi-MB log for the rates
+OLD_LOG_BYTES = 1_000_000  # a log of 11,000 LOG_DATA messages: long enough for the rates
 OLD_START_US = 1_600_000_000_000_000  # 2020-09-13
 ALL = 0xFFFFFFFF
 

@@ -134,11 +134,11 @@ def test_mavsdk_follow_me(tmp_path):
 ANGLE_CHANGES = {5: 180.0, 20: 0.0, 35: 45.0, 55: -45.0}
 SAMPLES = 75
 PX4_TOLERANCE_M = 11.0  # PX4's test
-# here, the worst over the four angles: position only, the first checks after 180 deg depend on the
-# reports' timing (the target's course comes from 1 Hz noisy positions as it starts): measured 5.2 to
-# 7.3 m over the wire, in-process 7.7 m on the second and 3.9 to 8.1 m with the reports 0 to 0.1 s late;
-# with the velocity 3.7 to 3.9 m (in-process 3.7 m, 3.5 to 3.7 m with that lateness)
-TOLERANCE_M = {False: 9.0, True: 5.0}
+# here, the worst over the four angles with the velocity reported: 3.7 to 3.9 m over the wire (in-process
+# 3.7 m). The position-only case (the target's course from 1 Hz noisy positions) is flown in-process
+# (tests/test_follow.py, test_follow_angle_changes_as_px4_streaming_test), and FOLLOW_TARGET without a
+# velocity is read there message by message (test_follow_target_message_and_refusals)
+TOLERANCE_M = 5.0
 
 
 def noise(count: int, std: float) -> tuple[float, float, float]:
@@ -147,7 +147,7 @@ def noise(count: int, std: float) -> tuple[float, float, float]:
     return rng.gauss(0.0, std), rng.gauss(0.0, std), rng.gauss(0.0, std)
 
 
-async def streaming(instance: int, log: list[str], with_velocity: bool) -> dict:
+async def streaming(instance: int, log: list[str]) -> dict:
     out: dict = {"checks": []}
     async with autopilot(instance) as drone:
         telemetry, action, follow = TelemetryAsync(drone), ActionAsync(drone), FollowMeAsync(drone)
@@ -201,8 +201,8 @@ async def streaming(instance: int, log: list[str], with_velocity: bool) -> dict:
                 count += 1
             pn = noise(count, 1.0)
             lat, lon, _ = ned_to_geodetic(origin, target[0] + pn[0], target[1] + pn[1], 0.0)
-            vel = noise(count, 0.1) if with_velocity else (math.nan,) * 3
-            if with_velocity and i > min(ANGLE_CHANGES):
+            vel = noise(count, 0.1)
+            if i > min(ANGLE_CHANGES):
                 vel = (vel[0] + 2.0, vel[1], vel[2])
             await asyncio.wait_for(
                 follow.set_target_location(TargetLocation(lat, lon, home.absolute_altitude_m + pn[2], *vel)), 5
@@ -220,12 +220,11 @@ async def streaming(instance: int, log: list[str], with_velocity: bool) -> dict:
     return out
 
 
-@pytest.mark.parametrize("with_velocity", [False, True], ids=["position", "position and velocity"])
-def test_mavsdk_follow_target_streaming_angles(tmp_path, with_velocity):
+def test_mavsdk_follow_target_streaming_angles(tmp_path):
     """PX4's test_follow_target_streaming over the wire: after each set_config angle change the vehicle
     sits at FLW_TGT_DST from the target at FLW_TGT_FA from its course (0 ahead, 180 behind, 45 front
     right, -45 front left), 10 m above home."""
-    out, _, _ = flown_with_mavsdk(tmp_path, lambda n, log: streaming(n, log, with_velocity), timeout=300)
+    out, _, _ = flown_with_mavsdk(tmp_path, lambda n, log: streaming(n, log), timeout=300)
     worst: dict = {}
     offsets: dict = {}  # per angle: (first, last) check's (north, east) offset from the target
     for i, angle, dn, de, alt in out["checks"]:
@@ -242,4 +241,4 @@ def test_mavsdk_follow_target_streaming_angles(tmp_path, with_velocity):
         offsets,
     )
     assert len(worst) == len(ANGLE_CHANGES)
-    assert max(worst.values()) < TOLERANCE_M[with_velocity], worst
+    assert max(worst.values()) < TOLERANCE_M, worst

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from browser_helpers import CHROMIUM, Browser, png_is_blank, wait_http
+from browser_helpers import CHROMIUM, SIZE, Browser, png_is_blank, wait_http
 from sitl_helpers import SitlPair
 from trisitl.testing import Sitl, stop_process_group
 from test_view import write_tlog
@@ -182,7 +182,9 @@ def test_view_of_a_mission_with_its_fence_and_rally_point(tmp_path):
             assert snap["mission"][1]["x"][2] == pytest.approx(-5.0, abs=0.05)
             assert snap["rally"][0]["x"] == pytest.approx([-4.0, 16.0, -10.0], abs=0.05)
             for _ in range(6):  # the mouse wheel zooms the follow camera out: the whole square in sight
-                b.call("Input.dispatchMouseEvent", type="mouseWheel", x=640, y=400, deltaX=0, deltaY=300)
+                b.call(
+                    "Input.dispatchMouseEvent", type="mouseWheel", x=SIZE[0] // 2, y=SIZE[1] // 2, deltaX=0, deltaY=300
+                )
             start_mission(MissionClient(v), items, timeout=60, say=lambda _text: None)
             end = time.monotonic() + 120
             while v.wait("MISSION_CURRENT", timeout=10).seq < 2 and time.monotonic() < end:
