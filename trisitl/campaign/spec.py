@@ -285,6 +285,14 @@ def parse_spec(text: str, source: str = "<spec>", base: Path | None = None, nomi
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{source}: not valid TOML: {exc}") from None
+    return spec_from_tables(data, source, base, nominal_drag)
+
+
+def spec_from_tables(
+    data: dict, source: str = "<spec>", base: Path | None = None, nominal_drag: float = 0.0
+) -> CampaignSpec:
+    """:func:`parse_spec` on the tables of a spec already read (``tomllib.loads``'s dict), with the
+    same checks and refusals: for whoever builds a spec's tables itself (trisitl.rl's episodes)."""
     for k in data:
         if k not in TOP_KEYS:
             raise SpecError(f"{source}: unknown key {k!r} (sections: {', '.join(sorted(TOP_KEYS))})")
