@@ -1,16 +1,54 @@
-"""Parameters set after the start reach what was built from them, in-process as over MAVLink: the
-flight stack subscribes to the parameter store (autopilot/flight_stack.py) and rebuilds the controller
-and the navigator's limits when one of the parameters it read changes, whoever changed it."""
+"""Parameters set after the start reach what was built from them, in both shells: the flight stack
+subscribes to the parameter store (autopilot/flight_stack.py) and rebuilds the controller (gains,
+resolver, envelope) and the navigator's limits when one of the parameters it read changes, whoever
+changed it: a call in-process (SimulatedVehicle) or a ground station's PARAM_SET through the real
+AutopilotNode's handler (socket-less links, tests/fuzz_harness.py). A parameter that takes effect at the
+next start (``ParamDef.reboot``: the EKF's EKF2_*, TRI_ESTIMATOR, SDLOG_*) changes nothing built."""
 
 from __future__ import annotations
 
+import copy
 import math
 
 import pytest
 
+from autopilot.mavlink.gcs_links import Peer
+from autopilot.mavlink.params_protocol import int32_to_float_bytes
 from autopilot.system.modes import Mode
-from autopilot.system.params import ParamStore
+from autopilot.system.params import INT32, ParamStore
+from fuzz_harness import PEERS, FuzzedVehicle
 from test_no_flip import TILT_MARGIN, Watch, hovering
+from trisitl_foundation.mavlink_io import mavlink
+
+
+class NodeVehicle:
+    """The AutopilotNode's flight stack flown on the plant, taken off and holding; ``set`` is a ground
+    station's PARAM_SET through the node's own handler (an INT32 in PX4's bytewise encoding)."""
+
+    def __init__(self, airframe, state_dir, **params):
+        self.fuzzed = FuzzedVehicle(airframe, state_dir)
+        self.node, self.v = self.fuzzed.node, self.fuzzed.v
+        for name, value in params.items():
+            self.set(name, value)
+        self.fuzzed.take_off()
+
+    def set(self, name: str, value: float) -> None:
+        node = self.node
+        if node.params.definition(name).kind == INT32:
+            wire, ptype = int32_to_float_bytes(int(value)), mavlink.MAV_PARAM_TYPE_INT32
+        else:
+            wire, ptype = float(value), mavlink.MAV_PARAM_TYPE_REAL32
+        msg = mavlink.MAVLink_param_set_message(node.sysid, 1, name.encode(), wire, ptype)
+        msg._header = mavlink.MAVLink_header(msg.id, srcSystem=255, srcComponent=190)
+        node.gcs.outbox.clear()
+        node.links.handlers["PARAM_SET"](msg, Peer("gcs", node.gcs, PEERS[0]))
+        echoed = [m.param_value for m in node.gcs.outbox if m.get_type() == "PARAM_VALUE" and m.param_id == name]
+        assert echoed and echoed[0] == pytest.approx(wire), f"PARAM_SET {name} {value} not taken"
+
+
+@pytest.fixture
+def node_vehicle(airframe, tmp_path):
+    return NodeVehicle(airframe, tmp_path / "state")
 
 
 def test_reads_records_what_a_block_read_and_costs_nothing_after():
@@ -47,13 +85,54 @@ def test_gains_set_in_flight_reach_the_controller_keeping_the_integrator(airfram
     assert stack.controller is before
 
 
-@pytest.mark.parametrize("tilt_deg, acc", [(20.0, 6.0), (30.0, 10.0)])
-def test_a_tilt_limit_lowered_in_flight_holds_on_a_30_m_goto(airframe, tilt_deg, acc):
+def test_a_param_set_over_mavlink_reaches_the_controller_and_the_navigator(node_vehicle):
+    """The node's PARAM_SET goes through the same store and flight stack: rebuilt as in-process."""
+    n = node_vehicle
+    stack = n.node.stack
+    chi, shaper = stack.controller.position.chi, stack.commander.navigator.shaper
+    n.set("TRI_KX", 5.0)
+    assert stack.controller.position.k_x == 5.0 and stack.controller.position.chi == chi
+    n.set("MPC_TILTMAX_AIR", 25.0)
+    assert math.degrees(stack.controller.position.envelope.tilt_max) == pytest.approx(25.0)
+    n.set("MPC_ACC_HOR", 4.0)  # the navigator's shaped-setpoint limits
+    assert shaper is stack.commander.navigator.shaper and shaper.a_xy == pytest.approx(4.0)
+    before = stack.controller
+    n.set("MIS_TAKEOFF_ALT", 4.0)  # read where it is used: nothing rebuilt
+    assert stack.controller is before
+
+
+def test_a_parameter_for_the_next_start_changes_nothing_built(ekf_hover_snapshot, node_vehicle):
+    """EKF2_PREDICT_US (reboot): the running EKF keeps its configuration, the controller is not rebuilt;
+    the node says when it takes effect."""
+    v = copy.deepcopy(ekf_hover_snapshot)
+    ekf, controller, period = v.estimator, v.stack.controller, v.estimator.cfg.predict_period
+    v.params.set("EKF2_PREDICT_US", 4000)
+    assert v.estimator is ekf and ekf.cfg.predict_period == period and v.stack.controller is controller
+    n = node_vehicle
+    controller = n.node.stack.controller
+    n.set("EKF2_PREDICT_US", 4000)
+    n.v.run(0.1)  # (what the vehicle says is collected as it flies)
+    assert n.node.stack.controller is controller
+    assert "EKF2_PREDICT_US takes effect at the next start" in n.v.texts()
+
+
+@pytest.mark.parametrize(
+    "shell, tilt_deg, acc",
+    [("SimulatedVehicle", 20.0, 6.0), ("SimulatedVehicle", 30.0, 10.0), ("AutopilotNode", 30.0, 10.0)],
+)
+def test_a_tilt_limit_lowered_in_flight_holds_on_a_30_m_goto(airframe, tmp_path, shell, tilt_deg, acc):
     """MPC_TILTMAX_AIR set after the start bounds the next manoeuvre: a 30 m goto at MPC_ACC_HOR
     (6 m/s^2 asks 31 deg, 10 m/s^2 45 deg) flies within it and the no-flip margin (measured: peaks
-    23.0 and 33.7 deg; with the limit not reaching the controller 33.6 and 43.7 deg)."""
-    v = hovering(airframe, MPC_ACC_HOR=acc, MPC_XY_VEL_MAX=10.0, MPC_XY_CRUISE=10.0)
-    v.params.set("MPC_TILTMAX_AIR", tilt_deg)
+    23.0 and 33.7 deg; with the limit not reaching the controller 33.6 and 43.7 deg), set in-process
+    or by PARAM_SET to the node."""
+    limits = {"MPC_ACC_HOR": acc, "MPC_XY_VEL_MAX": 10.0, "MPC_XY_CRUISE": 10.0}
+    if shell == "SimulatedVehicle":
+        v = hovering(airframe, **limits)
+        v.params.set("MPC_TILTMAX_AIR", tilt_deg)
+    else:
+        n = NodeVehicle(airframe, tmp_path / "state", **limits)
+        n.set("MPC_TILTMAX_AIR", tilt_deg)
+        v = n.v
     assert math.degrees(v.stack.controller.position.envelope.tilt_max) == pytest.approx(tilt_deg)
     here = v.commander.estimate.position
     watch = Watch()
