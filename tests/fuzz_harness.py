@@ -150,7 +150,7 @@ class FuzzedVehicle:
             node._after_step(v.time)
             if not mission.items and v.step_index % every == 0:  # cleared (a valid input): a mission to fly again
                 mission.replace(_mission())
-                node.fc.mission_replaced()
+                node.fc.plans.mission_replaced()
                 self._expected_items[mavlink.MAV_MISSION_TYPE_MISSION] = mission.items
             for _ in range(per_step):
                 self.deliver_datagram()

@@ -98,7 +98,7 @@ def test_the_rotor_outputs_keep_their_function_and_a_change_while_armed_waits_fo
     v.params.set("PWM_MAIN_FUNC5", 0)  # armed: stored, applied at the next disarm (PX4's mixer)
     v.run(0.1)
     assert v.stack.output_pwm()[4] == 1750
-    v.commander.land()
+    v.commander.nav_commands.land()
     for _ in range(30):
         v.run(0.5)
         if not v.commander.armed:

@@ -51,7 +51,8 @@ def test_goto_flies_at_the_changed_speed_and_a_change_applies_to_the_goto_in_pro
     c = v.commander
     assert change_speed(v, 2.0).ok
     p = v.plant.state.position
-    assert c.reposition((p[0] + LEG, p[1], p[2]), None, None).ok  # a goto without a speed: the cruise speed
+    # a goto without a speed: the cruise speed
+    assert c.nav_commands.reposition((p[0] + LEG, p[1], p[2]), None, None).ok
     lo, hi = speed_after(v, 4.0)
     assert 2.0 - SPEED_TOL < lo <= hi < 2.0 + SPEED_TOL, (lo, hi)
     assert change_speed(v, 4.0).ok
@@ -74,7 +75,7 @@ def test_mission_leg_flown_at_the_change_takes_the_new_speed(hovering):
     lo, hi = speed_after(v, 3.0)
     assert 4.5 - SPEED_TOL < lo <= hi < 4.5 + SPEED_TOL, (lo, hi)
     v.run(9.0)
-    assert c.mission_state() == "complete"  # the tracked rest of the leg ends on the waypoint
+    assert c.plans.mission_state() == "complete"  # the tracked rest of the leg ends on the waypoint
     assert math.dist(v.plant.state.position[:2], (LEG, 0.0)) < 0.5
 
 
@@ -98,7 +99,7 @@ def test_return_leg_takes_the_changed_speed(hovering):
     c = v.commander
     v.params.set("RTL_RETURN_ALT", 0.0)  # return at the height flown: no climb
     p = v.plant.state.position
-    assert c.reposition((p[0] + 15.0, p[1], p[2]), None, 5.0).ok
+    assert c.nav_commands.reposition((p[0] + 15.0, p[1], p[2]), None, 5.0).ok
     v.run(6.0)
     assert c.set_mode(Mode.RTL).ok
     v.run(2.0)
@@ -135,7 +136,7 @@ def test_mis_tko_land_req_in_the_air(hovering, req, rows, refused):
         for k, (cmd, x, y, z) in enumerate(rows)
     ]
     c.mission.store.replace(items)
-    c.mission_replaced()
+    c.plans.mission_replaced()
     v.params.set("MIS_TKO_LAND_REQ", req)
     r = c.set_mode(Mode.MISSION)
     if refused is None:

@@ -48,7 +48,7 @@ def test_a_takeoff_altitude_far_above_home_is_refused(airframe):
     v = SimulatedVehicle(airframe)
     v.run(0.2)
     assert v.commander.arm().ok
-    r = v.commander.takeoff(1e9)
+    r = v.commander.nav_commands.takeoff(1e9)
     assert r.result is Result.DENIED and "Takeoff denied" in r.reason and "above home, beyond 500 m" in r.reason
     assert v.commander.mode is Mode.HOLD  # nothing changed
 
@@ -60,7 +60,7 @@ def test_a_takeoff_altitude_not_above_home_takes_off_to_mis_takeoff_alt(airframe
     v = SimulatedVehicle(airframe)
     v.run(0.2)
     assert v.commander.arm().ok
-    assert v.commander.takeoff(alt).ok
+    assert v.commander.nav_commands.takeoff(alt).ok
     v.run(6.0)
     assert any("below home; taking off to MIS_TAKEOFF_ALT" in text for text in v.texts())
     assert v.commander.mode is Mode.HOLD
@@ -71,18 +71,18 @@ def test_takeoff_to_an_altitude_within_bounds_flies_there(airframe):
     v = SimulatedVehicle(airframe)
     v.run(0.2)
     origin_alt = v.commander.origin[2]
-    assert v.commander.arm().ok and v.commander.takeoff(origin_alt + 4.0).ok
+    assert v.commander.arm().ok and v.commander.nav_commands.takeoff(origin_alt + 4.0).ok
     v.run(8.0)
     assert v.plant.state.position[2] == pytest.approx(-4.0, abs=0.05)
 
 
 def test_reposition_beyond_the_bounds_is_refused(flying):
     c = flying.commander
-    far = c.reposition((5e6, 0.0, -10.0), None, None)
-    high = c.reposition((0.0, 0.0, -(MAX_HEIGHT + 1.0)), None, None)
+    far = c.nav_commands.reposition((5e6, 0.0, -10.0), None, None)
+    high = c.nav_commands.reposition((0.0, 0.0, -(MAX_HEIGHT + 1.0)), None, None)
     assert far.result is Result.DENIED and "km from home" in far.reason
     assert high.result is Result.DENIED and "above home" in high.reason
-    assert c.reposition((MAX_DISTANCE - 1.0, 0.0, -10.0), None, None).ok
+    assert c.nav_commands.reposition((MAX_DISTANCE - 1.0, 0.0, -10.0), None, None).ok
 
 
 def _mission_vehicle(airframe, rows, tmp_path=None):
@@ -169,7 +169,7 @@ def test_a_mission_speed_above_the_limits_is_flown_at_the_limits(airframe):
     assert v.commander.set_mode(Mode.MISSION).ok
     speeds = []
     v.run(45.0, lambda s: speeds.append(s.plant.state.velocity))
-    assert v.commander.mission_state() == "complete"
+    assert v.commander.plans.mission_state() == "complete"
     p = v.params
     assert max(math.hypot(vx, vy) for vx, vy, _ in speeds) <= p["MPC_XY_VEL_MAX"] + 0.3
     assert max(-vz for _, _, vz in speeds) <= p["MPC_Z_VEL_MAX_UP"] + 0.3

@@ -1,7 +1,11 @@
 """The commander alone (autopilot/commander/commander.py): arming, mode rules and their
 refusals, commands, on synthetic estimates; no plant, no controller, milliseconds."""
 
+import ast
+import dataclasses
 import math
+import re
+from pathlib import Path
 
 import pytest
 
@@ -9,6 +13,8 @@ from trisitl_foundation.rotations import IDENTITY
 
 from autopilot.system.command_result import Result
 from autopilot.commander import Commander
+from autopilot.commander.monitors import MonitorContext
+from autopilot.commander.vehicle_status import VehicleView
 from autopilot.estimation.estimator import Estimate
 from autopilot.system.events import HomeChanged, StatusText
 from autopilot.missions.mission import FRAME_LOCAL_NED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, MissionStore
@@ -65,9 +71,9 @@ def test_mode_rules_give_the_reasons_users_see(commander):
     assert c.set_mode(Mode.MISSION).reason == "Mission denied: no mission loaded"
     assert c.set_mode(Mode.OFFBOARD).reason == "Offboard denied: no setpoint stream"
     assert c.set_mode(Mode.RTL).reason == "AUTO_RTL denied: no position estimate"
-    assert c.land().result is Result.TEMPORARILY_REJECTED
+    assert c.nav_commands.land().result is Result.TEMPORARILY_REJECTED
     c.observe(0.1, estimate(0.1, horizontal_valid=False), ORIGIN)  # attitude and height, no position
-    assert c.land().ok and c.mode is Mode.LAND  # landing needs no position
+    assert c.nav_commands.land().ok and c.mode is Mode.LAND  # landing needs no position
     assert c.set_mode(Mode.HOLD).result is Result.TEMPORARILY_REJECTED
     assert c.mode is Mode.LAND  # a refusal changes nothing
     c.observe(0.2, estimate(0.2), ORIGIN)
@@ -114,10 +120,11 @@ def test_offboard_needs_a_fresh_stream_of_valid_setpoints(commander):
     c = commander
     c.observe(0.0, estimate(0.0), ORIGIN)
     assert (
-        c.offboard_setpoint(SetpointFrame.LOCAL_NED, (math.nan, 0, 0), None, None, None, None).result is Result.DENIED
+        c.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, (math.nan, 0, 0), None, None, None, None).result
+        is Result.DENIED
     )
     assert c.set_mode(Mode.OFFBOARD).result is Result.DENIED  # the refused one does not count
-    assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, (1.0, 0.0, -2.0), None, None, None, None).ok
+    assert c.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, (1.0, 0.0, -2.0), None, None, None, None).ok
     assert c.set_mode(Mode.OFFBOARD).ok
     c.observe(5.0, estimate(5.0), ORIGIN)  # stale after COM_OF_LOSS_T = 1 s
     assert c.set_mode(Mode.HOLD).ok
@@ -133,14 +140,30 @@ def test_each_mode_change_is_said_once(commander):
     assert texts == ["Mode POSCTL"]
 
 
+def _attribute_chains(tree):
+    """Every ``a.b.c`` of the module, as the tuple of its names (``("self", "nav", "active")``)."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute):
+            chain, n = [node.attr], node.value
+            while isinstance(n, ast.Attribute):
+                chain.append(n.attr)
+                n = n.value
+            if isinstance(n, ast.Name):
+                chain.append(n.id)
+            yield tuple(reversed(chain))
+
+
+def _reaches(held, commander) -> bool:
+    """``held`` is the commander, one of its bound methods, or a function whose closure holds it."""
+    cells = [cell.cell_contents for cell in getattr(held, "__closure__", None) or ()]
+    return any(x is commander or getattr(x, "__self__", None) is commander for x in [held, *cells])
+
+
 def test_commander_and_navigator_meet_only_through_their_doors():
-    """The navigator reads the commander through a read-only VehicleView, and only the navigator
-    package indexes the navigator's modes (the commander asks the Navigator)."""
-    import re
-    from pathlib import Path
-
-    from autopilot.commander.commander import VehicleView
-
+    """The navigator reads the vehicle through a read-only VehicleView and holds nothing of the commander
+    (no module of it imports the commander's package or names it); the commander asks the Navigator, never
+    one of its modes (no ``navigator.modes[...]``, ``navigator.active``), and only the navigator package
+    indexes the navigator's modes."""
     c = Commander(1.12 * 9.81, ParamStore(1.12))
     view = c.navigator.vehicle
     assert isinstance(view, VehicleView)
@@ -148,12 +171,54 @@ def test_commander_and_navigator_meet_only_through_their_doors():
     with pytest.raises(AttributeError):
         view.home = (0.0, 0.0, 0.0)
     assert view.time == c.time and view.armed is c.armed and view.landed is c.landed
+    held = [getattr(view, name) for name in VehicleView.__slots__] + list(vars(c.navigator).values())
+    held += [v for mode in c.navigator.modes.values() for v in vars(mode).values()]
+    assert not [h for h in held if _reaches(h, c)]
+
     root = Path(__file__).resolve().parents[1]
-    reach = re.compile(r"\.modes\[")
+    for path in sorted((root / "autopilot" / "navigator").glob("*.py")):
+        tree = ast.parse(path.read_text())
+        imported = [
+            name
+            for node in ast.walk(tree)
+            if isinstance(node, (ast.Import, ast.ImportFrom))
+            for name in ([node.module or ""] if isinstance(node, ast.ImportFrom) else [a.name for a in node.names])
+        ]
+        assert not [m for m in imported if m.startswith("autopilot.commander")], path.name
+        names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+        assert not {"Commander", "commander"} & names, path.name
+        assert not [ch for ch in _attribute_chains(tree) if "commander" in ch or "_c" in ch], path.name
+    for path in sorted((root / "autopilot" / "commander").glob("*.py")):
+        reach = [
+            ch
+            for ch in _attribute_chains(ast.parse(path.read_text()))
+            for i, name in enumerate(ch[:-1])
+            if name in ("navigator", "nav") and ch[i + 1] in ("modes", "active")
+        ]
+        assert reach == [], path.name
     outside = [
         str(p.relative_to(root))
         for pkg in ("autopilot", "trisitl", "gcs_scripts", "sitl_plant")
         for p in (root / pkg).rglob("*.py")
-        if "navigator" not in p.parts and reach.search(p.read_text())
+        if "navigator" not in p.parts and re.search(r"\.modes\[", p.read_text())
     ]
     assert outside == []
+
+
+def test_monitors_are_asked_with_their_typed_context_not_the_commander(commander):
+    """Every failsafe monitor is called with the frozen MonitorContext (what monitors read), never with
+    the commander; the context holds none of the commander either."""
+    c = commander
+    seen = []
+    for m in c.monitors:
+        m.check = (lambda check: lambda ctx, e, t: (seen.append(ctx), check(ctx, e, t))[1])(m.check)
+    c.observe(0.0, estimate(0.0), ORIGIN)
+    assert c.arm().ok
+    c.step(estimate(0.004), 0.004, None)  # the first step asks every monitor (no deadline yet)
+    assert len(seen) == len(c.monitors) and all(type(ctx) is MonitorContext for ctx in seen)
+    assert dataclasses.is_dataclass(MonitorContext)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.monitor_context.status = None
+    fields = [getattr(c.monitor_context, f.name) for f in dataclasses.fields(MonitorContext)]
+    assert not [v for v in fields if _reaches(v, c)]
+    assert c.monitor_context.armed and c.monitor_context.home == c.home and c.monitor_context.mode is c.mode

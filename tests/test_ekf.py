@@ -274,7 +274,7 @@ def test_a_seeded_flight_on_the_ekf_repeats_to_the_bit_and_another_seed_differs(
     def flight(seed):
         v = SimulatedVehicle(airframe, estimator="ekf", sensor_noise="default", seed=seed)
         v.run(2.0)
-        assert v.commander.arm().ok and v.commander.takeoff().ok
+        assert v.commander.arm().ok and v.commander.nav_commands.takeoff().ok
         v.run(6.0)
         return v.plant.state, v.estimator.bg.tolist()
 

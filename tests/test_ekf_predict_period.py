@@ -22,7 +22,7 @@ def hover(predict_us: int, seconds: float = 10.0):
         param_overrides={"EKF2_PREDICT_US": predict_us},
     )
     v.run(2.0)
-    assert v.commander.arm().ok and v.commander.takeoff().ok
+    assert v.commander.arm().ok and v.commander.nav_commands.takeoff().ok
     v.run(10.0)
     ekf = v.estimator
     spans = []

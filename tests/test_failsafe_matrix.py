@@ -33,9 +33,9 @@ def hovering(airframe):
     v = SimulatedVehicle(airframe, param_overrides={"RTL_RETURN_ALT": 6.0})
     v.run(0.2)
     c = v.commander
-    assert c.arm().ok and c.takeoff().ok
+    assert c.arm().ok and c.nav_commands.takeoff().ok
     v.run(5.0)
-    assert c.reposition(HERE, 0.0, None).ok
+    assert c.nav_commands.reposition(HERE, 0.0, None).ok
     v.run(7.0)
     assert c.mode is Mode.HOLD and math.dist(v.plant.state.position, HERE) < 0.1
     v.events.clear()
@@ -60,8 +60,8 @@ def heartbeats(v, seconds: float) -> float:
 
 def sticks(v, seconds: float) -> float:
     """Centred MANUAL_CONTROL every step for ``seconds``; returns the time of the last one."""
-    v.run(seconds, lambda s: s.commander.manual_control(0, 0, 500, 0))
-    v.commander.manual_control(0, 0, 500, 0)
+    v.run(seconds, lambda s: s.commander.nav_commands.manual_control(0, 0, 500, 0))
+    v.commander.nav_commands.manual_control(0, 0, 500, 0)
     return v.commander.time
 
 
@@ -189,7 +189,7 @@ def test_offboard_lost_takes_com_obl_act(hovering, value, action):
     v = fly(hovering, COM_OBL_ACT=value)
     c = v.commander
     here = v.plant.state.position
-    c.offboard_setpoint(SetpointFrame.LOCAL_NED, here, None, None, 0.0, None)
+    c.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, here, None, None, 0.0, None)
     last = c.time
     assert c.set_mode(Mode.OFFBOARD).ok
     acted = until_failsafe(v, "offboard setpoints lost", 2.0)
@@ -248,7 +248,7 @@ def test_two_at_once_the_most_severe_wins(hovering):
 
     v = fly(hovering, NAV_DLL_ACT=1, NAV_RCL_ACT=3)
     heartbeats(v, 1)
-    v.run(1.0, lambda s: s.commander.manual_control(0, 0, 500, 0))
+    v.run(1.0, lambda s: s.commander.nav_commands.manual_control(0, 0, 500, 0))
     sticks(v, 9.5)  # the data link is lost (Hold) while the sticks still come, then they stop (Land)
     assert v.commander.failsafe == "data link lost" and v.commander.mode is Mode.HOLD
     until_failsafe(v, "manual control lost", 1.0)
@@ -261,7 +261,7 @@ def test_a_mode_as_safe_is_kept(hovering):
     """Manual control lost (Return) while landing: it keeps landing, and says so."""
     v = fly(hovering)
     sticks(v, 0.2)
-    assert v.commander.land().ok
+    assert v.commander.nav_commands.land().ok
     until_failsafe(v, "manual control lost", 1.0)
     assert "Failsafe: manual control lost, staying in AUTO_LAND" in v.texts()
     assert_outcome(v, "land", v.plant.state.position)

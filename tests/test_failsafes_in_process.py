@@ -81,7 +81,7 @@ def test_offboard_loss_takes_com_obl_act(airframe, action, mode):
     from autopilot.navigator.offboard import SetpointFrame
 
     v = take_off(SimulatedVehicle(airframe, param_overrides={"COM_OBL_ACT": action}))
-    v.commander.offboard_setpoint(SetpointFrame.LOCAL_NED, (1.0, 0.0, -2.5), None, None, 0.0, None)
+    v.commander.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, (1.0, 0.0, -2.5), None, None, 0.0, None)
     assert v.commander.set_mode(Mode.OFFBOARD).ok
     v.run(1.5)  # no more setpoints: lost after COM_OF_LOSS_T = 1 s
     assert v.commander.mode is mode and v.commander.failsafe == "offboard setpoints lost"
@@ -89,7 +89,7 @@ def test_offboard_loss_takes_com_obl_act(airframe, action, mode):
 
 def test_position_mode_holds_where_it_was_entered(hover_snapshot):
     v = copy.deepcopy(hover_snapshot)  # the session\'s take-off (conftest.py)
-    assert v.commander.reposition((5.0, 0.0, -2.5), None, 3.0).ok
+    assert v.commander.nav_commands.reposition((5.0, 0.0, -2.5), None, 3.0).ok
     v.run(1.0)
     assert v.commander.set_mode(Mode.POSCTL).ok
     v.run(5.0)

@@ -109,7 +109,7 @@ def test_a_stuck_motor_holds_a_hover_but_not_a_manoeuvre(hover):
     inject(v, UNIT_MOTOR, TYPE_STUCK, 1)
     assert disarmed_at(v, 1.0) is None
     p = v.plant.state.position
-    assert v.commander.reposition((p[0] + 3.0, p[1], p[2] - 2.0), None, None).ok
+    assert v.commander.nav_commands.reposition((p[0] + 3.0, p[1], p[2] - 2.0), None, None).ok
     assert disarmed_at(v, 3.0) is not None
     assert v.commander.failsafe == "motor failure" and TERMINATED.format(n=1) in v.texts()
 
@@ -159,7 +159,7 @@ def test_a_stuck_tail_servo_loses_yaw_authority(hover):
     inject(stuck, UNIT_SERVO, TYPE_STUCK, 1)
     for v in (ok, stuck):
         v.run(0.1)  # the servo jams in the hover, at the angle it holds there
-        assert v.commander.reposition(None, math.pi / 2, None).ok
+        assert v.commander.nav_commands.reposition(None, math.pi / 2, None).ok
         v.run(2.5)
     assert math.degrees(yaw(ok)) == pytest.approx(90.0, abs=1.0)
     assert abs(math.degrees(yaw(stuck))) < 2.0  # the yaw error stays at 90 deg

@@ -276,9 +276,9 @@ def test_rtl_lands_at_the_closest_rally_point(airframe):
         mission_type=RALLY,
     )
     assert _acks(link) == [(0, RALLY)]
-    assert c.arm().ok and c.takeoff().ok
+    assert c.arm().ok and c.nav_commands.takeoff().ok
     v.run(5.0)
-    assert c.reposition((12.0, 0.0, -3.0), None, None).ok
+    assert c.nav_commands.reposition((12.0, 0.0, -3.0), None, None).ok
     while v.plant.state.position[0] < 11.5 and v.plant.time < 20.0:
         v.run(0.5)
     assert c.set_mode(Mode.RTL).ok

@@ -107,14 +107,14 @@ class _Flight:
     def fly(self):
         v, c = self.v, self.v.commander
         v.run(0.5, self.each)
-        assert c.arm().ok and c.takeoff().ok
+        assert c.arm().ok and c.nav_commands.takeoff().ok
         v.run(9.0, self.each)
         assert c.mode is Mode.HOLD
         v.params.set("MPC_XY_CRUISE", 4.0)
         self.log.param_changed("MPC_XY_CRUISE", 4.0)
         self.changed_at = round(c.time * 1e6)
         v.run(1.0, self.each)
-        assert c.land().ok
+        assert c.nav_commands.land().ok
         v.run(12.0, self.each)
         assert not c.armed
         v.run(0.5, self.each)
@@ -378,7 +378,7 @@ def test_a_full_disk_stops_the_log_and_the_vehicle_flies_on(tmp_path):
     f = _Flight(tmp_path)
     f.log.min_free_bytes, f.log._free = 50, lambda path: 10
     f.v.run(0.3, f.each)
-    assert f.v.commander.arm().ok and f.v.commander.takeoff().ok
+    assert f.v.commander.arm().ok and f.v.commander.nav_commands.takeoff().ok
     f.v.run(3.0, f.each)
     assert f.log.paths == [] and "storage almost full" in f.log.stopped
     assert -f.v.plant.pz > 1.0  # climbing all the same

@@ -21,7 +21,7 @@ def vehicle(airframe):
 
 
 def flying(v, alt=2.5):
-    assert v.commander.arm().ok and v.commander.takeoff().ok
+    assert v.commander.arm().ok and v.commander.nav_commands.takeoff().ok
     v.run(6.0)
     return held(v, alt)
 
@@ -46,7 +46,7 @@ def test_takeoff_states_and_hold(vehicle):
     v = vehicle
     seen = []
     v.commander.arm()
-    v.commander.takeoff()
+    v.commander.nav_commands.takeoff()
     v.run(6.0, lambda s: seen.append(s.commander.landed) if not seen or seen[-1] is not s.commander.landed else None)
     assert seen[:3] == [LandedState.ON_GROUND, LandedState.TAKEOFF, LandedState.IN_AIR]
     assert "Takeoff complete" in v.texts() and v.commander.mode is Mode.HOLD
@@ -76,7 +76,7 @@ def test_disarm_in_the_air_is_refused_unless_forced(hovering):
 
 def test_land_then_auto_disarm_after_com_disarm_land(hovering):
     v = hovering
-    v.commander.land()
+    v.commander.nav_commands.land()
     v.run(12.0)
     t = {text: time for time, _, text in v.statustexts()}
     assert v.plant.on_ground and not v.commander.armed
@@ -96,7 +96,7 @@ def test_return_to_launch(hovering):
     v = hovering
     v.params.set("RTL_RETURN_ALT", 6.0)
     assert v.commander.set_mode(Mode.OFFBOARD).result is Result.DENIED  # no stream yet
-    assert v.commander.reposition((8.0, -6.0, -4.0), None, 3.0).ok
+    assert v.commander.nav_commands.reposition((8.0, -6.0, -4.0), None, 3.0).ok
     v.run(8.0)
     assert dist(v.plant.state.position, (8.0, -6.0, -4.0)) < 0.1
     assert v.commander.set_mode(Mode.RTL).ok
@@ -114,17 +114,19 @@ def test_offboard_position_velocity_and_body_frames(hovering):
     def stream(frame, **sp):
         def each(s):
             if int(round(s.plant.time / s.plant.cfg.dt)) % 10 == 0:  # 25 Hz
-                fc.offboard_setpoint(frame, sp.get("p"), sp.get("v"), sp.get("a"), sp.get("yaw"), sp.get("yaw_rate"))
+                fc.nav_commands.offboard_setpoint(
+                    frame, sp.get("p"), sp.get("v"), sp.get("a"), sp.get("yaw"), sp.get("yaw_rate")
+                )
 
         return each
 
-    fc.offboard_setpoint(SetpointFrame.LOCAL_NED, (0.0, 0.0, -2.5), None, None, 0.0, None)
+    fc.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, (0.0, 0.0, -2.5), None, None, 0.0, None)
     assert fc.set_mode(Mode.OFFBOARD).ok
     v.run(8.0, stream(SetpointFrame.LOCAL_NED, p=(3.0, 1.0, -3.0), yaw=math.pi / 2))
     assert dist(v.plant.state.position, (3.0, 1.0, -3.0)) < 0.05
     assert fc.yaw == pytest.approx(math.pi / 2, abs=0.02)
     # BODY_OFFSET_NED: 2 m "forward" with the nose east is 2 m east
-    fc.offboard_setpoint(SetpointFrame.BODY_OFFSET_NED, (2.0, 0.0, 0.0), None, None, 0.0, None)
+    fc.nav_commands.offboard_setpoint(SetpointFrame.BODY_OFFSET_NED, (2.0, 0.0, 0.0), None, None, 0.0, None)
     target = fc.offboard.setpoint.position
     assert target == pytest.approx((3.0, 3.0, -3.0), abs=0.05)
     v.run(6.0, stream(SetpointFrame.LOCAL_NED, p=target, yaw=math.pi / 2))
@@ -146,7 +148,7 @@ def test_offboard_position_velocity_and_body_frames(hovering):
 def test_bad_setpoints_are_refused_and_change_nothing(hovering):
     v = hovering
     fc = v.commander
-    fc.offboard_setpoint(SetpointFrame.LOCAL_NED, (0.0, 0.0, -2.5), None, None, 0.0, None)
+    fc.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, (0.0, 0.0, -2.5), None, None, 0.0, None)
     before = fc.offboard.setpoint
     for args in [
         ((math.nan, 0.0, -2.5), None, None, 0.0, None),
@@ -156,7 +158,7 @@ def test_bad_setpoints_are_refused_and_change_nothing(hovering):
         ((0.0, 0.0, -2.5), None, None, math.inf, None),
         (None, None, (0.0, 0.0, 99.0), None, None),
     ]:
-        r = fc.offboard_setpoint(SetpointFrame.LOCAL_NED, *args)
+        r = fc.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, *args)
         assert r.result is Result.DENIED and r.reason
         assert fc.offboard.setpoint is before
 
@@ -166,7 +168,7 @@ def test_offboard_loss_does_com_obl_act(airframe, action, mode):
     v = SimulatedVehicle(airframe, param_overrides={"COM_OBL_ACT": action})
     v.run(0.2)
     flying(v)
-    v.commander.offboard_setpoint(SetpointFrame.LOCAL_NED, (1.0, 0.0, -2.5), None, None, 0.0, None)
+    v.commander.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, (1.0, 0.0, -2.5), None, None, 0.0, None)
     assert v.commander.set_mode(Mode.OFFBOARD).ok
     v.run(0.9)
     assert v.commander.mode is Mode.OFFBOARD

@@ -60,7 +60,7 @@ def follow_a_line(hovering, period: float, with_velocity: bool, east_offset: flo
         n = n0 + SPEED * (t - t0)
         if t >= sent["next"]:
             sent["next"] += period
-            c.follow_target((n, e0, home[2]), (SPEED, 0.0, 0.0) if with_velocity else None)
+            c.nav_commands.follow_target((n, e0, home[2]), (SPEED, 0.0, 0.0) if with_velocity else None)
         if t - t0 < SETTLED_S:
             return
         s = v.plant.state
@@ -191,7 +191,7 @@ def at_ten_metres(hovering):
     """Holding 10 m above home, as PX4's follow-me tests take off."""
     v = copy.deepcopy(hovering)
     p = v.plant.state.position
-    assert v.commander.reposition((p[0], p[1], v.commander.home[2] - 10.0), None, None).ok
+    assert v.commander.nav_commands.reposition((p[0], p[1], v.commander.home[2] - 10.0), None, None).ok
     v.run(8.0)
     return v
 
@@ -234,7 +234,7 @@ def straight_line(v, speed: float, with_velocity: bool, noisy: bool, period: flo
         n = px4_noise(count, 1.0) if noisy else (0.0, 0.0, 0.0)
         nv = px4_noise(count, 0.1) if noisy else (0.0, 0.0, 0.0)
         vel = (nv[0] + (speed / period if moving else 0.0), nv[1], nv[2]) if with_velocity else None
-        c.follow_target((target[0] + n[0], target[1] + n[1], home[2] + n[2]), vel)
+        c.nav_commands.follow_target((target[0] + n[0], target[1] + n[1], home[2] + n[2]), vel)
         v.run(period, watch)
     assert c.mode is Mode.FOLLOW
     return checks, watch
@@ -310,8 +310,8 @@ def test_follow_sticks_adjust_height_distance_and_angle(at_ten_metres):
 
     def fly(seconds: float, x: float, y: float, z: float):
         for _ in range(round(seconds * 50)):
-            c.follow_target(target, None)
-            assert c.manual_control(x * 1000, y * 1000, z * 1000, 0.0).ok
+            c.nav_commands.follow_target(target, None)
+            assert c.nav_commands.manual_control(x * 1000, y * 1000, z * 1000, 0.0).ok
             v.run(0.02, watch)
 
     fly(5.0, 0.0, 0.0, 0.5)
@@ -352,8 +352,8 @@ def test_follow_angle_change_at_any_moment_never_flips(at_ten_metres, angle_at, 
         if abs(t - angle_at) < 0.1:
             v.params.set("FLW_TGT_FA", angle)
         sticks = (1000.0, -1000.0, 1000.0) if angle_at + 2.0 < t < angle_at + 4.0 else (0.0, 0.0, 500.0)
-        c.manual_control(*sticks, 0.0)
-        c.follow_target((p[0] + 5.0 * t, p[1], home[2]), (5.0, 0.0, 0.0))
+        c.nav_commands.manual_control(*sticks, 0.0)
+        c.nav_commands.follow_target((p[0] + 5.0 * t, p[1], home[2]), (5.0, 0.0, 0.0))
         v.run(0.2, watch)
     assert c.mode is Mode.FOLLOW
     assert_upright(v, watch, what=f"follow angle {angle} at {angle_at} s")

@@ -157,7 +157,7 @@ def offboard_to(v, target, seconds: float, watch=None):
     c = v.commander
 
     def each(s):
-        c.offboard_setpoint(SetpointFrame.LOCAL_NED, target, None, None, 0.0, None)
+        c.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, target, None, None, 0.0, None)
         if watch is not None:
             watch(s)
 
@@ -171,7 +171,7 @@ class Track:
     much), the speed when the commander acted."""
 
     def __init__(self, v):
-        self.fence = v.commander.geofence.current_fence(v.commander)
+        self.fence = v.commander.current_fence()
         self.worst = math.inf
         self.speed_at_action = self.acted_at = None
 
@@ -243,7 +243,7 @@ def test_a_goto_under_way_is_stopped_by_the_hold(hovering):
     enters Hold afresh, so the goto brakes and the vehicle stops before the line."""
     v = fly(hovering, zones=())
     c = v.commander
-    assert c.reposition((10.0, 0.0, -2.5), None, None).ok
+    assert c.nav_commands.reposition((10.0, 0.0, -2.5), None, None).ok
     v.run(1.0)
     c.fence.replace(fence_items(c.origin, [(FENCE_POLYGON_VERTEX_INCLUSION, ((-6, -6), (6, -6), (6, 6), (-6, 6)))]))
     track = Track(v)
@@ -364,7 +364,7 @@ def test_a_mission_crossing_the_fence_is_refused_naming_the_item(hovering):
     assert c.set_mode(Mode.MISSION).ok
     # a goto too: PX4 refuses one outside the fence; here one whose straight path leaves it
     assert c.set_mode(Mode.HOLD).ok
-    r = c.reposition((0.0, 20.0, -2.5), None, None)
+    r = c.nav_commands.reposition((0.0, 20.0, -2.5), None, None)
     assert r.result is Result.DENIED and "Reposition denied: the leg to the target crosses the geofence" in r.reason
 
 
@@ -385,14 +385,14 @@ def test_a_zone_home_is_not_in_is_ignored_as_px4_does(airframe):
             ],
         )
     )
-    c.fence_replaced()
+    c.plans.fence_replaced()
     v.run(0.05)
     texts = v.texts()
     assert (
         "Geofence invalid, doesn't contain Home position: inclusion circle (fence item 0) ignored" in texts
         and "Geofence invalid, doesn't contain Home position: exclusion circle (fence item 1) ignored" in texts
     )
-    assert [z.seq for z in c.geofence.current_fence(c).zones] == [2]  # the exclusion circle away from home is kept
+    assert [z.seq for z in c.current_fence().zones] == [2]  # the exclusion circle away from home is kept
     assert c.arm().ok
 
 

@@ -12,7 +12,7 @@ class _Nav:
     """What the detector asks of the navigator."""
 
     def __init__(self, climb: bool, landing: bool):
-        self.climb, self.active = climb, SimpleNamespace(landing=landing)
+        self.climb, self.landing = climb, landing
 
     def climb_requested(self, e, ref):
         return self.climb

@@ -24,9 +24,9 @@ def hovering_in(hover_snapshot, mode: Mode, yaw: float | None = None) -> Simulat
     v = copy.deepcopy(hover_snapshot)
     c = v.commander
     if yaw is not None:
-        assert c.reposition(None, yaw, None).ok
+        assert c.nav_commands.reposition(None, yaw, None).ok
     v.run(3.0)
-    assert c.manual_control(0, 0, 500, 0).ok and c.set_mode(mode).ok
+    assert c.nav_commands.manual_control(0, 0, 500, 0).ok and c.set_mode(mode).ok
     return v
 
 
@@ -41,7 +41,7 @@ def sticks(x=0, y=0, z=500, r=0, every=5):
 
     def each(v):
         if int(round(v.plant.time / DT)) % every == 0:
-            assert v.commander.manual_control(x, y, z, r).ok
+            assert v.commander.nav_commands.manual_control(x, y, z, r).ok
 
     return each
 
@@ -108,7 +108,7 @@ def test_throttle_up_on_the_ground_takes_off_in_position_mode(airframe):
     v = SimulatedVehicle(airframe)
     v.run(0.2)
     c = v.commander
-    assert c.manual_control(0, 0, 500, 0).ok and c.set_mode(Mode.POSCTL).ok and c.arm().ok
+    assert c.nav_commands.manual_control(0, 0, 500, 0).ok and c.set_mode(Mode.POSCTL).ok and c.arm().ok
     v.run(1.0, sticks())
     assert c.landed is LandedState.ON_GROUND
     v.run(3.0, sticks(z=900))

@@ -207,7 +207,7 @@ def test_mavsdk_geofence_example_upload_is_taken_and_its_empty_circle_ignored(li
     assert acked(link, FENCE)
     assert "Geofence invalid, doesn't contain Home position: inclusion circle (fence item 4) ignored" in criticals(link)
     assert len(link.download(FENCE)) == 5  # stored as sent, downloaded back
-    fence = c.geofence.current_fence(c)
+    fence = c.current_fence()
     assert [(z.inclusion, len(z.vertices)) for z in fence.zones] == [(True, 4)]
     assert fence.breach((0.0, 0.0, -3.0)) is None and fence.breach((15.0, 0.0, -3.0)) is not None
 

@@ -119,7 +119,7 @@ def test_straight_mission_keeps_its_speed_to_item_2_as_px4s_test_straight_missio
 def test_straight_mission_reports_every_item_and_stops_at_the_last(straight):
     assert [seq for _, seq in straight.reached] == [0, 1, 2, 3, 4]  # MISSION_ITEM_REACHED per item, in order
     v = straight.v
-    assert v.commander.mode is Mode.HOLD and v.commander.mission_state() == "complete"
+    assert v.commander.mode is Mode.HOLD and v.commander.plans.mission_state() == "complete"
     assert math.dist(v.plant.state.position, (4 * LEG, 0.0, ALT)) < 0.05  # at rest on the last waypoint
     assert math.hypot(*v.plant.state.velocity) < 0.05
     for t, seq in straight.reached:  # each reached inside the acceptance radius (NAV_ACC_RAD)
@@ -178,7 +178,7 @@ def test_do_change_speed_in_flight_on_a_leg_flown_through(airframe):
 
     def change(v):
         if not changed and v.commander.mission.store.current == 2:
-            assert v.commander.change_speed(2.0).ok
+            assert v.commander.nav_commands.change_speed(2.0).ok
             changed.append(v.plant.time)
 
     f = Flight(airframe, waypoints(STRAIGHT), PX4_CRUISE, seconds=55.0, each=change)

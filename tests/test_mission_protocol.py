@@ -281,7 +281,7 @@ def test_four_waypoint_mission_with_rtl_flies_and_lands_at_home(airframe):
     assert math.dist(reached[3][1], (4.0, 3.0, -4.0)) < 0.5
     assert v.plant.on_ground and not v.commander.armed and v.commander.landed is LandedState.ON_GROUND
     assert math.hypot(*v.plant.state.position[:2]) < 1.0
-    assert v.commander.mission_state() == "complete"
+    assert v.commander.plans.mission_state() == "complete"
 
 
 def test_hold_pauses_and_mission_resumes(airframe):
@@ -298,10 +298,10 @@ def test_hold_pauses_and_mission_resumes(airframe):
     here = v.plant.state.position
     v.run(2.0)
     assert math.dist(here, v.plant.state.position) < 0.1  # holding
-    assert v.commander.mission_state() == "paused"
+    assert v.commander.plans.mission_state() == "paused"
     v.commander.set_mode(Mode.MISSION)
     v.run(60.0)
-    assert not v.commander.armed and v.commander.mission_state() == "complete"
+    assert not v.commander.armed and v.commander.plans.mission_state() == "complete"
 
 
 def test_do_jump_repeats(airframe):

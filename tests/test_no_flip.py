@@ -141,7 +141,7 @@ def streamer(frame: SetpointFrame, p=None, vel=None, acc=None, yaw=None, yaw_rat
 
     def each(v):
         if int(round(v.plant.time / DT)) % every == 0:
-            r = v.commander.offboard_setpoint(frame, p, vel, acc, yaw, yaw_rate)
+            r = v.commander.nav_commands.offboard_setpoint(frame, p, vel, acc, yaw, yaw_rate)
             assert r.ok, r.reason
         if watch is not None:
             watch(v)
@@ -194,7 +194,7 @@ NOT_JERK_LIMITED = (Mode.ALTCTL,)
 
 
 def enter_orbit(c, here):
-    return c.orbit(
+    return c.nav_commands.orbit(
         OrbitRequest(10.0, 2.0, None, (here[0] + ORBIT_CENTRE_OFFSET[0], here[1] + ORBIT_CENTRE_OFFSET[1]), None)
     )
 
@@ -230,7 +230,7 @@ def snapshots(airframe):
     for name, t in sorted(MOMENTS.items(), key=lambda kv: kv[1]):
         if t > RTL_START and v.commander.mode is not Mode.RTL:
             run_to(v, RTL_START)
-            assert v.commander.mode is Mode.HOLD and v.commander.mission_state() == "complete"
+            assert v.commander.mode is Mode.HOLD and v.commander.plans.mission_state() == "complete"
             assert v.commander.set_mode(Mode.RTL).ok
         run_to(v, t - 0.1)
         assert v.commander.armed and not v.plant.on_ground, name
@@ -257,7 +257,7 @@ def test_mode_change_at_any_moment_keeps_the_vehicle_upright(snapshots, moment, 
     mode_before, landing_before = c.mode, c.navigator.active.landing
     if mode is Mode.OFFBOARD:  # a client streaming "stay here", started before the switch as MAVSDK does
         here = v.plant.state.position
-        assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, here, None, None, c.yaw, None).ok
+        assert c.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, here, None, None, c.yaw, None).ok
         each = streamer(SetpointFrame.LOCAL_NED, p=here, yaw=c.yaw, watch=watch)
         r = c.set_mode(mode)
     elif mode is Mode.ORBIT:
@@ -278,7 +278,7 @@ def orbiting(airframe):
     """Orbiting a 10 m circle at 2 m/s (on it and at speed), the sweep's mission loaded."""
     v = SimulatedVehicle(airframe, mission_store=mission_store())
     v.run(0.2)
-    assert v.commander.arm().ok and v.commander.takeoff().ok
+    assert v.commander.arm().ok and v.commander.nav_commands.takeoff().ok
     v.run(6.0)
     assert enter_orbit(v.commander, v.plant.state.position).ok
     v.run(12.0)
@@ -300,7 +300,7 @@ def test_mode_change_from_an_orbit_keeps_the_vehicle_upright(orbiting, mode):
         r = enter_orbit(c, v.plant.state.position)
     elif mode is Mode.OFFBOARD:
         here = v.plant.state.position
-        assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, here, None, None, c.yaw, None).ok
+        assert c.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, here, None, None, c.yaw, None).ok
         each = streamer(SetpointFrame.LOCAL_NED, p=here, yaw=c.yaw, watch=watch)
         r = c.set_mode(mode)
     else:
@@ -332,7 +332,7 @@ def offboard_starts(airframe, hover_snapshot):
     ground.run(0.2)
     assert ground.commander.arm().ok
     v = copy.deepcopy(hover_snapshot)
-    assert v.commander.reposition(None, AIR_YAW, None).ok
+    assert v.commander.nav_commands.reposition(None, AIR_YAW, None).ok
     v.run(2.0)
     assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
     return {"ground": ground, "air": v}
@@ -394,7 +394,7 @@ def test_attitude_setpoints_beyond_the_limits_stay_within_the_tilt_limit(offboar
 
     def each(s):
         if int(round(s.plant.time / DT)) % 5 == 0:
-            r = s.commander.offboard_attitude(q, rates, None, thr)
+            r = s.commander.nav_commands.offboard_attitude(q, rates, None, thr)
             assert r.ok, r.reason
         watch(s)
 
@@ -413,7 +413,7 @@ def test_attitude_setpoints_beyond_the_limits_stay_within_the_tilt_limit(offboar
 def hovering(airframe, **overrides) -> SimulatedVehicle:
     v = SimulatedVehicle(airframe, param_overrides=overrides or None)
     v.run(0.2)
-    assert v.commander.arm().ok and v.commander.takeoff().ok
+    assert v.commander.arm().ok and v.commander.nav_commands.takeoff().ok
     v.run(6.0)
     assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
     return v
@@ -459,7 +459,7 @@ def test_hold_during_takeoff_climb_does_not_flip(airframe):
     v = SimulatedVehicle(airframe)
     v.run(0.2)
     watch = Watch()
-    assert v.commander.arm().ok and v.commander.takeoff().ok
+    assert v.commander.arm().ok and v.commander.nav_commands.takeoff().ok
     fly_until(v, lambda s: s.plant.state.position[2] <= -1.2, 4.0, watch)
     assert v.plant.state.velocity[2] < -1.0
     assert v.commander.set_mode(Mode.HOLD).ok
@@ -579,7 +579,7 @@ def test_saturating_commands_keep_the_vehicle_upright_and_chi_frozen(airframe, c
     v = hovering(airframe, **params)
     c = v.commander
     watch = SaturationWatch()
-    assert c.offboard_setpoint(SetpointFrame.LOCAL_NED, p, vel, acc, None, yaw_rate).ok
+    assert c.nav_commands.offboard_setpoint(SetpointFrame.LOCAL_NED, p, vel, acc, None, yaw_rate).ok
     assert c.set_mode(Mode.OFFBOARD).ok
     run_to(v, v.plant.time + 5.0, streamer(SetpointFrame.LOCAL_NED, p, vel, acc, None, yaw_rate, watch=watch))
     what = f"{case}: {watch.summary()}"
@@ -636,7 +636,7 @@ def test_corner_flown_through_keeps_the_vehicle_upright(airframe, turn, setting)
 
     run_to(v, 60.0, each)
     what = f"turn {turn:g} deg, {setting}: {watch.summary()}, slowest at the corner {slowest[0]:.2f} m/s"
-    assert v.commander.mission_state() == "complete", what
+    assert v.commander.plans.mission_state() == "complete", what
     assert slowest[0] > (0.1 if turn < 175.0 else 0.0), what  # flown through, not stopped
     assert watch.tilt < v.params["MPC_TILTMAX_AIR"], what
     assert_upright(v, watch, what=what)

@@ -54,7 +54,7 @@ def attitude_stream(q=None, rates=None, yaw_rate=None, thrust=None, every=5, wat
 
     def each(v):
         if int(round(v.plant.time / DT)) % every == 0:
-            r = v.commander.offboard_attitude(q, rates, yaw_rate, thrust)
+            r = v.commander.nav_commands.offboard_attitude(q, rates, yaw_rate, thrust)
             assert r.ok, r.reason
         if watch is not None:
             watch(v)
@@ -185,7 +185,7 @@ def position_stream(frame, p=None, vel=None, acc=None, yaw=None, yaw_rate=None, 
     def each(v):
         if int(round(v.plant.time / DT)) % every == 0:
             sp = (p, vel, acc) if at is None else at(v.plant.time)
-            r = v.commander.offboard_setpoint(frame, *sp, yaw, yaw_rate)
+            r = v.commander.nav_commands.offboard_setpoint(frame, *sp, yaw, yaw_rate)
             assert r.ok, r.reason
 
     return each
@@ -198,7 +198,7 @@ def test_body_frame_velocity_after_a_yaw_goes_along_the_heading(hovering):
     v = copy.deepcopy(hovering)
     c = v.commander
     yaw = math.radians(120.0)
-    assert c.reposition(None, yaw, None).ok
+    assert c.nav_commands.reposition(None, yaw, None).ok
     v.run(4.0)
     assert euler(v)[2] == pytest.approx(yaw, abs=0.01)
     for body, expect in (
@@ -354,7 +354,9 @@ def test_body_ned_velocity_turns_by_the_heading_and_acceleration_by_the_attitude
 
     c = copy.deepcopy(hovering).commander
     R = c.estimate.R
-    assert c.offboard_setpoint(SetpointFrame.BODY_NED, None, (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), None, None).ok
+    assert c.nav_commands.offboard_setpoint(
+        SetpointFrame.BODY_NED, None, (0.0, 1.0, 0.0), (0.0, 1.0, 0.0), None, None
+    ).ok
     sp = c.offboard.setpoint
     yaw = euler_from_rot(R)[2]
     assert sp.velocity == pytest.approx((-math.sin(yaw), math.cos(yaw), 0.0), abs=1e-12)

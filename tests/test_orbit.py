@@ -83,7 +83,7 @@ def fly_orbit(hovering, radius, yaw_behaviour=None, yaw_expected=None):
     v = copy.deepcopy(hovering)
     p0 = v.plant.state.position
     centre = (p0[0] + CENTRE_OFFSET[0], p0[1] + CENTRE_OFFSET[1])
-    r = v.commander.orbit(OrbitRequest(radius, SPEED, yaw_behaviour, centre, None))
+    r = v.commander.nav_commands.orbit(OrbitRequest(radius, SPEED, yaw_behaviour, centre, None))
     assert r.ok and r.reason == "", r.reason
     assert v.commander.mode is Mode.ORBIT
     track = Track(centre, v.plant.time + APPROACH_S, yaw_expected)
@@ -125,7 +125,7 @@ def test_orbit_flies_the_circle_at_its_speed(hovering, radius, yaw_behaviour, ya
         return
     c = v.commander
     heading = c.yaw
-    assert c.orbit(OrbitRequest(None, None, YAW_INITIAL_HEADING, None, None)).ok
+    assert c.nav_commands.orbit(OrbitRequest(None, None, YAW_INITIAL_HEADING, None, None)).ok
     track = Track(c.navigator.modes[Mode.ORBIT].centre, v.plant.time, lambda s, theta: heading)
     v.run(6.0, track)
     assert max(track.yaw_errors) < YAW_TOL
@@ -149,21 +149,24 @@ def test_orbit_refusals_change_nothing(hovering, airframe):
         "unknown yaw": OrbitRequest(RADIUS, SPEED, 9, here, None),
     }
     for what, req in bad.items():
-        r = c.orbit(req)
+        r = c.nav_commands.orbit(req)
         assert r.result is Result.DENIED and r.reason.startswith("Orbit denied"), what
         assert c.mode is Mode.HOLD, what
     r = c.set_mode(Mode.ORBIT)  # a mode change alone: no circle to fly
     assert r.result is Result.DENIED and "DO_ORBIT" in r.reason
     # too fast for the radius: flown at the limit (2 m/s^2 of centripetal acceleration at most,
     # 0.8 MPC_ACC_HOR here: sqrt(1.6 x 10) = 4 m/s), and said
-    r = c.orbit(OrbitRequest(RADIUS, 8.0, None, here, None))
+    r = c.nav_commands.orbit(OrbitRequest(RADIUS, 8.0, None, here, None))
     assert r.ok and "limited to 4.0 m/s" in r.reason
     assert c.navigator.modes[Mode.ORBIT].speed == pytest.approx(4.0)
     # on the ground: refused
     g = SimulatedVehicle(airframe)
     g.run(0.2)
     assert g.commander.arm().ok
-    assert g.commander.orbit(OrbitRequest(RADIUS, SPEED, None, None, None)).result is Result.TEMPORARILY_REJECTED
+    assert (
+        g.commander.nav_commands.orbit(OrbitRequest(RADIUS, SPEED, None, None, None)).result
+        is Result.TEMPORARILY_REJECTED
+    )
 
 
 def _services(v: SimulatedVehicle) -> NodeServices:
@@ -285,7 +288,7 @@ def home_height(v) -> float:
 
 def _orbiting(v):
     p = v.plant.state.position
-    assert v.commander.orbit(OrbitRequest(RADIUS, 4.0, None, (p[0] + RADIUS, p[1]), None)).ok
+    assert v.commander.nav_commands.orbit(OrbitRequest(RADIUS, 4.0, None, (p[0] + RADIUS, p[1]), None)).ok
     v.run(20.0)  # at 4 m/s on a 10 m circle
 
 

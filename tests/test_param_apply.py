@@ -57,7 +57,7 @@ def test_a_tilt_limit_lowered_in_flight_holds_on_a_30_m_goto(airframe, tilt_deg,
     assert math.degrees(v.stack.controller.position.envelope.tilt_max) == pytest.approx(tilt_deg)
     here = v.commander.estimate.position
     watch = Watch()
-    assert v.commander.reposition((here[0] + 30.0, here[1], here[2]), None, None).ok
+    assert v.commander.nav_commands.reposition((here[0] + 30.0, here[1], here[2]), None, None).ok
     v.run(12.0, watch)
     assert v.commander.mode is Mode.HOLD
     assert watch.tilt < tilt_deg + TILT_MARGIN, watch.summary()

@@ -176,9 +176,9 @@ def _hover_at(link: Link, n: float, e: float, d: float = -5.0):
     v = link.v
     v.run(0.3)
     c = v.commander
-    assert c.arm().ok and c.takeoff().ok
+    assert c.arm().ok and c.nav_commands.takeoff().ok
     v.run(5.0)
-    assert c.reposition((n, e, d), None, None).ok
+    assert c.nav_commands.reposition((n, e, d), None, None).ok
     end = v.plant.time + 40.0
     while math.dist(v.plant.state.position, (n, e, d)) > 0.2 and v.plant.time < end:
         v.run(0.5)
@@ -345,7 +345,7 @@ def _obstruction_flight(airframe, **params):
     link.upload(fence, mission_type=FENCE)
     v = _mission_until(link, 3, seconds=400.0)
     c = v.commander
-    truth = Fence(c.geofence.current_fence(c).zones)
+    truth = Fence(c.current_fence().zones)
     assert truth.path_breach(v.plant.state.position, c.home) is not None  # the straight line home crosses it
     track = Track(truth)
     return v, truth, track, _return(v, track, seconds=400.0)
@@ -388,7 +388,7 @@ def test_return_entered_at_speed_keeps_the_vehicle_upright(airframe, rtl_type, m
     landing in place) flown from there within MPC_TILTMAX_AIR, to its landing."""
     link = _link(airframe, rtl_type, mission, RTL_RETURN_ALT=12.0, RTL_DESCEND_ALT=6.0, MPC_XY_CRUISE=5.0)
     v = _hover_at(link, 0.0, 30.0)
-    assert v.commander.reposition((40.0, 30.0, -5.0), None, 5.0).ok
+    assert v.commander.nav_commands.reposition((40.0, 30.0, -5.0), None, 5.0).ok
     track = Track()
     v.run(after, track)
     _return(v, track, seconds=300.0)

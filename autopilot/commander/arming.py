@@ -28,7 +28,7 @@ def preflight_problems(commander) -> list[str]:
     gc = commander.params.gain_check()
     if not gc.ok:
         problems.append(f"gains fail the gain check: {gc.reason}")
-    outside = commander.geofence.arming_problem(commander)
+    outside = commander.geofence.arming_problem(commander.monitor_context)
     if outside is not None:
         problems.append(outside)
     return problems

@@ -15,9 +15,13 @@ battery check).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from autopilot.commander.failsafe import Action, Condition
 from autopilot.system.events import CRITICAL as SEVERITY_CRITICAL, EMERGENCY as SEVERITY_EMERGENCY, WARNING
+
+if TYPE_CHECKING:
+    from autopilot.commander.monitors import MonitorContext
 
 NONE, LOW, CRITICAL, EMERGENCY = range(4)  # PX4's battery_status WARNING_*; MAV_BATTERY_CHARGE_STATE is this + 1
 
@@ -105,7 +109,7 @@ class BatteryMonitor:
         b = self.estimate
         return -math.inf if b.warning != NONE else b.last + REPORT_TIMEOUT if b.known else math.inf
 
-    def check(self, c, e, t: float) -> Condition | None:
+    def check(self, c: "MonitorContext", e, t: float) -> Condition | None:
         b = self.estimate
         if not c.armed:
             return None

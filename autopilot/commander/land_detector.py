@@ -32,7 +32,7 @@ class LandDetector:
         """Advance on one control step; True when the vehicle has just touched down after a flight.
 
         ``e``: the estimate (position, velocity); ``ref``: the reference flown; ``nav`` answers
-        ``climb_requested(e, ref)`` (a takeoff, goto or setpoint above), ``active.landing`` and
+        ``climb_requested(e, ref)`` (a takeoff, goto or setpoint above), ``landing`` and
         ``descent_requested(e, ref)``: only while landing, or asked to descend, can low thrust and
         no motion mean ground contact (a vehicle in the air whose thrust dips is not dropped).
         Each is asked only when the state needs it (this runs on every control step).
@@ -52,7 +52,7 @@ class LandDetector:
         vx, vy, vz = e.velocity
         landing = None
         if thrust < LOW_THRUST * self.weight and vx * vx + vy * vy + vz * vz < STILL_SPEED_SQ:
-            landing = nav.active.landing or nav.descent_requested(e, ref)
+            landing = nav.landing or nav.descent_requested(e, ref)
         if landing:
             if self._contact_since is None:
                 self._contact_since = t
@@ -65,6 +65,6 @@ class LandDetector:
             self._contact_since = None
         if self.state is LandedState.IN_AIR or self.state is LandedState.LANDING:
             if landing is None:
-                landing = nav.active.landing
+                landing = nav.landing
             self.state = LandedState.LANDING if landing else LandedState.IN_AIR
         return False

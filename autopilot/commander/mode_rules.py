@@ -22,7 +22,7 @@ def entry_refusal(commander, mode: Mode) -> CommandResult | None:
     if needs_home and commander.home is None:
         return rejected("Return denied: no home position")
     if mode is Mode.MISSION:  # PX4's feasibility check (autopilot/missions/mission_feasibility.py): a mission not valid
-        bad = refusal(commander.mission_findings())
+        bad = refusal(commander.plans.findings())
         if bad is not None:
             return denied(bad)
     return None

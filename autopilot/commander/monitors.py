@@ -1,11 +1,12 @@
 """The failsafe conditions, one small monitor each, pure: a new failsafe is a new monitor.
 
-Every monitor has ``check(commander, e, t) -> Condition | None`` (the condition it sees now, or
-None) and says how soon it could hold: :attr:`deadline` is the plant time after which a timed
-monitor (a link that went quiet) could see its condition, ``math.inf`` while it cannot; state
-monitors (position, offboard) are covered by the commander's own cheap test of the estimate and
-the mode. So the commander's per-sample path stays one comparison while nothing is wrong
-(:meth:`autopilot.commander.commander.Commander.step`).
+Every monitor has ``check(context, e, t) -> Condition | None`` (the condition it sees now, or
+None; ``context`` is the :class:`MonitorContext`, exactly what monitors read, never the commander)
+and says how soon it could hold: :attr:`deadline` is the plant time after which a timed monitor (a
+link that went quiet) could see its condition, ``math.inf`` while it cannot; state monitors
+(position, offboard) are covered by a cheap test of the estimate and the mode. So the commander's
+per-sample path stays one comparison while nothing is wrong
+(:meth:`autopilot.commander.failsafe_response.FailsafeResponse.due`).
 
 Actions of the link losses follow PX4's NAV_DLL_ACT / NAV_RCL_ACT values (docs/safety.md):
 1 Hold, 2 Return, 3 Land, 5 Terminate, 6 Disarm (motors stopped: in the air, as Terminate);
@@ -16,12 +17,27 @@ GF_ACTION: 0 none, 1 warning, 2 Hold, 3 Return, 4 Terminate, 5 Land (PX4's value
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from trisitl_foundation.rotations import Vec3
 
 from autopilot.commander.battery import BatteryMonitor
 from autopilot.commander.failsafe import Action, Condition
 from autopilot.system.events import CRITICAL, WARNING
-from autopilot.missions.geofence import BREACH_NONE, Breach, Fence, fence_from_items, predicted_position
+from autopilot.missions.geofence import BREACH_NONE, Breach, predicted_position
 from autopilot.system.modes import LandedState, Mode
+
+if TYPE_CHECKING:
+    from autopilot.commander.fence_in_force import FenceInForce
+    from autopilot.commander.home import HomePosition
+    from autopilot.commander.land_detector import LandDetector
+    from autopilot.commander.vehicle_status import VehicleStatus
+    from autopilot.control.controller import AttitudeReference, ReferenceSample
+    from autopilot.estimation.estimator import Estimate
+    from autopilot.navigator.navigator import Navigator
+    from autopilot.navigator.offboard import OffboardInput
+    from autopilot.system.params import ParamStore
 
 LINK_LOSS_ACTIONS = {1: Action.HOLD, 2: Action.RTL, 3: Action.LAND, 5: Action.TERMINATE, 6: Action.TERMINATE}
 ACTION_NAMES = {
@@ -49,7 +65,55 @@ OFFBOARD_LOST_ACTIONS = {0: Action.LAND, 1: Action.HOLD, 2: Action.RTL}  # COM_O
 ACTION_MODES = {Action.HOLD: Mode.HOLD, Action.RTL: Mode.RTL, Action.LAND: Mode.LAND}
 
 
-def _without_home(action: Action, c) -> Action:
+@dataclass(frozen=True)
+class MonitorContext:
+    """What the monitors read, read-only: the parameters, the vehicle's status (armed, mode, estimate,
+    origin), home, the landed state, the geofence in force, the offboard input, and the reference
+    flown and the shaper's bandwidth (the geofence's prediction brakes on them)."""
+
+    params: "ParamStore"
+    status: "VehicleStatus"
+    home_position: "HomePosition"
+    land_detector: "LandDetector"
+    fence: "FenceInForce"
+    offboard: "OffboardInput"
+    navigator: "Navigator"
+
+    @property
+    def armed(self) -> bool:
+        return self.status.armed
+
+    @property
+    def mode(self) -> Mode:
+        return self.status.mode
+
+    @property
+    def estimate(self) -> "Estimate | None":
+        return self.status.estimate
+
+    @property
+    def origin(self) -> tuple[float, float, float] | None:
+        return self.status.origin
+
+    @property
+    def home(self) -> Vec3 | None:
+        return self.home_position.position
+
+    @property
+    def landed(self) -> LandedState:
+        return self.land_detector.state
+
+    @property
+    def reference(self) -> "ReferenceSample | AttitudeReference | None":
+        return self.navigator.reference
+
+    @property
+    def shaper_omega(self) -> float:
+        """The bandwidth (rad/s) of the shaped reference Return and Land brake on."""
+        return self.navigator.shaper.omega
+
+
+def _without_home(action: Action, c: MonitorContext) -> Action:
     return Action.LAND if action is Action.RTL and c.home is None else action
 
 
@@ -58,7 +122,7 @@ class PositionLoss:
 
     deadline = math.inf
 
-    def check(self, c, e, t: float) -> Condition | None:
+    def check(self, c: MonitorContext, e: "Estimate", t: float) -> Condition | None:
         return POSITION_LOST if not e.horizontal_valid and c.landed is not LandedState.ON_GROUND else None
 
 
@@ -67,7 +131,7 @@ class OffboardLoss:
 
     deadline = math.inf
 
-    def check(self, c, e, t: float) -> Condition | None:
+    def check(self, c: MonitorContext, e: "Estimate", t: float) -> Condition | None:
         if c.mode is not Mode.OFFBOARD or c.offboard.fresh(t, c.params["COM_OF_LOSS_T"]):
             return None
         action = _without_home(OFFBOARD_LOST_ACTIONS.get(c.params.get_int("COM_OBL_ACT"), Action.HOLD), c)
@@ -90,13 +154,13 @@ class LinkLoss:
         self.last = t
         self.deadline = t + params[self.timeout_param]
 
-    def action(self, c) -> Action | None:
+    def action(self, c: MonitorContext) -> Action | None:
         return LINK_LOSS_ACTIONS.get(c.params.get_int(self.action_param))
 
-    def exempt(self, c) -> bool:
+    def exempt(self, c: MonitorContext) -> bool:
         return False
 
-    def check(self, c, e, t: float) -> Condition | None:
+    def check(self, c: MonitorContext, e: "Estimate", t: float) -> Condition | None:
         if t <= self.deadline or c.landed is LandedState.ON_GROUND or not c.armed:
             return None
         if t - self.last <= c.params[self.timeout_param]:  # the timeout was raised since: not yet lost
@@ -135,7 +199,7 @@ class ManualControlLoss(LinkLoss):
     timeout_param, action_param = "COM_RC_LOSS_T", "NAV_RCL_ACT"
     lost_text, regained_text = "Manual control lost", "Manual control regained"
 
-    def exempt(self, c) -> bool:
+    def exempt(self, c: MonitorContext) -> bool:
         bits = c.params.get_int("COM_RCL_EXCEPT")
         return any(bits & bit and c.mode in modes for bit, modes in RCL_EXCEPT_MODES)
 
@@ -158,40 +222,16 @@ class GeofenceBreach:
 
     def __init__(self):
         self.deadline = -math.inf
-        self.fence = Fence()
-        self._key = None
         self.breach: Breach | None = None  # the breach now (predicted or not), None inside
         self.count = 0
         self.kind = BREACH_NONE  # FENCE_BREACH of the last breach
         self.time = 0.0  # s, plant time the last breach began
         self._condition: Condition | None = None
 
-    def current_fence(self, c) -> Fence:
-        """The fence of the stored items and parameters (rebuilt when one of them changed). As PX4's
-        ``Geofence::_updateFence``, a zone home is not inside (an exclusion zone: home inside) is left
-        out, and in the air with a GF_ACTION a zone the vehicle is not inside; each said."""
-        p = c.params
-        key = (c.fence.items, c.origin, c.home, p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"])
-        if self._key is None or key[0] is not self._key[0] or key[1:] != self._key[1:]:
-            self._key = key
-            items = c.fence.items if c.origin is not None else []
-            fence = fence_from_items(items, c.origin, c.home, key[3], key[4])
-            flying = p.get_int("GF_ACTION") and c.landed is not LandedState.ON_GROUND and c.estimate is not None
-            kept = []
-            for z in fence.zones:
-                if c.home is not None and not z.admits(c.home):
-                    c.say(CRITICAL, f"Geofence invalid, doesn't contain Home position: {z.name} ignored")
-                elif flying and not z.admits(c.estimate.position):
-                    c.say(CRITICAL, f"Geofence invalid, doesn't contain current vehicle position: {z.name} ignored")
-                else:
-                    kept.append(z)
-            self.fence = Fence(tuple(kept), c.home, key[3], key[4]) if len(kept) < len(fence.zones) else fence
-        return self.fence
-
-    def check(self, c, e, t: float) -> Condition | None:
+    def check(self, c: MonitorContext, e: "Estimate", t: float) -> Condition | None:
         if t <= self.deadline:  # asked between looks (another condition, Offboard): what the last one saw
             return self._condition
-        fence = self.current_fence(c)
+        fence = c.fence.current()
         if not fence.enabled:
             self.deadline = t + GEOFENCE_IDLE_PERIOD
             self.breach = self._condition = None
@@ -202,8 +242,7 @@ class GeofenceBreach:
         if c.armed and c.landed is not LandedState.ON_GROUND and e.horizontal_valid:
             bad = fence.breach(e.position)
             if bad is None and p.get_int("GF_PREDICT"):
-                nav = c.navigator
-                ref = nav.reference  # its acceleration: what the action's mode brakes from
+                ref = c.reference  # its acceleration: what the action's mode brakes from
                 shaped = GF_ACTIONS.get(p.get_int("GF_ACTION")) in SHAPED_ACTIONS
                 stop = predicted_position(
                     e.position,
@@ -213,7 +252,7 @@ class GeofenceBreach:
                     p["MPC_JERK_MAX"],
                     ref.acceleration if ref is not None else (0.0, 0.0, 0.0),
                     GEOFENCE_PERIOD,
-                    nav.shaper.omega if shaped else 0.0,
+                    c.shaper_omega if shaped else 0.0,
                 )
                 bad, predicted = fence.breach(stop), True
         if bad is None:
@@ -226,7 +265,7 @@ class GeofenceBreach:
         return self._condition
 
     @staticmethod
-    def _breach_condition(c, bad: Breach, predicted: bool) -> Condition | None:
+    def _breach_condition(c: MonitorContext, bad: Breach, predicted: bool) -> Condition | None:
         action = GF_ACTIONS.get(c.params.get_int("GF_ACTION"))
         if action is None:
             return None
@@ -241,25 +280,16 @@ class GeofenceBreach:
             cleared_message="Geofence breach cleared",
         )
 
-    def arming_problem(self, c) -> str | None:
+    def arming_problem(self, c: MonitorContext) -> str | None:
         """PX4's pre-arm check: the vehicle outside the fence (a GF_ACTION other than none)."""
         e = c.estimate
-        if e is None or not c.params.get_int("GF_ACTION") or not self.current_fence(c).enabled:
+        if e is None or not c.params.get_int("GF_ACTION"):
             return None
-        bad = self.fence.breach(e.position)
+        fence = c.fence.current()
+        if not fence.enabled:
+            return None
+        bad = fence.breach(e.position)
         return f"outside the geofence ({bad.what})" if bad is not None else None
-
-    def path_refusal(self, c, what: str, points: list) -> str | None:
-        """Why the straight lines through ``points`` ((label, NED) pairs, from where the vehicle is)
-        leave the fence, or None."""
-        fence = self.current_fence(c)
-        if not fence.enabled or len(points) < 2:
-            return None
-        for (_, a), (label, b) in zip(points, points[1:]):
-            bad = fence.path_breach(a, b)
-            if bad is not None:
-                return f"{what}: the leg to {label} crosses the geofence: {bad.what}"
-        return None
 
 
 def default_monitors() -> tuple:

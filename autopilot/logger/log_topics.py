@@ -888,7 +888,7 @@ class Samplers:
         fc = self.fc
         store = fc.mission.store
         n = len(store.items)
-        return (us, -1, store.current, n, n > 0, fc.mission_state() == "complete")
+        return (us, -1, store.current, n, n > 0, fc.plans.mission_state() == "complete")
 
     def vehicle_command(self, us, msg=None, source=(0, 0)):
         """A COMMAND_LONG / COMMAND_INT as it arrived (``msg``: its fields, x/y scaled to degrees for INT)."""

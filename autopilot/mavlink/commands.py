@@ -96,11 +96,11 @@ def takeoff(c: CommandContext) -> CommandOutcome:
         alt = altitude_amsl(alt, c.frame, c.fc.home, c.origin)
         if alt is None:
             return _done(CommandResult(Result.UNSUPPORTED, f"Takeoff: frame {c.frame} not supported"))
-    return _done(c.fc.takeoff(alt if math.isfinite(alt) else None))
+    return _done(c.fc.nav_commands.takeoff(alt if math.isfinite(alt) else None))
 
 
 def land(c: CommandContext) -> CommandOutcome:
-    return _done(c.fc.land())
+    return _done(c.fc.nav_commands.land())
 
 
 def return_to_launch(c: CommandContext) -> CommandOutcome:
@@ -161,7 +161,7 @@ def reposition(c: CommandContext) -> CommandOutcome:
     if alt is None or not math.isfinite(alt):
         alt = e.alt
     target = geodetic_to_ned(origin, lat, lon, alt)
-    return _done(fc.reposition(target, yaw, speed))
+    return _done(fc.nav_commands.reposition(target, yaw, speed))
 
 
 def orbit(c: CommandContext) -> CommandOutcome:
@@ -194,11 +194,11 @@ def orbit(c: CommandContext) -> CommandOutcome:
         return None if math.isnan(v) else v
 
     yaw = None if not math.isfinite(p[2]) else int(round(p[2]))
-    return _done(fc.orbit(OrbitRequest(given(p[0]), given(p[1]), yaw, centre, z)))
+    return _done(fc.nav_commands.orbit(OrbitRequest(given(p[0]), given(p[1]), yaw, centre, z)))
 
 
 def change_speed(c: CommandContext) -> CommandOutcome:
-    return _done(c.fc.change_speed(c.p[1]))
+    return _done(c.fc.nav_commands.change_speed(c.p[1]))
 
 
 def set_message_interval(c: CommandContext) -> CommandOutcome:
@@ -294,7 +294,7 @@ def mission_start(c: CommandContext) -> CommandOutcome:
     p0 = c.p[0]
     first = int(p0) if math.isfinite(p0) and p0 > 0 else None
     if first is not None:
-        r = c.fc.set_mission_current(first)
+        r = c.fc.plans.set_mission_current(first)
         if not r.ok:
             return _done(r)
     return _done(c.fc.set_mode(Mode.MISSION))
@@ -304,7 +304,7 @@ def set_mission_current(c: CommandContext) -> CommandOutcome:
     p0 = c.p[0]
     if not math.isfinite(p0) or p0 < 0:
         return _done(CommandResult(Result.DENIED, "Set mission current: bad item number"))
-    return _done(c.fc.set_mission_current(int(p0)))
+    return _done(c.fc.plans.set_mission_current(int(p0)))
 
 
 def inject_failure(c: CommandContext) -> CommandOutcome:

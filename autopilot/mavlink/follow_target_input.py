@@ -33,4 +33,4 @@ class FollowTargetInput:
         vel = None
         if all(math.isfinite(c) for c in msg.vel) and (msg.est_capabilities & CAP_VEL or any(msg.vel)):
             vel = tuple(msg.vel)
-        self.stack.commander.follow_target(geodetic_to_ned(origin, lat, lon, alt), vel)
+        self.stack.commander.nav_commands.follow_target(geodetic_to_ned(origin, lat, lon, alt), vel)

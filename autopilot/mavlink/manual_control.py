@@ -21,6 +21,6 @@ class ManualControlInput:
     def on_manual_control(self, msg, peer: Peer) -> None:
         if msg.target not in (0, self.links.system_id):  # MANUAL_CONTROL names its vehicle in ``target``
             return
-        r = self.fc.manual_control(msg.x, msg.y, msg.z, msg.r)
+        r = self.fc.nav_commands.manual_control(msg.x, msg.y, msg.z, msg.r)
         if not r.ok and self.refusals.allow(self.fc.time):
             self.links.say_to(peer, WARNING, r.reason)

@@ -101,9 +101,9 @@ class MissionProtocol:
     def _replaced(self, mission_type: int, items: list[MissionItem]) -> None:
         self.stores[mission_type].replace(items)
         if mission_type == MISSION_TYPE:
-            self.fc.mission_replaced()
+            self.fc.plans.mission_replaced()
         elif mission_type == FENCE_TYPE:
-            self.fc.fence_replaced()
+            self.fc.plans.fence_replaced()
 
     @staticmethod
     def _from(up, msg) -> bool:
@@ -315,6 +315,6 @@ class MissionProtocol:
         self._ack(ctx, msg, mavlink.MAV_MISSION_ACCEPTED, mt)
 
     def on_set_current(self, msg, ctx) -> None:
-        r = self.fc.set_mission_current(msg.seq)
+        r = self.fc.plans.set_mission_current(msg.seq)
         if not r.ok:
             self.say(ctx, WARNING, r.reason)

@@ -332,7 +332,7 @@ class AutopilotNode:
             self.ulog.step(t)
         fc = self.fc
         m = fc.mission
-        state = (m.store.current, len(m.store.items), fc.mission_state())
+        state = (m.store.current, len(m.store.items), fc.plans.mission_state())
         if state != self._mission_current_sent:
             self._mission_current_sent = state
             self.links.broadcast(self.telemetry.mission_current())

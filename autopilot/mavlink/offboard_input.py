@@ -110,7 +110,7 @@ class OffboardInput:
         if mask & TM_FORCE:
             self.refused(peer, "Force setpoints not supported")
             return
-        r = self.fc.offboard_setpoint(
+        r = self.fc.nav_commands.offboard_setpoint(
             frame,
             None if mask & TM_POS == TM_POS else pos,
             None if mask & TM_VEL == TM_VEL else vel,
@@ -141,7 +141,7 @@ class OffboardInput:
             thrust = max(0.0, -body[2])
         else:
             thrust = None if mask & ATT_THRUST else msg.thrust
-        r = self.fc.offboard_attitude(attitude, rates, yaw_rate, thrust)
+        r = self.fc.nav_commands.offboard_attitude(attitude, rates, yaw_rate, thrust)
         if not r.ok:
             self.refused(peer, r.reason)
 

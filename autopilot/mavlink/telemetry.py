@@ -296,7 +296,7 @@ class Telemetry:
         """FENCE_STATUS while a geofence is enabled (None otherwise), on the plant clock: a predicted
         breach counts as one (autopilot/commander/monitors.py GeofenceBreach)."""
         g = self.fc.geofence
-        if not g.current_fence(self.fc).enabled:
+        if not self.fc.current_fence().enabled:
             return None
         return mavlink.MAVLink_fence_status_message(
             int(g.breach is not None), g.count & 0xFFFF, g.kind, int(g.time * 1000) & 0xFFFFFFFF
@@ -473,7 +473,7 @@ class Telemetry:
         return mavlink.MAVLink_mission_current_message(
             store.current,
             len(store.items),
-            self.MISSION_STATES[fc.mission_state()],
+            self.MISSION_STATES[fc.plans.mission_state()],
             1 if fc.mode is Mode.MISSION else 0,
         )
 

@@ -20,6 +20,7 @@ from autopilot.system.events import EventQueue
 from autopilot.system.manual_input import ManualInput
 from autopilot.system.modes import LandedState, Mode
 from autopilot.navigator.base import NavigatorMode
+from autopilot.navigator.vehicle import Vehicle
 from autopilot.system.params import ParamStore
 from autopilot.motion_planning.setpoint_shaper import SetpointShaper
 
@@ -41,9 +42,9 @@ def wrap(a: float) -> float:
 
 
 class Navigator:
-    def __init__(self, params: ParamStore, events: EventQueue, vehicle, mission_progress, offboard_input):
-        """``vehicle`` answers what the modes read of the commander (time, landed state, home,
-        origin, estimate: the commander's ``VehicleView``), read-only."""
+    def __init__(self, params: ParamStore, events: EventQueue, vehicle: Vehicle, mission_progress, offboard_input):
+        """``vehicle`` answers what the modes read of the vehicle (``autopilot/navigator/vehicle.py``),
+        read-only."""
         from autopilot.navigator import MODE_CLASSES
 
         self.params = params
@@ -114,6 +115,27 @@ class Navigator:
     def mission_jump_to(self, seq: int, e: Estimate) -> None:
         """MISSION_SET_CURRENT while flying the mission: on to item ``seq`` from here."""
         cast("MissionMode", self.modes[Mode.MISSION]).jump_to(seq, e)
+
+    def change_cruise(self, speed: float | None) -> str:
+        """DO_CHANGE_SPEED: the horizontal speed of goto, return and mission legs (None: MPC_XY_CRUISE),
+        the leg flown now included if it is a cruise leg; a note for the ground station ("" when none)."""
+        self.cruise_speed = speed
+        return self.active.cruise_changed()
+
+    def rest(self, e: Estimate) -> None:
+        """At arming: the active mode's reference still, where the vehicle stands."""
+        self.start_from_vehicle(e)
+        self.active.rest(e)
+
+    @property
+    def next_mode(self) -> Mode | None:
+        """The mode the active one asks for (takeoff done: Hold), or None."""
+        return self.active.next_mode
+
+    @property
+    def landing(self) -> bool:
+        """The active mode descends to land now."""
+        return self.active.landing
 
     # -------------------------------------------------------------- switching
     def activate(self, mode: Mode, e: Estimate | None) -> None:

@@ -38,7 +38,7 @@ def measure(drain: float = 20.0, estimator: str = "groundtruth") -> dict:
         param_overrides={"COM_LOW_BAT_ACT": 0},
     )
     v.run(2.0 if estimator == "ekf" else 0.2)
-    assert v.commander.arm().ok and v.commander.takeoff().ok
+    assert v.commander.arm().ok and v.commander.nav_commands.takeoff().ok
     while v.commander.mode is not Mode.HOLD:
         v.run(0.1)
     b = v.plant.battery

@@ -63,7 +63,7 @@ def long_hover(seconds: float, seed: int, noise: str, altitude: float = 2.5) -> 
 
     v = SimulatedVehicle(load_airframe(None), estimator="ekf", sensor_noise=noise, seed=seed)
     v.run(10.0)  # on the ground: alignment, first fixes, biases settling
-    assert v.commander.arm().ok and v.commander.takeoff().ok, "arming or takeoff refused"
+    assert v.commander.arm().ok and v.commander.nav_commands.takeoff().ok, "arming or takeoff refused"
     v.run(8.0)
     if v.commander.mode is not Mode.HOLD:
         raise RuntimeError(f"not holding after the takeoff: {v.commander.mode}")

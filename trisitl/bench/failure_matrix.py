@@ -33,7 +33,7 @@ def hover(af, sensors: bool, seed: int) -> SimulatedVehicle:
     kw: dict[str, Any] = dict(estimator="ekf", sensor_noise="default", seed=seed) if sensors else {}
     v = SimulatedVehicle(af, param_overrides={"SYS_FAILURE_EN": 1}, **kw)
     v.run(2.0 if sensors else 0.2)
-    assert v.commander.arm().ok and v.commander.takeoff().ok
+    assert v.commander.arm().ok and v.commander.nav_commands.takeoff().ok
     v.run(6.0)
     assert v.commander.mode is Mode.HOLD and v.commander.landed is LandedState.IN_AIR
     return v

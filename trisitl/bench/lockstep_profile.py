@@ -192,7 +192,7 @@ def _autopilot(args, q):
         if os.environ.get("LP_DEBUG") and node.hil.steps % 1000 == 0:
             print("dbg", t, ph, fc.mode, fc.armed, fc.preflight_problems(), file=sys.stderr)
         if ph == 0 and t > 3.0 and not fc.preflight_problems():
-            assert fc.arm().ok and fc.takeoff().ok
+            assert fc.arm().ok and fc.nav_commands.takeoff().ok
             state["phase"] = 1
         elif ph == 1 and fc.mode is Mode.HOLD:
             state.update(phase=2, t_on=max(t + 1.0, args.start + 1.0))  # t is 1 s ahead of the plant's sim_seconds

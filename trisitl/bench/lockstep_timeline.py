@@ -138,7 +138,7 @@ def _autopilot(args, q):
         after(t)
         ph = state["phase"]
         if ph == 0 and t > 3.0 and not fc.preflight_problems():
-            assert fc.arm().ok and fc.takeoff().ok
+            assert fc.arm().ok and fc.nav_commands.takeoff().ok
             state["phase"] = 1
         elif ph == 1 and fc.mode is Mode.HOLD:
             state["phase"] = 2

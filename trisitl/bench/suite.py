@@ -536,7 +536,7 @@ class AutopilotHarness:
         r = fc.arm()
         if not r.ok:
             raise RuntimeError(f"arming refused: {r.reason}")
-        r = fc.takeoff()
+        r = fc.nav_commands.takeoff()
         if not r.ok:
             raise RuntimeError(f"takeoff refused: {r.reason}")
         for _ in range(50):
@@ -706,7 +706,7 @@ def bench_headless(airframe, seconds: float, runs: int = 1) -> dict:
             v = SimulatedVehicle(airframe, estimator=est, sensor_noise=noise, seed=1)
             v.run(2.0)
             v.commander.arm()
-            v.commander.takeoff(None)
+            v.commander.nav_commands.takeoff(None)
             t0 = time.perf_counter()
             v.run(seconds)
             factors.append(seconds / (time.perf_counter() - t0))

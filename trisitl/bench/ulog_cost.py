@@ -46,7 +46,7 @@ def measure(blocks: int = 20, block_seconds: float = 2.0, profile: int = 1) -> d
 
     v.run(0.5, logged)
     c = v.commander
-    assert c.arm().ok and c.takeoff().ok
+    assert c.arm().ok and c.nav_commands.takeoff().ok
     v.run(10.0, logged)
     assert c.mode.name == "HOLD" and log.active, (c.mode, log.stopped)
     runs: dict[str, list[tuple[float, float]]] = {"off": [], "ulog": []}

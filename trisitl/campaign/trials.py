@@ -308,13 +308,13 @@ def _fly_stack(spec: CampaignSpec, s: TrialSetup) -> tuple[FlightLog, str, str]:
         r = r if not r.ok else c.arm()
         if not r.ok:
             return rec.log("refused"), "failsafe", f"refused: {r.reason}"
-        finished = _run_until(v, rec, lambda v: landed(v) or v.commander.mission_state() == "complete", t_end)
+        finished = _run_until(v, rec, lambda v: landed(v) or v.commander.plans.mission_state() == "complete", t_end)
         if finished and c.armed:  # a mission that does not land: land where it ends
-            c.land()
+            c.nav_commands.land()
             finished = _run_until(v, rec, landed, t_end)
     else:
         r = c.arm()
-        r = r if not r.ok else c.takeoff()
+        r = r if not r.ok else c.nav_commands.takeoff()
         if not r.ok:
             return rec.log("refused"), "failsafe", f"refused: {r.reason}"
         up = _run_until(
@@ -328,7 +328,9 @@ def _fly_stack(spec: CampaignSpec, s: TrialSetup) -> tuple[FlightLog, str, str]:
             here = v.plant.state.position
             target = tuple(a + b for a, b in zip(here, sc.step))
             yaw = c.yaw
-            send = lambda v: v.commander.offboard_setpoint(SetpointFrame.LOCAL_NED, target, None, None, yaw, None)  # noqa: E731
+            send = lambda v: v.commander.nav_commands.offboard_setpoint(  # noqa: E731
+                SetpointFrame.LOCAL_NED, target, None, None, yaw, None
+            )
             send(v)
             c.set_mode(Mode.OFFBOARD)
             k = [0]
@@ -341,7 +343,7 @@ def _fly_stack(spec: CampaignSpec, s: TrialSetup) -> tuple[FlightLog, str, str]:
 
             _run_until(v, each, lambda v: False, min(t_end, v.plant.time + sc.hold_s))
             if c.armed and c.mode is Mode.OFFBOARD:
-                c.land()
+                c.nav_commands.land()
             finished = _run_until(v, rec, landed, t_end)
     log = rec.log("complete")
     if rec.failsafe:
