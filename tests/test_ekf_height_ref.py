@@ -1,5 +1,5 @@
-"""EKF2_HGT_REF (autopilot/estimation/ekf.py): which height sensor the EKF's height follows when the barometer
-drifts from the GPS (the weather). A vehicle at rest where its first fix set the origin, ideal sensors
+"""EKF2_HGT_REF (autopilot/estimation/height_reference.py): which height sensor the EKF's height follows when the
+barometer drifts from the GPS (the weather). A vehicle at rest where its first fix set the origin, ideal sensors
 but the baro, which drifts up 0.8 m over 30 s; pure data, no plant (well under a second)."""
 
 import math

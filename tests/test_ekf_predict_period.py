@@ -1,5 +1,5 @@
-"""EKF2_PREDICT_US (autopilot/estimation/ekf.py): the covariance prediction once per filter period (PX4's 10 ms), over
-the IMU samples in it, while the nominal state is predicted at every sample. In-process: the whole vehicle
+"""EKF2_PREDICT_US (autopilot/estimation/ekf_core.py): the covariance prediction once per filter period (PX4's 10 ms),
+over the IMU samples in it, while the nominal state is predicted at every sample. In-process: the whole vehicle
 on the EKF and the plant's default sensor models, seeded (about 2 s)."""
 
 import numpy as np
@@ -24,15 +24,15 @@ def hover(predict_us: int, seconds: float = 10.0):
     v.run(2.0)
     assert v.commander.arm().ok and v.commander.takeoff().ok
     v.run(10.0)
-    ekf = v.estimator
+    core = v.estimator.core
     spans = []
-    propagate = ekf._propagate
+    propagate = core.propagate
 
     def counted():
-        spans.append(ekf._pending[8])
+        spans.append(core.pending[8])
         propagate()
 
-    ekf._propagate = counted
+    core.propagate = counted
     v.run(seconds)
     return v, spans, round(seconds / 0.004)
 
@@ -78,11 +78,11 @@ def test_reading_P_makes_the_pending_prediction():
     before = ekf.P.copy()
     ekf.update_imu(0.004, (0.0, 0.0, -9.81), (0.0, 0.0, 0.0))
     ekf.flush()  # one sample of three: nothing made yet
-    assert ekf._pending is not None and ekf._pending[8] == 1
+    assert ekf.core.pending is not None and ekf.core.pending[8] == 1
     P = ekf.P  # made now, over the one sample
-    assert ekf._pending is None
+    assert ekf.core.pending is None
     assert np.all(np.diag(P)[3:6] > np.diag(before)[3:6])  # the velocity grew by the accelerometer's noise
     for k in (2, 3, 4):
         ekf.update_imu(0.004 * k, (0.0, 0.0, -9.81), (0.0, 0.0, 0.0))
         ekf.flush()
-    assert ekf._pending is None  # the third sample since: made at the flush
+    assert ekf.core.pending is None  # the third sample since: made at the flush

@@ -98,8 +98,16 @@ class Estimator:
     """Interface. Feed it what arrives; ask it for the estimate."""
 
     origin: tuple[float, float, float] | None = None  # lat, lon, alt of local NED (0, 0, 0)
-    test_ratio: dict[str, float] = {}  # innovation test ratios by aiding source (1 = at the gate), when it has any
-    innovation: dict = {}  # the last innovation by aiding source (a float or a 3-vector), when it has any
+
+    @property
+    def test_ratio(self) -> dict[str, float]:
+        """Innovation test ratios by aiding source (1 = at the gate), when it has any."""
+        return {}
+
+    @property
+    def innovation(self) -> dict:
+        """The last innovation by aiding source (a float or a 3-vector), when it has any."""
+        return {}
 
     def update_imu(self, t: float, accel: Vec3, gyro: Vec3) -> None: ...
     def update_mag(self, t: float, mag: Vec3) -> None: ...
