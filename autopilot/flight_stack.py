@@ -167,14 +167,19 @@ class FlightStack:
 
     def _param_changed(self, name: str, value: float) -> None:
         """Any change, whoever made it (the node's PARAM_SET, a file, a test in-process): the
-        controller and the navigator's limits are rebuilt when they were built from ``name``.
+        controller and the navigator's limits are rebuilt when they were built from ``name``, the
+        estimator takes the parameters it reads in flight (its ``live_params``).
         Parameters read at every step (most of COM_*, NAV_*, GF_*) need nothing; those that take
         effect at the next start (``ParamDef.reboot``) are left for it."""
-        if name in self._built_from and not self.params.definition(name).reboot:
+        if self.params.definition(name).reboot:
+            return
+        if name in self._built_from:
             self.apply_params()
+        if name in self.estimator.live_params:  # the EKF's noise (EKF2_*_NOISE, TRI_EKF_*): its state kept
+            self.estimator.apply_params(self.params)
 
     def apply_params(self) -> None:
-        """(Re)build the controller from the parameters, keeping the integrator."""
+        """(Re)build the controller from the parameters, keeping the integrator; the navigator's limits follow."""
         with self.params.reads() as used:
             self._build()
         self._built_from = used

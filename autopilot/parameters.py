@@ -39,6 +39,7 @@ GROUPS: tuple[tuple[ParamDef, ...], ...] = (
     estimation.EKF,
     estimation.BARO,
     control.OUTPUTS,
+    estimation.NOISE,  # after the rest: the indices ground stations cached before it came stay theirs
 )
 
 

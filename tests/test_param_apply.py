@@ -141,3 +141,39 @@ def test_a_tilt_limit_lowered_in_flight_holds_on_a_30_m_goto(airframe, tmp_path,
     assert v.commander.mode is Mode.HOLD
     assert watch.tilt < tilt_deg + TILT_MARGIN, watch.summary()
     assert watch.tilt > tilt_deg - 3.0, watch.summary()  # the limit is what bounds it, not a gentle goto
+
+
+def test_an_ekf_noise_parameter_changed_in_flight_reaches_the_filter_and_keeps_its_state(airframe):
+    """EKF2_BARO_NOISE and TRI_EKF_GYR_ND set mid-flight (in-process): the running filter fuses the barometer
+    with the new sigma and predicts with the new gyro density at once, its state and covariance kept (no
+    reset, no new filter); a reboot parameter (EKF2_HGT_REF) is left for the next start."""
+    import copy
+
+    from trisitl.headless import SimulatedVehicle
+
+    from flight_helpers import take_off
+
+    v = take_off(SimulatedVehicle(airframe, estimator="ekf", sensor_noise="default", seed=3), settle=2.0)
+    ekf = v.estimator
+    cfg, core, P = ekf.cfg, ekf.core, ekf.core.P.copy()
+    assert (cfg.baro_noise, cfg.gyro_noise) == (0.3, 2.9e-4)  # the declared defaults
+    twin = copy.deepcopy(v)  # the same flight, the parameters left alone
+    v.params.set("EKF2_BARO_NOISE", 1.2)
+    v.params.set("TRI_EKF_GYR_ND", 1.0e-3)
+    assert ekf.cfg is cfg and ekf.core is core and (ekf.core.P == P).all()  # taken in place, nothing reset
+    assert (cfg.baro_noise, cfg.gyro_noise) == (1.2, 1.0e-3)
+    assert ekf.core._Q_rate[6] == pytest.approx(1.0e-6)  # the gyro's block of Q per second: the density squared
+    for flight in (v, twin):
+        flight.run(2.0)
+
+    # the barometer fused with the new sigma: its test ratio over its innovation squared is 1 / (gate^2 S), and
+    # S = H P H' + sigma^2 / n grew by (1.2 / 0.3)^2 = 16 less the filter's own height variance's share
+    def per_innovation(f):
+        return f.estimator.test_ratio["baro"] / f.estimator.innovation["baro"] ** 2
+
+    assert 12.0 < per_innovation(twin) / per_innovation(v) < 16.0
+    # the gyro's larger density: the attitude's variance grows faster than the twin's; the estimate still good
+    assert v.estimator.core.P[6, 6] > twin.estimator.core.P[6, 6]
+    assert abs(v.estimator.estimate(v.time).position[2] - v.plant.state.position[2]) < 0.3
+    v.params.set("EKF2_HGT_REF", 0)
+    assert v.estimator.cfg.height_reference == 1  # at the next start

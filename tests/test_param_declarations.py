@@ -17,7 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 # PX4's unit names as these parameters use them ("norm": a fraction of a whole); "1/s", "1/s^2", "1/s^3"
 # and "m s": the paper's gains per unit mass or inertia and the integrator's bound
 UNITS = {"m", "m/s", "m/s^2", "m/s^3", "deg", "deg/s", "s", "ms", "us", "Hz", "V", "Pa", "norm"}
-UNITS |= {"1/s", "1/s^2", "1/s^3", "m s"}
+UNITS |= {"1/s", "1/s^2", "1/s^3", "m s", "gauss"}
+# noise densities and random walks (the EKF's IMU)
+UNITS |= {"rad/s/sqrt(Hz)", "m/s^2/sqrt(Hz)", "rad/s^2/sqrt(Hz)", "m/s^3/sqrt(Hz)"}
 
 
 def test_every_declaration_file_is_listed_and_every_listed_module_is_one():
@@ -38,7 +40,10 @@ def test_every_parameter_is_declared_once_and_listed_once():
 def test_the_store_holds_the_declarations_in_their_order():
     store = ParamStore(1.0)
     assert store.defs == list(parameters.declarations())
-    assert store.names()[:2] == ["TRI_KX", "TRI_KV"] and store.names()[-1] == "PWM_MAIN_FAIL8"
+    assert store.names()[:2] == ["TRI_KX", "TRI_KV"]
+    # the EKF's noise came last: the indices before it are those ground stations knew before it
+    noise = [d.name for d in parameters.estimation.NOISE]
+    assert store.names()[-len(noise) - 1 :] == ["PWM_MAIN_FAIL8", *noise]
 
 
 def test_a_group_left_out_or_listed_twice_is_refused(monkeypatch):

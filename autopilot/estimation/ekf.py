@@ -33,17 +33,14 @@ from autopilot.estimation.estimator import Estimate, Estimator, EstimatorHealth
 from autopilot.estimation.gps_fusion import GpsControl
 from autopilot.estimation.height_reference import HGT_REF_BARO, HGT_REF_GPS, HeightReference
 from autopilot.estimation.mag_fusion import MagControl
+from autopilot.estimation.params import NOISE
 
 __all__ = ["HGT_REF_BARO", "HGT_REF_GPS", "Ekf", "EkfConfig", "ekf_from_params"]
 
 
 def ekf_from_params(params) -> "Ekf":
-    """The EKF as the parameters configure it (EKF2_HGT_REF, EKF2_PREDICT_US; the rest is EkfConfig's defaults)."""
-    return Ekf(
-        EkfConfig(
-            height_reference=params.get_int("EKF2_HGT_REF"), predict_period=params.get_int("EKF2_PREDICT_US") * 1e-6
-        )
-    )
+    """The EKF as the parameters configure it (:meth:`EkfConfig.from_params`)."""
+    return Ekf(EkfConfig().from_params(params))
 
 
 def _floats(name: str, doc: str) -> property:
@@ -55,12 +52,38 @@ def _floats(name: str, doc: str) -> property:
     )
 
 
+# the configuration's fields a parameter change sets in flight (the rest are read at the start only)
+LIVE_FIELDS = (
+    "gps_pos_noise_h",
+    "gps_pos_noise_v",
+    "gps_vel_noise",
+    "gps_delay",
+    "baro_noise",
+    "mag_noise",
+    "gyro_noise",
+    "accel_noise",
+    "gyro_bias_rw",
+    "accel_bias_rw",
+)
+
+
 class Ekf(Estimator):
     """The filter: its core and its aiding sources, behind the :class:`Estimator` interface."""
 
     def __init__(self, config: EkfConfig | None = None):
         self.cfg = config or EkfConfig()
         self.reset()
+
+    live_params = tuple(d.name for d in NOISE)
+
+    def apply_params(self, params) -> None:
+        """A noise parameter changed: the configuration's noise takes the
+        parameters' values in place, the state and covariance kept. The height reference and the prediction
+        period take effect at the next start (their declarations say so)."""
+        new = self.cfg.from_params(params)
+        for name in LIVE_FIELDS:
+            setattr(self.cfg, name, getattr(new, name))
+        self.core.configured()
 
     def reset(self) -> None:
         self.core = core = EkfCore(self.cfg)

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from trisitl_foundation.rotations import Vec3
 
@@ -43,3 +43,28 @@ class EkfConfig:
     mag_field_ned: Vec3 | None = (
         None  # gauss, NED; None: the world model's field at the origin (trisitl_foundation/earth.py)
     )
+
+    def from_params(self, params) -> "EkfConfig":
+        """This configuration with the parameters' values: the height reference, the prediction period and the
+        noise (autopilot/estimation/params.py); what no parameter sets (periods of the fusions, timeouts, the
+        initial sigmas, the field) kept."""
+        h = params["EKF2_GPS_P_NOISE"]
+        return replace(
+            self,
+            height_reference=params.get_int("EKF2_HGT_REF"),
+            predict_period=params.get_int("EKF2_PREDICT_US") * 1e-6,
+            gps_pos_noise_h=h,
+            gps_pos_noise_v=h * GPS_VERTICAL_FLOOR,
+            gps_vel_noise=params["EKF2_GPS_V_NOISE"],
+            gps_delay=params["EKF2_GPS_DELAY"] / 1000.0,
+            baro_noise=params["EKF2_BARO_NOISE"],
+            mag_noise=params["EKF2_MAG_NOISE"],
+            gyro_noise=params["TRI_EKF_GYR_ND"],
+            accel_noise=params["TRI_EKF_ACC_ND"],
+            gyro_bias_rw=params["TRI_EKF_GYRB_RW"],
+            accel_bias_rw=params["TRI_EKF_ACCB_RW"],
+        )
+
+
+# the GNSS vertical noise floor over the horizontal one: the default RTK receiver's epv / eph (0.0148 / 0.0085)
+GPS_VERTICAL_FLOOR = 1.75

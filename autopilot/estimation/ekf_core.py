@@ -128,7 +128,7 @@ class EkfCore:
     predicted by the IMU, corrected through :meth:`fuse`."""
 
     def __init__(self, cfg: EkfConfig):
-        self.cfg = c = cfg
+        self.cfg = cfg
         self.origin: tuple[float, float, float] | None = None
         self.frame: LocalFrame | None = None
         self.field: Vec3 | None = None  # the Earth's field at the origin, NED, gauss
@@ -150,7 +150,12 @@ class EkfCore:
         self.t_pos_aided = -math.inf
         self._F = np.eye(N)
         self._F_flat = self._F.ravel()
-        # process noise per second (the diagonal of Q is this times dt), from the configuration given
+        self.configured()
+
+    def configured(self) -> None:
+        """The process noise per second (the diagonal of Q is this times dt), from the configuration as it is
+        now: at the start, and after a noise parameter changed in flight."""
+        c = self.cfg
         self._Q_rate = np.array(
             [0.0] * 3
             + [c.accel_noise**2] * 3

@@ -150,6 +150,12 @@ class Estimator:
         In place: the shell's parts hold on to this object."""
         raise NotImplementedError
 
+    live_params: tuple[str, ...] = ()  # the parameters it takes in flight (apply_params)
+
+    def apply_params(self, params) -> None:
+        """Take the values of :attr:`live_params` (the flight stack calls it when one of them changes).
+        An estimator without parameters has nothing to do."""
+
 
 class GroundTruthEstimator(Estimator):
     """The simulator's truth, made stale after ``timeout`` s without an update."""
