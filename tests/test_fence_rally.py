@@ -16,7 +16,7 @@ from autopilot.missions.fence_rally import (
     RALLY_POINT,
     rally_ned,
 )
-from autopilot.mavlink.telemetry import CAPABILITIES
+from autopilot.mavlink.status_messages import CAPABILITIES
 from autopilot.missions.mission import (
     FRAME_GLOBAL_INT,
     FRAME_GLOBAL_RELATIVE_ALT_INT,

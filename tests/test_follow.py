@@ -145,7 +145,7 @@ def test_follow_target_message_and_refusals(hovering, airframe):
     v = copy.deepcopy(hovering)
     c = v.commander
     assert c.set_mode(Mode.FOLLOW).ok
-    hb = Telemetry(v.stack, 1).heartbeat()
+    hb = Telemetry(v.stack, 1).status.heartbeat()
     assert hb.custom_mode == custom_mode(Mode.FOLLOW) == px4_modes.encode(4, 8)
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_AUTO_ENABLED
     origin = v.stack.estimator.origin

@@ -211,7 +211,7 @@ def test_a_setpoint_beyond_the_fence_stops_before_the_line(hovering, vel_max):
     assert any(t.startswith("Geofence breach predicted: outside inclusion polygon (fence item 0)") for t in v.texts())
     assert "Failsafe: geofence, holding" in v.texts() and "Geofence breach cleared" in v.texts()
     assert v.plant.state.position[0] < FAR and math.hypot(*v.plant.state.velocity[:2]) < 0.05
-    m = Telemetry(v.stack, 1).fence_status()
+    m = Telemetry(v.stack, 1).status.fence_status()
     assert (m.breach_status, m.breach_count, m.breach_type) == (0, 1, BREACH_BOUNDARY)
     assert m.breach_time == int(track.acted_at * 1000)  # ms of plant time
 
@@ -261,7 +261,7 @@ def test_a_climb_stops_below_gf_max_ver_dist(hovering):
     offboard_to(v, (0.0, 0.0, -20.0), 8.0, track)
     assert v.commander.mode is Mode.HOLD
     assert 0.0 < track.worst < 1.0  # measured 0.25 m below, climbing at 1.99 m/s (MPC_Z_VEL_MAX_UP 2)
-    assert Telemetry(v.stack, 1).fence_status().breach_type == BREACH_MAXALT
+    assert Telemetry(v.stack, 1).status.fence_status().breach_type == BREACH_MAXALT
     assert any(t.startswith("Geofence breach predicted: above GF_MAX_VER_DIST 6 m") for t in v.texts())
 
 

@@ -61,10 +61,10 @@ class Rig:
             None,
             self.after.append,
             self.broadcasts.append,
-            self.telemetry.heartbeat,
+            self.telemetry.status.heartbeat,
             lambda: None,
             self.logs.append,
-            self.telemetry.sys_status,
+            self.telemetry.status.sys_status,
         )
 
     def datagram(self, addr=PLANT, dt_usec=0):

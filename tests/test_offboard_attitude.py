@@ -325,7 +325,7 @@ def test_attitude_target_telemetry_is_the_setpoint_flown(hovering):
     each = attitude_stream(q_of(60.0), yaw_rate=0.2, thrust=thrust)
     in_offboard(v, each)
     v.run(0.5, each)
-    m = Telemetry(v.stack, 1).attitude_target()
+    m = Telemetry(v.stack, 1).state.attitude_target()
     assert m.get_type() == "ATTITUDE_TARGET"
     assert math.degrees(euler_from_rot(quat_to_rot(tuple(m.q)))[0]) == pytest.approx(45.0, abs=1e-3)
     assert m.thrust == pytest.approx(thrust, abs=1e-6)

@@ -193,13 +193,13 @@ def test_do_orbit_command_mode_status_and_change_speed(hovering):
     ):
         out = _command(s, mavlink.MAV_CMD_DO_ORBIT, p)
         assert out.result.result is Result.DENIED and out.result.reason, p
-    assert s.telemetry.orbit_execution_status() is None  # not orbiting
+    assert s.telemetry.status.orbit_execution_status() is None  # not orbiting
     out = _command(s, mavlink.MAV_CMD_DO_ORBIT, [-RADIUS, SPEED, YAW_FRONT_TO_CENTRE, nan, nan, nan, nan])
     assert out.result.ok, out.result.reason
-    hb = s.telemetry.heartbeat()
+    hb = s.telemetry.status.heartbeat()
     assert hb.custom_mode == custom_mode(Mode.ORBIT) == px4_modes.encode(3, 1)
     assert px4_modes.name(hb.custom_mode) == "POSCTL_ORBIT"
-    status = s.telemetry.orbit_execution_status()
+    status = s.telemetry.status.orbit_execution_status()
     assert status.radius == -RADIUS and status.frame == mavlink.MAV_FRAME_GLOBAL
     assert status.x == round(e.lat * 1e7) and status.y == round(e.lon * 1e7)
     assert status.z == pytest.approx(e.alt, abs=1e-3)
@@ -213,7 +213,7 @@ def test_do_orbit_command_mode_status_and_change_speed(hovering):
     assert _command(s, mavlink.MAV_CMD_DO_ORBIT, [nan, 3.0, nan, nan, nan, nan, nan]).result.ok
     v.run(6.0)
     assert math.hypot(*v.plant.state.velocity[:2]) == pytest.approx(3.0, abs=SPEED_TOL)
-    assert s.telemetry.orbit_execution_status().radius == -RADIUS
+    assert s.telemetry.status.orbit_execution_status().radius == -RADIUS
 
 
 # MAVSDK's do_orbit example: a centre 54.6 m from home, 10 m radius, 2 m/s, 10 m above home, sent as MAVSDK

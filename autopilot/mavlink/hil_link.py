@@ -46,7 +46,7 @@ from trisitl_foundation.mavlink_io import UdpLink, mavlink
 
 from autopilot.system.events import INFO, NOTICE, WARNING
 from autopilot.flight_stack import FlightStack
-from autopilot.mavlink.telemetry import (
+from autopilot.mavlink.status_messages import (
     SENSOR_ACCEL,
     SENSOR_AHRS,
     SENSOR_BARO,

@@ -153,10 +153,10 @@ class AutopilotNode:
             self.tlog,
             self._after_step,
             self.links.broadcast,
-            self.telemetry.heartbeat,
+            self.telemetry.status.heartbeat,
             self.drain_events,
             self._log,
-            self.telemetry.sys_status,
+            self.telemetry.status.sys_status,
         )
         self.hil.truth_first = not isinstance(self.estimator, Ekf)  # ground truth: a sample waits for its truth
         self.telemetry.sensors.truth = self.hil.truth  # HIL_STATE_QUATERNION, for a link that asks for it
@@ -225,7 +225,7 @@ class AutopilotNode:
         """Every STATUSTEXT the vehicle sends is built here: into the flight log too ('L', with its time)."""
         if self.ulog is not None:
             self.ulog.text(severity, text)
-        return self.telemetry.statustexts(severity, text)
+        return self.telemetry.status.statustexts(severity, text)
 
     def _logged_command(self, handler):
         def handle(msg, peer):
@@ -335,13 +335,13 @@ class AutopilotNode:
         state = (m.store.current, len(m.store.items), fc.plans.mission_state())
         if state != self._mission_current_sent:
             self._mission_current_sent = state
-            self.links.broadcast(self.telemetry.mission_current())
+            self.links.broadcast(self.telemetry.status.mission_current())
         status = (fc.mode, fc.armed, fc.failsafe)
         if status != self._status_sent:  # mode or arming changed: say so now, not at the next 1 Hz beat
             if self.tlog is not None and self._status_sent is not None and self._status_sent[1] and not status[1]:
                 self.tlog.flush()  # disarmed: a flight is over, let readers of the log see all of it
             self._status_sent = status
-            self.links.broadcast(self.telemetry.heartbeat())
+            self.links.broadcast(self.telemetry.status.heartbeat())
             self.links.broadcast(self.telemetry.builders["CURRENT_MODE"]())
         built: dict | None = None  # a message due on both links at this step is built once and packed for each
         for link, streams in self._streamed:
@@ -359,9 +359,9 @@ class AutopilotNode:
                     link.send(msg)
         if self.tlog is not None and t >= self._next_internals:
             self._next_internals = t + INTERNALS_PERIOD
-            for msg in self.telemetry.controller_internals():
+            for msg in self.telemetry.state.controller_internals():
                 self.tlog.write(self.gcs.pack(msg))
-            ref = self.telemetry.position_target_local_ned()
+            ref = self.telemetry.state.position_target_local_ned()
             if ref is not None:
                 self.tlog.write(self.gcs.pack(ref))
 
@@ -380,7 +380,7 @@ class AutopilotNode:
             elif isinstance(ev, MissionItemReached):
                 broadcast(mavlink.MAVLink_mission_item_reached_message(ev.seq))
             elif ev is HOME_CHANGED:
-                broadcast(self.telemetry.home_position())
+                broadcast(self.telemetry.state.home_position())
             elif isinstance(ev, FailsafeEvent):  # every failsafe transition in the console log, on the plant clock
                 self._log(f"failsafe {ev.kind}: {ev.name} (action {ev.action}) at t={self.fc.time:.3f} s")
 
