@@ -10,11 +10,16 @@ Conventions (PX4's; docs/flight-model.md):
 - ``R`` maps body (FRD) vectors to the inertial (NED) frame.
 - Quaternions are Hamilton ``(w, x, y, z)`` with the same meaning as ``R``
   (MAVLink's ATTITUDE_QUATERNION / HIL_STATE_QUATERNION order).
+
+The helpers marked ``@jitable`` (trisitl_foundation/compiled.py) are also compiled into the
+kernels that call them; Python callers get the plain functions.
 """
 
 from __future__ import annotations
 
 import math
+
+from trisitl_foundation.compiled import jitable, pmax
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -24,22 +29,27 @@ IDENTITY: Mat3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 E3: Vec3 = (0.0, 0.0, 1.0)
 
 
+@jitable
 def add(a: Vec3, b: Vec3) -> Vec3:
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
+@jitable
 def sub(a: Vec3, b: Vec3) -> Vec3:
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
+@jitable
 def scale(s: float, a: Vec3) -> Vec3:
     return (s * a[0], s * a[1], s * a[2])
 
 
+@jitable
 def dot(a: Vec3, b: Vec3) -> float:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
+@jitable
 def cross(a: Vec3, b: Vec3) -> Vec3:
     """``a x b`` = ``sk(a) b`` (paper eq 4)."""
     return (
@@ -49,6 +59,7 @@ def cross(a: Vec3, b: Vec3) -> Vec3:
     )
 
 
+@jitable
 def norm(a: Vec3) -> float:
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
@@ -64,6 +75,7 @@ def is_finite(a) -> bool:
     return True
 
 
+@jitable
 def mat_vec(M: Mat3, v: Vec3) -> Vec3:
     r0, r1, r2 = M
     return (
@@ -73,6 +85,7 @@ def mat_vec(M: Mat3, v: Vec3) -> Vec3:
     )
 
 
+@jitable
 def mat_t_vec(M: Mat3, v: Vec3) -> Vec3:
     """``M^T v``."""
     r0, r1, r2 = M
@@ -83,6 +96,7 @@ def mat_t_vec(M: Mat3, v: Vec3) -> Vec3:
     )
 
 
+@jitable
 def mat_t_mul(A: Mat3, B: Mat3) -> Mat3:
     """``A^T B``."""
     (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
@@ -94,15 +108,18 @@ def mat_t_mul(A: Mat3, B: Mat3) -> Mat3:
     )
 
 
+@jitable
 def columns(b1: Vec3, b2: Vec3, b3: Vec3) -> Mat3:
     """The matrix whose columns are ``b1, b2, b3``."""
     return ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
 
 
+@jitable
 def column(M: Mat3, i: int) -> Vec3:
     return (M[0][i], M[1][i], M[2][i])
 
 
+@jitable
 def vee_skew_part(M: Mat3) -> Vec3:
     """``sk^-1((M - M^T) / 2)``: the vector of M's skew-symmetric part."""
     return (
@@ -112,10 +129,12 @@ def vee_skew_part(M: Mat3) -> Vec3:
     )
 
 
+@jitable
 def trace(M: Mat3) -> float:
     return M[0][0] + M[1][1] + M[2][2]
 
 
+@jitable
 def rotation_angle(M: Mat3) -> float:
     """Geodesic angle of a rotation matrix, in [0, pi]."""
     c = 0.5 * (trace(M) - 1.0)
@@ -123,6 +142,7 @@ def rotation_angle(M: Mat3) -> float:
     return math.atan2(s, c)
 
 
+@jitable
 def log_so3(M: Mat3) -> Vec3:
     """Rotation vector ``theta * axis`` of a rotation matrix (inverse of exp)."""
     v = vee_skew_part(M)
@@ -134,9 +154,12 @@ def log_so3(M: Mat3) -> Vec3:
             return v
         # near pi: axis from the symmetric part (rare; used only by filters)
         d = (M[0][0], M[1][1], M[2][2])
-        i = max(range(3), key=lambda j: d[j])
+        i = 0  # the largest diagonal entry (the first of equals)
+        for j in (1, 2):
+            if d[j] > d[i]:
+                i = j
         axis = [0.0, 0.0, 0.0]
-        axis[i] = math.sqrt(max(0.0, (d[i] + 1.0) / 2.0))
+        axis[i] = math.sqrt(pmax(0.0, (d[i] + 1.0) / 2.0))
         for j in range(3):
             if j != i:
                 axis[j] = 0.5 * (M[i][j] + M[j][i]) / (2.0 * axis[i])
@@ -144,6 +167,7 @@ def log_so3(M: Mat3) -> Vec3:
     return scale(theta / s, v)
 
 
+@jitable
 def quat_to_rot(q: Quat) -> Mat3:
     w, x, y, z = q
     n = w * w + x * x + y * y + z * z

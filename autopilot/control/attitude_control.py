@@ -3,10 +3,14 @@
 Gains are per unit inertia (``tau = ... + J(-k_R e_R - k_Omega e_Omega ...)``).
 Everything works on rotation matrices, so ``q`` and ``-q`` give the same
 command by construction.
+
+The functions are compiled into the controller's kernels (trisitl_foundation/compiled.py) and
+plain Python for Python callers.
 """
 
 from __future__ import annotations
 
+from trisitl_foundation.compiled import jitable
 from trisitl_foundation.rotations import (
     Mat3,
     Vec3,
@@ -18,27 +22,32 @@ from trisitl_foundation.rotations import (
 )
 
 
+@jitable
 def attitude_error(R: Mat3, R_d: Mat3) -> Vec3:
     """eq (11): ``e_R = 1/2 sk^-1(R_d^T R - R^T R_d)``."""
     # R_d^T R - (R_d^T R)^T has vee = 2 * vee_skew_part(R_d^T R)
     return vee_skew_part(mat_t_mul(R_d, R))
 
 
+@jitable
 def desired_rate_in_body(R: Mat3, R_d: Mat3, omega_d: Vec3) -> Vec3:
     """``R^T R_d Omega_d``: the desired angular velocity in the body frame (eqs 10 and 12 both use it)."""
     return mat_t_vec(R, mat_vec(R_d, omega_d))
 
 
+@jitable
 def angular_velocity_error(omega: Vec3, omega_d_body: Vec3) -> Vec3:
     """eq (12): ``e_Omega = Omega - R^T R_d Omega_d``, given ``R^T R_d Omega_d`` (desired_rate_in_body)."""
     return (omega[0] - omega_d_body[0], omega[1] - omega_d_body[1], omega[2] - omega_d_body[2])
 
 
+@jitable
 def attitude_error_function(R: Mat3, R_d: Mat3) -> float:
     """``Psi = 1/2 trace(I - R_d^T R)``, in [0, 2]; Psi < 2 is an error below 180 deg."""
     return 0.5 * (3.0 - trace(mat_t_mul(R_d, R)))
 
 
+@jitable
 def attitude_control(
     J: Mat3, k_R: float, k_Omega: float, R: Mat3, omega: Vec3, R_d: Mat3, omega_d: Vec3, omega_d_dot: Vec3
 ) -> tuple[Vec3, Vec3, Vec3]:

@@ -18,6 +18,9 @@ with ``MPC_TILTMAX_AIR``, ``MPC_THR_MIN`` and ``MPC_THR_MAX``:
 
 Inside the envelope ``A`` is returned unchanged (the same tuple), so the
 paper's equations stay exact there. See docs/safety.md ("Envelope").
+
+:func:`limit_thrust_vector` and :func:`limit_tilt` are compiled into the controller's kernels
+(trisitl_foundation/compiled.py); :meth:`Envelope.limit` is the Python entry point.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from dataclasses import dataclass
 from typing import cast
 
 from trisitl_foundation.airframe import Airframe
+from trisitl_foundation.compiled import hypot, jitable, pmax, pmin, py_pow
 from trisitl_foundation.rotations import Mat3, Vec3
 
 from autopilot.control.allocation import AllocationModel, hover_trim
@@ -68,26 +72,44 @@ class Envelope:
 
         ``fallback`` replaces a non-finite ``A`` (the caller passes its previous
         limited ``A``; None gives ``(0, 0, thrust_min)`` clamped as any other)."""
-        ax, ay, az = A
-        if not math.isfinite(ax + ay + az):  # a NaN or inf anywhere makes the sum non-finite
-            fb = fallback if fallback is not None else (0.0, 0.0, self.thrust_min)
-            return self.limit(fb, landing)[0], True
-        tmin, tmax = self.thrust_min, self.thrust_max
+        fb = fallback if fallback is not None else (0.0, 0.0, self.thrust_min)
         tan = self._tan[1] if landing else self._tan[0]  # type: ignore[attr-defined]  # set in __post_init__, not a field
-        h2 = ax * ax + ay * ay
-        if tmin <= az <= tmax and h2 <= (az * tan) ** 2 and h2 <= tmax * tmax - az * az:
-            return A, False  # inside the envelope: the usual case, nothing to change
-        limited = False
-        if az < tmin:
-            az, limited = tmin, True
-        elif az > tmax:
-            az, limited = tmax, True
-        h_max = min(az * tan, math.sqrt(max(0.0, tmax * tmax - az * az)))
-        h = math.sqrt(h2)
-        if h > h_max:
-            s = h_max / h
-            ax, ay, limited = ax * s, ay * s, True
-        return ((ax, ay, az), True) if limited else (A, False)
+        out, limited = limit_thrust_vector(
+            (float(A[0]), float(A[1]), float(A[2])),
+            self.thrust_min,
+            self.thrust_max,
+            tan,
+            (float(fb[0]), float(fb[1]), float(fb[2])),
+        )
+        return (out, True) if limited else (A, False)
+
+
+@jitable
+def limit_thrust_vector(A, tmin, tmax, tan, fallback):
+    """:meth:`Envelope.limit` on the bounds ``tmin``, ``tmax`` (N) and ``tan`` of the tilt limit:
+    ``(A limited, whether any limit acted)``; a non-finite ``A`` is replaced by ``fallback`` (or, if
+    that is not finite either, by ``(0, 0, tmin)``), limited, and reported as limited."""
+    ax, ay, az = A
+    forced = False
+    if not math.isfinite(ax + ay + az):  # a NaN or inf anywhere makes the sum non-finite
+        ax, ay, az = fallback
+        if not math.isfinite(ax + ay + az):
+            ax, ay, az = 0.0, 0.0, tmin
+        forced = True
+    h2 = ax * ax + ay * ay
+    if tmin <= az <= tmax and h2 <= py_pow(az * tan, 2.0) and h2 <= tmax * tmax - az * az:
+        return (ax, ay, az), forced  # inside the envelope: the usual case, nothing to change
+    limited = forced
+    if az < tmin:
+        az, limited = tmin, True
+    elif az > tmax:
+        az, limited = tmax, True
+    h_max = pmin(az * tan, math.sqrt(pmax(0.0, tmax * tmax - az * az)))
+    h = math.sqrt(h2)
+    if h > h_max:
+        s = h_max / h
+        ax, ay, limited = ax * s, ay * s, True
+    return (ax, ay, az), limited
 
 
 def limit_tilt(R_d: Mat3, tilt_max: float) -> tuple[Mat3, bool]:
@@ -98,15 +120,25 @@ def limit_tilt(R_d: Mat3, tilt_max: float) -> tuple[Mat3, bool]:
 
     The offboard attitude and rate setpoints pass through this (docs/safety.md): the thrust
     vector's limit (:meth:`Envelope.limit`) for a setpoint that gives the attitude itself."""
+    R = cast(Mat3, tuple(tuple(float(c) for c in row) for row in R_d))
+    out, limited = tilt_limited(R, float(tilt_max))
+    return (out, True) if limited else (R_d, False)
+
+
+@jitable
+def tilt_limited(R_d, tilt_max):
+    """:func:`limit_tilt` on a float matrix."""
     bx, by, bz = R_d[0][2], R_d[1][2], R_d[2][2]  # body z in NED; upright is (0, 0, 1) (thrust up)
     c_max = math.cos(tilt_max)
     if bz >= c_max:
         return R_d, False
-    h = math.hypot(bx, by)
+    h = hypot(bx, by)
     delta = math.atan2(h, bz) - tilt_max  # > 0: how far beyond the limit
     if h < 1e-9:  # exactly upside down: no tilt direction; roll back about the x axis (heading kept)
         bx, by = R_d[1][0], -R_d[0][0]
-        h = math.hypot(bx, by) or 1.0
+        h = hypot(bx, by)
+        if h == 0.0:
+            h = 1.0
     ux, uy = bx / h, by / h  # horizontal direction of the tilt
     # rotate by -delta about k = (-uy, ux, 0), the horizontal axis normal to the tilt (k x b3 points
     # away from the vertical): Rodrigues for a unit axis with k_z = 0
@@ -114,8 +146,23 @@ def limit_tilt(R_d: Mat3, tilt_max: float) -> tuple[Mat3, bool]:
     kx, ky = -uy, ux
     v = 1.0 - c
     Q = ((c + kx * kx * v, kx * ky * v, ky * s), (kx * ky * v, c + ky * ky * v, -kx * s), (-ky * s, kx * s, c))
-    return cast(
-        Mat3, tuple(tuple(sum(Q[i][k] * R_d[k][j] for k in range(3)) for j in range(3)) for i in range(3))
+    # Q R_d, each entry summed from 0.0 as Python's sum() does
+    return (
+        (
+            0.0 + Q[0][0] * R_d[0][0] + Q[0][1] * R_d[1][0] + Q[0][2] * R_d[2][0],
+            0.0 + Q[0][0] * R_d[0][1] + Q[0][1] * R_d[1][1] + Q[0][2] * R_d[2][1],
+            0.0 + Q[0][0] * R_d[0][2] + Q[0][1] * R_d[1][2] + Q[0][2] * R_d[2][2],
+        ),
+        (
+            0.0 + Q[1][0] * R_d[0][0] + Q[1][1] * R_d[1][0] + Q[1][2] * R_d[2][0],
+            0.0 + Q[1][0] * R_d[0][1] + Q[1][1] * R_d[1][1] + Q[1][2] * R_d[2][1],
+            0.0 + Q[1][0] * R_d[0][2] + Q[1][1] * R_d[1][2] + Q[1][2] * R_d[2][2],
+        ),
+        (
+            0.0 + Q[2][0] * R_d[0][0] + Q[2][1] * R_d[1][0] + Q[2][2] * R_d[2][0],
+            0.0 + Q[2][0] * R_d[0][1] + Q[2][1] * R_d[1][1] + Q[2][2] * R_d[2][1],
+            0.0 + Q[2][0] * R_d[0][2] + Q[2][1] * R_d[1][2] + Q[2][2] * R_d[2][2],
+        ),
     ), True
 
 
