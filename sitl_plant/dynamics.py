@@ -480,6 +480,16 @@ class Plant:
         self._Jinv = _inverse3(airframe.J)
         self.reset(state or RigidBodyState())
 
+    def bind(self, S, P) -> None:
+        """Move the plant's state and parameters into the vectors ``S``, ``P`` (a row of a batch,
+        :mod:`sitl_plant.batch`): their values copied in, the plant a view of them from now on."""
+        for i in range(STATE_SIZE):
+            S[i] = self.S[i]
+        for i in range(PARAM_SIZE):
+            P[i] = self.P[i]
+        self.S, self.P = S, P
+        self.actuators._S, self.actuators._P = S, P
+
     # ------------------------------------------------------------------ state
     def reset(self, state: RigidBodyState, time: float = 0.0) -> None:
         S = self.S
@@ -543,20 +553,28 @@ class Plant:
 
     # ---------------------------------------------------------------- physics
     def step(self, cmd: ActuatorCommand) -> None:
+        if self._wind_field is not None:
+            self.move_wind()
+        c1, c2, c3 = cmd.rotor_speeds
+        plant_step(self.S, self.P, float(c1), float(c2), float(c3), float(cmd.servo_angle))
+        if self.battery is not None:
+            self.drain_battery()
+
+    def move_wind(self) -> None:
+        """This step's wind from the wind field, at the altitude and speed through the mean air mass."""
         S, P = self.S, self.P
         field = self._wind_field
-        if field is not None:  # this step's wind, at the altitude and speed through the mean air mass
-            mean = field.mean
-            ux, uy, uz = S[VEL] - mean[0], S[VEL + 1] - mean[1], S[VEL + 2] - mean[2]
-            wind = field.wind(
-                float(S[TIME]), self.cfg.ground_z - float(S[POS + 2]), math.sqrt(ux * ux + uy * uy + uz * uz)
-            )
-            P[WIND], P[WIND + 1], P[WIND + 2] = wind
-        c1, c2, c3 = cmd.rotor_speeds
-        plant_step(S, P, float(c1), float(c2), float(c3), float(cmd.servo_angle))
-        battery = self.battery
-        if battery is not None:  # the rotors' power over this step; the voltage limits the next command
-            P[SPEED_SCALE] = battery.step(float(S[ROTOR]), float(S[ROTOR + 1]), float(S[ROTOR + 2]))
+        assert field is not None
+        mean = field.mean
+        ux, uy, uz = S[VEL] - mean[0], S[VEL + 1] - mean[1], S[VEL + 2] - mean[2]
+        wind = field.wind(float(S[TIME]), self.cfg.ground_z - float(S[POS + 2]), math.sqrt(ux * ux + uy * uy + uz * uz))
+        P[WIND], P[WIND + 1], P[WIND + 2] = wind
+
+    def drain_battery(self) -> None:
+        """The rotors' power over the step just made; the battery's voltage limits the next command."""
+        S = self.S
+        assert self.battery is not None
+        self.P[SPEED_SCALE] = self.battery.step(float(S[ROTOR]), float(S[ROTOR + 1]), float(S[ROTOR + 2]))
 
     # ---------------------------------------------------- the state's slots by name
     time = property(lambda self: float(self.S[TIME]), lambda self, v: self.S.__setitem__(TIME, v))

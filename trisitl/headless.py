@@ -335,10 +335,9 @@ class SimulatedVehicle:
                 if r.gps is not None:
                     gps = GpsSample(t_us, r.gps)
             else:  # the plant's state fields as they are (no RigidBodyState built per step)
-                lat, lon, alt = frame.to_geodetic(p.px, p.py, p.pz)
-                est.update_ground_truth(
-                    t, (p.qw, p.qx, p.qy, p.qz), (p.wx, p.wy, p.wz), lat, lon, alt, (p.vx, p.vy, p.vz)
-                )
+                pos, vel, quat, omega = p.kinematics()
+                lat, lon, alt = frame.to_geodetic(pos[0], pos[1], pos[2])
+                est.update_ground_truth(t, quat, omega, lat, lon, alt, vel)
                 sample = SensorSample(t_us, 0, _ZERO, _ZERO, _ZERO, 0.0, 0.0, 0.0)
             if p.battery is not None and self.step_index % self.battery_every == 0:  # as the plant process
                 stack.battery_status(battery_message(p.battery))

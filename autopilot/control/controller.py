@@ -322,6 +322,18 @@ class GeometricController:
         self.resolver.reset()
         self.S[HAS_R_D_PREV] = 0.0
 
+    def bind(self, S, P, O) -> None:
+        """Move the controller's vectors into ``S``, ``P``, ``O`` (a row of a batch,
+        autopilot/control/batch.py): their values copied in, the controller and its parts views of
+        them from now on."""
+        for new, old in ((S, self.S), (P, self.P), (O, self.O)):
+            for i in range(len(old)):
+                new[i] = old[i]
+        self.S, self.P, self.O = S, P, O
+        self.position._S, self.position._P = S, P
+        self.rates._S, self.rates._P = S, P
+        self.resolver._S, self.resolver._P, self.resolver._O = S, P, O
+
     @property
     def envelope(self) -> Envelope | None:
         return self.position.envelope
