@@ -18,7 +18,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from autopilot.control.allocation import AllocationModel, hover_trim
 from autopilot.control.batch import ControllerBatch, input_row
@@ -185,19 +184,31 @@ def test_the_kernels_replay_cpythons_float_operations():
         assert a == b or (math.isnan(a) and math.isnan(b))
 
 
-@pytest.mark.skipif(not compiled.COMPILED, reason=f"the kernels are interpreted here ({compiled.REASON})")
+OPS_CHILD = """
+import math, random
+import numba
+from trisitl_foundation import compiled
+assert compiled.COMPILED, compiled.REASON
+
+@numba.njit
+def ops(x, y):
+    return compiled.hypot(x, y), compiled.py_pow(abs(x), 2.0), compiled.py_pow(abs(y), 0.5)
+
+rnd = random.Random(12)
+for _ in range(20000):
+    x = rnd.uniform(-10, 10) * 10 ** rnd.uniform(-6, 3)
+    y = rnd.uniform(-10, 10) * 10 ** rnd.uniform(-6, 3)
+    assert ops(x, y) == (math.hypot(x, y), abs(x) ** 2, abs(y) ** 0.5), (x, y)
+print("ok")
+"""
+
+
 def test_compiled_hypot_and_pow_are_cpythons():
-    import numba
-
-    @numba.njit
-    def ops(x, y):
-        return compiled.hypot(x, y), compiled.py_pow(abs(x), 2.0), compiled.py_pow(abs(y), 0.5)
-
-    rnd = random.Random(12)
-    for _ in range(20000):
-        x = rnd.uniform(-10, 10) * 10 ** rnd.uniform(-6, 3)
-        y = rnd.uniform(-10, 10) * 10 ** rnd.uniform(-6, 3)
-        assert ops(x, y) == (math.hypot(x, y), abs(x) ** 2, abs(y) ** 0.5)
+    """Inside a kernel, hypot and ** give CPython's floats (LLVM alone would give libm's hypot, and
+    x * x for x ** 2): checked in a child process with the kernels compiled."""
+    env = {**os.environ, "TRISITL_NO_COMPILE": "0", "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", OPS_CHILD], env=env, capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
 
 
 CHILD = """
@@ -212,7 +223,7 @@ print(json.dumps({"compiled": compiled.COMPILED, "position": log.position.tolist
 
 def test_compiled_and_interpreted_fly_the_same_flight_to_the_bit():
     """One paper case in a child process with TRISITL_NO_COMPILE=1 and in another with the kernels
-    compiled (as this environment has them): the same floats, bit for bit."""
+    compiled: the same floats, bit for bit."""
     import json
 
     results = {}
@@ -222,6 +233,6 @@ def test_compiled_and_interpreted_fly_the_same_flight_to_the_bit():
         assert out.returncode == 0, out.stderr[-2000:]
         results[flag] = json.loads(out.stdout.strip().splitlines()[-1])
     assert results["1"]["compiled"] is False
-    assert results["0"]["compiled"] is compiled.COMPILED
+    assert results["0"]["compiled"] is True  # numba is a dependency
     assert results["1"]["position"] == results["0"]["position"]
     assert results["1"]["residual"] == results["0"]["residual"]
