@@ -47,6 +47,9 @@ class PlantBatch:
     def step(self, commands=None) -> None:
         """Advance every plant one step toward ``commands`` (default: the rows of ``self.C``)."""
         C = self.C if commands is None else commands
+        for p in self.plants:
+            if p.cfg.__dict__.get("_version", 0) != p._options:
+                p.reread_options()
         for i in self._python:  # this step's wind, as Plant.step moves it
             if self.plants[i]._wind_field is not None:
                 self.plants[i].move_wind()

@@ -407,6 +407,12 @@ class PlantConfig:
     cg_offset: Vec3 = (0.0, 0.0, 0.0)
     battery: BatteryConfig | None = None  # None: no battery, the motors always reach rotor_speed_max
 
+    def __setattr__(self, name, value):
+        # a plant re-reads what it reads at every step (the step, the ground, the disturbances, the
+        # centre of gravity) when its options change in flight: _version counts the changes
+        object.__setattr__(self, name, value)
+        object.__setattr__(self, "_version", self.__dict__.get("_version", 0) + 1)
+
 
 @dataclass
 class RigidBodyState:
@@ -430,6 +436,18 @@ class PlantOutputs:
     servo_angle: float
 
 
+def step_options(P, cfg: PlantConfig) -> None:
+    """Write the options a plant reads at every step into ``P``: the step, the ground, the
+    disturbances, the centre-of-gravity offset."""
+    P[DT] = cfg.dt
+    P[GROUND] = 1.0 if cfg.ground else 0.0
+    P[GROUND_Z] = cfg.ground_z
+    for i in range(3):
+        P[DIST_FORCE + i] = cfg.disturbance_force[i]
+        P[DIST_TORQUE + i] = cfg.disturbance_torque[i]
+        P[CG + i] = cfg.cg_offset[i]
+
+
 def plant_parameters(P, airframe: Airframe, cfg: PlantConfig) -> None:
     """Write a plant's parameter vector ``P`` from its airframe and options."""
     af = airframe
@@ -443,13 +461,8 @@ def plant_parameters(P, airframe: Airframe, cfg: PlantConfig) -> None:
     P[DRAG] = af.drag_coefficient or 0.0
     P[C_T], P[K] = af.c_T, af.c_Q / af.c_T
     P[L1], P[L2], P[L3] = af.l1, af.l2, af.l3
-    P[DT] = cfg.dt
-    P[GROUND] = 1.0 if cfg.ground else 0.0
-    P[GROUND_Z] = cfg.ground_z
+    step_options(P, cfg)
     for i in range(3):
-        P[DIST_FORCE + i] = cfg.disturbance_force[i]
-        P[DIST_TORQUE + i] = cfg.disturbance_torque[i]
-        P[CG + i] = cfg.cg_offset[i]
         P[WIND + i] = cfg.wind[i]
 
 
@@ -470,6 +483,7 @@ class Plant:
         self.S = vector(STATE_SIZE)
         self.P = vector(PARAM_SIZE)
         plant_parameters(self.P, airframe, cfg)
+        self._options = cfg.__dict__.get("_version", 0)
         # a WindField moves the wind of the current step (P[WIND]) each step
         self._wind_field = (
             WindField(cfg.wind, cfg.turbulence, tuple(cfg.gusts), cfg.dt) if turbulent or cfg.gusts else None
@@ -553,12 +567,19 @@ class Plant:
 
     # ---------------------------------------------------------------- physics
     def step(self, cmd: ActuatorCommand) -> None:
+        if self.cfg.__dict__.get("_version", 0) != self._options:
+            self.reread_options()
         if self._wind_field is not None:
             self.move_wind()
         c1, c2, c3 = cmd.rotor_speeds
         plant_step(self.S, self.P, float(c1), float(c2), float(c3), float(cmd.servo_angle))
         if self.battery is not None:
             self.drain_battery()
+
+    def reread_options(self) -> None:
+        """The options changed since the last step: read again what a step reads."""
+        step_options(self.P, self.cfg)
+        self._options = self.cfg.__dict__.get("_version", 0)
 
     def move_wind(self) -> None:
         """This step's wind from the wind field, at the altitude and speed through the mean air mass."""

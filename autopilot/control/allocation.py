@@ -484,6 +484,12 @@ def model_of(P):
 def resolve(S, P, out, t0, t1, t2, thrust):
     """The resolver of ``P`` (closed form or Newton, the limit stage, desaturation) on the torque
     ``(t0, t1, t2)`` and ``thrust``: the allocation into ``out``, Newton's warm start in ``S``."""
+    resolve_into(S, P, out, t0, t1, t2, thrust)
+
+
+@jitable
+def resolve_into(S, P, out, t0, t1, t2, thrust):
+    """:func:`resolve`, compiled into the controller's kernels."""
     m = model_of(P)
     lim = (P[SPEED_MIN], P[SPEED_MAX], P[SERVO_MAX], P[F_MIN], P[F_MAX], P[TAN_SERVO_MAX])
     torque = (t0, t1, t2)

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 
 from trisitl_foundation.airframe import Airframe
-from trisitl_foundation.compiled import as_floats, jitable, kernel, pmax, pmin, py_pow, vector
+from trisitl_foundation.compiled import COMPILED, as_floats, jitable, kernel, pmax, pmin, py_pow, vector
 from trisitl_foundation.rotations import Mat3, Vec3, mat_t_vec, mat_vec
 
 from autopilot.control.allocation import (
@@ -23,7 +23,7 @@ from autopilot.control.allocation import (
     AllocationModel,
     allocation_from,
     make_resolver,
-    resolve,
+    resolve_into,
 )
 from autopilot.control.attitude_control import attitude_control
 from autopilot.control.envelope import Envelope, max_collective_thrust, tilt_limited
@@ -179,7 +179,7 @@ def control_step(S, P, out, x, v, R, omega, x_d, v_d, a_d, yaw, dt, landing):
     omega_d, omega_d_dot = rates_update(S, P, R_d, dt)
     J_ = _matrix(P, J)
     tau, e_R, e_W = attitude_control(J_, P[K_R], P[K_OMEGA], R, omega, R_d, omega_d, omega_d_dot)
-    resolve(S, P, out, tau[0], tau[1], tau[2], f)
+    resolve_into(S, P, out, tau[0], tau[1], tau[2], f)
     saturated = (
         out[SATURATED] != 0.0 or out[SATURATED + 1] != 0.0 or out[SATURATED + 2] != 0.0 or out[SATURATED + 3] != 0.0
     )
@@ -218,7 +218,7 @@ def attitude_step(S, P, out, R, omega, R_d_ref, omega_d_ref, thrust, landing):
             s = rmax / n
             omega_d, limited = (omega_d[0] * s, omega_d[1] * s, omega_d[2] * s), True
     tau, e_R, e_W = attitude_control(_matrix(P, J), P[K_R], P[K_OMEGA], R, omega, R_d, omega_d, (0.0, 0.0, 0.0))
-    resolve(S, P, out, tau[0], tau[1], tau[2], f)
+    resolve_into(S, P, out, tau[0], tau[1], tau[2], f)
     # the position loop's memory of R_d: its first Omega_d after this starts from zero, not a jump
     rates_reset(S)
     _put9(S, R_D_PREV, R_d)
@@ -322,17 +322,17 @@ class GeometricController:
         self.resolver.reset()
         self.S[HAS_R_D_PREV] = 0.0
 
-    def bind(self, S, P, O) -> None:
-        """Move the controller's vectors into ``S``, ``P``, ``O`` (a row of a batch,
+    def bind(self, S, P, out) -> None:
+        """Move the controller's vectors into ``S``, ``P``, ``out`` (a row of a batch,
         autopilot/control/batch.py): their values copied in, the controller and its parts views of
         them from now on."""
-        for new, old in ((S, self.S), (P, self.P), (O, self.O)):
+        for new, old in ((S, self.S), (P, self.P), (out, self.O)):
             for i in range(len(old)):
                 new[i] = old[i]
-        self.S, self.P, self.O = S, P, O
+        self.S, self.P, self.O = S, P, out
         self.position._S, self.position._P = S, P
         self.rates._S, self.rates._P = S, P
-        self.resolver._S, self.resolver._P, self.resolver._O = S, P, O
+        self.resolver._S, self.resolver._P, self.resolver._O = S, P, out
 
     @property
     def envelope(self) -> Envelope | None:
@@ -356,10 +356,11 @@ class GeometricController:
         return ((s[i], s[i + 1], s[i + 2]), (s[i + 3], s[i + 4], s[i + 5]), (s[i + 6], s[i + 7], s[i + 8]))
 
     def update(self, state: VehicleState, ref: ReferenceSample, dt: float, landing: bool = False) -> ControlOutput:
+        O = self.O  # noqa: E741  # the outputs vector of autopilot/control/layout.py
         control_step(
             self.S,
             self.P,
-            self.O,
+            O,
             state.position,
             state.velocity,
             state.R,
@@ -371,7 +372,7 @@ class GeometricController:
             dt,
             landing,
         )
-        return output_from(as_floats(self.O))
+        return output_from(O.tolist() if COMPILED else O)
 
     def update_attitude(
         self, state: VehicleState, ref: AttitudeReference, dt: float, landing: bool = False
