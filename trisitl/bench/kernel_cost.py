@@ -95,29 +95,30 @@ def per_call(airframe, calls: int = 5000, blocks: int = 5, flight=None, batch_si
 
     out: dict = {"compiled": compiled.COMPILED, "calls_per_block": calls, "blocks": blocks}
     runs: dict[str, list[float]] = {k: [] for k in ("plant", "plant_py", "control", "control_py", "batch")}
-    batch = None
-    if compiled.COMPILED:
-        import numpy as np
-
-        batch = (np.tile(plant.S, (batch_size, 1)), np.tile(plant.P, (batch_size, 1)))
-        C = np.tile(np.array([*speeds, trim[3]]), (batch_size, 1))
-        plant_step_batch(batch[0], batch[1], C)
+    batch_S, batch_P, C = (compiled.matrix(batch_size, n) for n in (len(S0), len(P0), 4))
+    for k in range(batch_size):
+        for i, x in enumerate(S0):
+            batch_S[k][i] = x
+        for i, x in enumerate(P0):
+            batch_P[k][i] = x
+        for i, x in enumerate((*speeds, trim[3])):
+            C[k][i] = x
+    plant_step_batch(batch_S, batch_P, C)
     steps = max(1, calls // batch_size)
     for _ in range(blocks):  # interleaved: compiled, interpreted, compiled, ...
         runs["plant"].append(plant_compiled())
         runs["plant_py"].append(plant_interpreted())
         runs["control"].append(control_compiled())
         runs["control_py"].append(control_interpreted())
-        if batch is not None:
-            t0 = time.perf_counter()
-            for _ in range(steps):
-                plant_step_batch(batch[0], batch[1], C)
-            runs["batch"].append((time.perf_counter() - t0) / (steps * batch_size) * 1e6)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            plant_step_batch(batch_S, batch_P, C)
+        runs["batch"].append((time.perf_counter() - t0) / (steps * batch_size) * 1e6)
     out["plant_step_us"] = _median(runs["plant"])
     out["plant_step_interpreted_us"] = _median(runs["plant_py"])
     out["control_step_us"] = _median(runs["control"])
     out["control_step_interpreted_us"] = _median(runs["control_py"])
-    out["batch_plant_step_us"] = _median(runs["batch"]) if runs["batch"] else None
+    out["batch_plant_step_us"] = _median(runs["batch"])
     out["batch_size"] = batch_size
     out["runs"] = runs
     return out

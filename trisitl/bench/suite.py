@@ -49,6 +49,13 @@ What each figure is (docs/performance.md has the numbers and the command):
   figures: two processes that only exchange HIL_SENSOR and HIL_ACTUATOR_CONTROLS over loopback UDP
   (raw non-blocking sockets polled, plain pymavlink), median round trip; ``wire_ceiling_factor``:
   one 250 Hz step (4 ms) over it, the most a lockstep pair could reach with nothing but the wire.
+- ``plant_step_interpreted_us``, ``control_step_interpreted_us``: :func:`trisitl.bench.kernel_cost.per_call`,
+  the same kernels' Python source on lists (what ``TRISITL_NO_COMPILE=1`` runs), interleaved in the same
+  process with their compiled calls; ``batch_plant_step_us``: 64 plants stepped by one call, per vehicle.
+- ``kernel_compile_s``, ``kernel_cache_load_s``: :func:`trisitl.bench.kernel_cost.compile_cost`, a fresh
+  process's first plant and control step with an empty machine-code cache (the first run of a fresh
+  installation: numba compiles the kernels), then on that cache (every later run); ``details.kernels``
+  says where the cache is and the import of numba alone.
 """
 
 from __future__ import annotations
@@ -97,6 +104,11 @@ EXTRA_KEYS = (
     "headless_speed_factor_ekf",
     "wire_round_trip_us",
     "wire_ceiling_factor",
+    "plant_step_interpreted_us",
+    "control_step_interpreted_us",
+    "batch_plant_step_us",
+    "kernel_compile_s",
+    "kernel_cache_load_s",
 )
 UNITS = {
     "control_step_us": "us",
@@ -123,6 +135,11 @@ UNITS = {
     "headless_speed_factor_ekf": "x",
     "wire_round_trip_us": "us",
     "wire_ceiling_factor": "x",
+    "plant_step_interpreted_us": "us",
+    "control_step_interpreted_us": "us",
+    "batch_plant_step_us": "us",
+    "kernel_compile_s": "s",
+    "kernel_cache_load_s": "s",
 }
 
 # calls and run lengths: the quick suite (CI smoke test) keeps the keys and shortens everything
@@ -722,6 +739,29 @@ def bench_headless(airframe, seconds: float, runs: int = 1) -> dict:
     return out
 
 
+def bench_kernels(airframe, calls: int, flight=None) -> dict:
+    """The compiled kernels against their interpreted source, and what compiling them costs."""
+    from trisitl.bench import kernel_cost
+    from trisitl_foundation import compiled
+
+    r = kernel_cost.per_call(airframe, calls=max(500, calls // 4), blocks=5, flight=flight)
+    c = kernel_cost.compile_cost()
+    return {
+        "plant_step_interpreted_us": r["plant_step_interpreted_us"],
+        "control_step_interpreted_us": r["control_step_interpreted_us"],
+        "batch_plant_step_us": r["batch_plant_step_us"],
+        "kernel_compile_s": c["kernel_compile_s"],
+        "kernel_cache_load_s": c["kernel_cache_load_s"],
+        "details": {
+            "kernels": {
+                "per_call": r,
+                "compile": c,
+                "this_process": compiled.compile_report(),
+            }
+        },
+    }
+
+
 # ======================================================================= suite
 def goals(result: dict) -> dict:
     """The goals of the benchmarks issue (ratios in one run), met / not met / None (unknown)."""
@@ -803,6 +843,17 @@ def run_suite(quick: bool = False, lockstep_instance: int = LOCKSTEP_INSTANCE, p
             "headless flight",
             ("headless_speed_factor", "headless_speed_factor_ekf"),
             lambda: bench_headless(airframe, sizes["headless_s"], sizes["headless_runs"]),
+        ),
+        (
+            "compiled kernels",
+            (
+                "plant_step_interpreted_us",
+                "control_step_interpreted_us",
+                "batch_plant_step_us",
+                "kernel_compile_s",
+                "kernel_cache_load_s",
+            ),
+            lambda: bench_kernels(airframe, sizes["calls"], flight()),
         ),
         (
             "the wire alone (ping-pong)",
@@ -893,6 +944,18 @@ def format_table(result: dict) -> str:
             + ", ".join(f"{k} {tl[k][0]:.1f}" for k in pieces)
             + f"; off the path: autopilot_after {tl['autopilot_after'][0]:.1f}, the autopilot still busy "
             f"at {tl['autopilot_late']['steps']} of {tl['steps']} samples",
+        ]
+    kc = result.get("details", {}).get("kernels")
+    if kc:
+        rep = kc["this_process"]
+        comp = kc["compile"]
+        lines += [
+            "",
+            "compiled kernels (trisitl_foundation/compiled.py): "
+            + (f"numba {rep.get('numba')}, cache {rep.get('cache')}" if rep["compiled"] else f"off: {rep['reason']}")
+            + f"; a fresh installation's first run compiles them ({comp['kernel_compile_s']:.1f} s), every "
+            f"later run loads them ({comp['kernel_cache_load_s']:.2f} s, plus {comp['numba_import_s']:.2f} s "
+            "to import numba)",
         ]
     lines += ["", "goals (ratios in this run):"]
     for name, g in result.get("goals", {}).items():
