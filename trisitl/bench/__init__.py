@@ -9,4 +9,5 @@
 - :mod:`trisitl.bench.lockstep_timeline`: the critical path piece by piece, on one clock.
 - :mod:`trisitl.bench.fleet_speed`: pairs side by side.
 - :mod:`trisitl.bench.ekf_goals`: the EKF's accuracy goals of ``docs/estimation.md``.
+- :mod:`trisitl.bench.kernel_cost`: the compiled kernels against their source, and their compile cost.
 """
