@@ -23,6 +23,16 @@ def pytest_ignore_collect(collection_path, config):
     return None
 
 
+def pytest_sessionstart(session):
+    """The compiled kernels (trisitl_foundation/compiled.py) compiled, or loaded from their cache, once
+    before any test: on a fresh clone the xdist workers and the SITL pairs then load them instead of
+    each compiling them at its first step (seconds each). In the controlling process only."""
+    if not hasattr(session.config, "workerinput"):
+        from trisitl.batch import warm_up
+
+        warm_up()
+
+
 STRICT_SKIPS = "TRISITL_STRICT_SKIPS"  # set by .ci/run: where every extra is installed, a skip is a failure
 
 

@@ -169,3 +169,33 @@ def fly_batch(vehicles: Sequence[BatchVehicle], duration: float, control_rate: f
         fly_kernel(pb.S, pb.P, cb.S, cb.P, cb.O, refs.tolist(), Tc, sub or 1, log_rows, row_list)
         log, rows = np.array(log_rows), np.array(row_list)
     return BatchLog(np.arange(n) * Tc, log, [int(r) for r in rows], plants, cb.controllers)
+
+
+def warm_up() -> float:
+    """Call every kernel once (a plant step and its outputs, a control step, an attitude step, a
+    resolver, the batches): compiled into the cache on a fresh installation, loaded from it after.
+    The seconds it took. The test session calls it before its workers start (tests/conftest.py), so
+    that they, and the SITL pairs they start, load the kernels rather than each compiling them."""
+    import time
+
+    from autopilot.control.allocation import ActuatorLimits, AllocationModel, NewtonResolver
+    from autopilot.control.controller import AttitudeReference, ReferenceSample, VehicleState
+    from autopilot.motion_planning.reference import HoldReference
+    from trisitl_foundation.airframe import load_airframe
+
+    t0 = time.perf_counter()
+    af = load_airframe()
+    plant = Plant(af, PlantConfig())
+    plant.step(ActuatorCommand((3000.0, 3000.0, 3000.0), 0.0))
+    plant.outputs()
+    c = GeometricController(af)
+    eye = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    s = VehicleState((0.0, 0.0, -1.0), (0.0, 0.0, 0.0), eye, (0.0, 0.0, 0.0))
+    c.update(s, ReferenceSample((0.0, 0.0, -1.0)), 0.004)
+    c.update_attitude(s, AttitudeReference((0.0, 0.0, -1.0), thrust=0.5), 0.004)
+    NewtonResolver(AllocationModel.from_airframe(af), ActuatorLimits.from_airframe(af), af.weight).resolve(
+        (0.0, 0.0, 0.0), af.weight
+    )
+    fly_batch([BatchVehicle(af, GeometricController(af), HoldReference((0.0, 0.0, -1.0)))], 0.05, 50.0)
+    PlantBatch([Plant(af, PlantConfig())]).step()
+    return time.perf_counter() - t0
