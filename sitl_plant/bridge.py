@@ -64,7 +64,7 @@ import signal
 import sys
 import time
 
-from trisitl_foundation import cpu, lifetime
+from trisitl_foundation import compiled, cpu, lifetime
 from trisitl_foundation.airframe import Airframe, AirframeError, load_airframe
 from trisitl_foundation.hil import (
     BATTERY_RATE,
@@ -486,6 +486,8 @@ class PlantBridge:
 
     def run(self) -> int:
         core, link = self.core, self.link
+        # numba's import and the kernels' load while the autopilot starts, not at the first sample it asks for
+        compiled.in_background(core.plant.load_kernels)
         wall0 = time.monotonic()
         self._reanchor(1.0, wall0)
         self._say(

@@ -576,6 +576,13 @@ class Plant:
         if self.battery is not None:
             self.drain_battery()
 
+    def load_kernels(self) -> None:
+        """One call of each kernel a step makes, on copies of the vectors (the plant unchanged): what
+        loads their machine code, for :func:`trisitl_foundation.compiled.in_background`."""
+        S, P = self.S.copy(), self.P.copy()
+        acceleration(S, P)
+        plant_step(S, P, 0.0, 0.0, 0.0, 0.0)
+
     def reread_options(self) -> None:
         """The options changed since the last step: read again what a step reads."""
         step_options(self.P, self.cfg)

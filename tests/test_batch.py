@@ -3,8 +3,9 @@ what the interpreted source flies (trisitl_foundation/compiled.py, docs/performa
 
 A batch (:mod:`trisitl.batch`, :mod:`sitl_plant.batch`, :mod:`autopilot.control.batch`) loops the
 same kernels the single-vehicle classes call; these tests fly both from the same inputs and compare
-them (to 1e-12, which they meet to the bit). The last test flies one flight in a child process with
-``TRISITL_NO_COMPILE=1`` and compares its bits with this process's.
+them (to 1e-12, which they meet to the bit). One test flies one flight in a child process with
+``TRISITL_NO_COMPILE=1`` and another compiled and compares their bits; the last ones check that
+numba is imported only at a kernel's first call, and what loading the kernels leaves behind.
 """
 
 from __future__ import annotations
@@ -188,7 +189,7 @@ OPS_CHILD = """
 import math, random
 import numba
 from trisitl_foundation import compiled
-assert compiled.COMPILED, compiled.REASON
+assert compiled.load(), compiled.REASON  # numba set up for kernels (a kernel's first call does it)
 
 @numba.njit
 def ops(x, y):
@@ -236,3 +237,41 @@ def test_compiled_and_interpreted_fly_the_same_flight_to_the_bit():
     assert results["0"]["compiled"] is True  # numba is a dependency
     assert results["1"]["position"] == results["0"]["position"]
     assert results["1"]["residual"] == results["0"]["residual"]
+
+
+LAZY_CHILD = """
+import sys
+import autopilot.mavlink.node, sitl_plant.bridge, sitl_plant.batch, trisitl.batch, trisitl.launcher
+from sitl_plant import dynamics
+from trisitl_foundation import compiled
+assert compiled.COMPILED, compiled.REASON
+assert not [m for m in sys.modules if m.startswith("numba")], "numba imported before any kernel was called"
+stub = [dynamics.plant_step]  # (in a list: module-level names bound to a stub are rebound)
+assert not hasattr(stub[0], "overloads")
+assert compiled.load() and "numba" in sys.modules
+assert dynamics.plant_step is not stub[0] and hasattr(dynamics.plant_step, "overloads")  # a dispatcher now
+assert sitl_plant.batch.plant_step is dynamics.plant_step and trisitl.batch.plant_step is dynamics.plant_step
+print("ok")
+"""
+
+
+def test_numba_is_imported_at_a_kernels_first_call_and_every_module_then_holds_the_dispatcher():
+    """The launcher's, the plant's and the autopilot's modules imported: numba is not; loaded, every
+    module that imported a kernel (sitl_plant.batch, trisitl.batch) holds its compiled dispatcher."""
+    env = {**os.environ, "TRISITL_NO_COMPILE": "0", "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", LAZY_CHILD], env=env, capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+def test_loading_the_kernels_leaves_the_plant_and_the_controller_as_they_were(airframe):
+    """Plant.load_kernels and GeometricController.load_kernels call their kernels on copies."""
+    p = Plant(airframe, PlantConfig())
+    p.step(ActuatorCommand((3000.0, 3000.0, 3000.0), 0.1))
+    c = GeometricController(airframe)
+    eye = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    state = VehicleState((0.1, 0.0, -1.0), (0.0, 0.2, 0.0), eye, (0.0, 0.0, 0.1))
+    c.update(state, ReferenceSample((0.0, 0.0, -1.0)), 0.004)
+    before = [compiled.as_floats(v) for v in (p.S, p.P, c.S, c.P, c.O)]
+    p.load_kernels()
+    c.load_kernels()
+    assert [compiled.as_floats(v) for v in (p.S, p.P, c.S, c.P, c.O)] == before

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from trisitl_foundation.airframe import Airframe
-from trisitl_foundation.compiled import COMPILED, kernel
+from trisitl_foundation.compiled import COMPILED, kernel, mark_warm
 from trisitl_foundation.rotations import quat_to_rot
 
 from autopilot.control.batch import ControllerBatch
@@ -173,9 +173,10 @@ def fly_batch(vehicles: Sequence[BatchVehicle], duration: float, control_rate: f
 
 def warm_up() -> float:
     """Call every kernel once (a plant step and its outputs, a control step, an attitude step, a
-    resolver, the batches): compiled into the cache on a fresh installation, loaded from it after.
-    The seconds it took. The test session calls it before its workers start (tests/conftest.py), so
-    that they, and the SITL pairs they start, load the kernels rather than each compiling them."""
+    resolver, the batches): compiled into the cache on a fresh installation, loaded from it after;
+    the cache then marked complete (``trisitl run`` fills a cache that is not). The seconds it took.
+    The test session calls it before its workers start (tests/conftest.py), so that they, and the
+    SITL pairs they start, load the kernels rather than each compiling them."""
     import time
 
     from autopilot.control.allocation import ActuatorLimits, AllocationModel, NewtonResolver
@@ -198,4 +199,5 @@ def warm_up() -> float:
     )
     fly_batch([BatchVehicle(af, GeometricController(af), HoldReference((0.0, 0.0, -1.0)))], 0.05, 50.0)
     PlantBatch([Plant(af, PlantConfig())]).step()
+    mark_warm()
     return time.perf_counter() - t0

@@ -351,6 +351,7 @@ def run(args) -> int:
     except (ValueError, AirframeError) as exc:
         print(f"trisitl run: error: {exc}", file=sys.stderr)
         return 2
+    fill_kernel_cache()
     stopping = False
 
     def stop(*_):
@@ -412,6 +413,20 @@ def run(args) -> int:
             _stop(proc)
         for s, h in old.items():
             signal.signal(s, h)
+
+
+def fill_kernel_cache() -> None:
+    """A kernel cache that is not complete (a fresh installation, edited kernel sources) filled here,
+    once, before any process starts: else each process compiles the kernels it calls at its first
+    call, the autopilot at its first armed step (docs/performance.md, "Compiled kernels")."""
+    from trisitl_foundation import compiled
+
+    if not compiled.COMPILED or compiled.cache_is_warm():
+        return
+    from trisitl.batch import warm_up
+
+    seconds = warm_up()  # says on stderr that it compiles, at the first kernel not in the cache
+    print(f"trisitl run: the numeric kernels are in {compiled.CACHE_DIR} ({seconds:.1f} s)", file=sys.stderr)
 
 
 VIEWER_START_S = 20.0  # wall seconds the viewer has to say its URL

@@ -374,6 +374,13 @@ class GeometricController:
         )
         return output_from(O.tolist() if COMPILED else O)
 
+    def load_kernels(self) -> None:
+        """One control step on copies of the vectors (the controller unchanged): what loads its
+        machine code, for :func:`trisitl_foundation.compiled.in_background`."""
+        z = (0.0, 0.0, 0.0)
+        eye = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+        control_step(self.S.copy(), self.P.copy(), self.O.copy(), z, z, eye, z, z, z, z, 0.0, 0.004, False)
+
     def update_attitude(
         self, state: VehicleState, ref: AttitudeReference, dt: float, landing: bool = False
     ) -> ControlOutput:

@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 import time
 
+from trisitl_foundation import compiled
 from trisitl_foundation.airframe import Airframe
 from trisitl_foundation.hil import (
     HIL_FLAG_LOCKSTEP,
@@ -69,6 +70,8 @@ NEW_SESSION_AFTER = 5  # refused samples in a row on a steady clock of their own
 REPORT_PERIOD_S = 10.0  # s of wall time between two reports of the link's counters
 PLANT_SENSORS = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_BARO | SENSOR_GPS | SENSOR_AHRS | SENSOR_PREARM
 LINK_LOST = "no data from the simulator"  # the pre-arm problem while the plant is silent
+KERNELS_AFTER_STEPS = 250  # answered samples (1 s at 250 Hz) before the controller's kernels may load in the background
+KERNELS_PACED_S = 0.2  # ... if they took this much wall time or more (a paced pair: speed 5x or less at 250 Hz)
 
 
 class HilLink:
@@ -120,6 +123,7 @@ class HilLink:
         self._truth = None
         self._last_hello = -math.inf
         self._last_sensor_wall = -math.inf
+        self._first_wall = 0.0  # wall time of the first sample answered
         self._silence_reported = False
         # the ground-truth estimator answers a sample only with its truth: a plant that sends HIL_STATE_QUATERNION
         # in a datagram of its own after the sample (ours) has the sample wait for it (``_pending``)
@@ -242,9 +246,21 @@ class HilLink:
         if not self.connected or self._silence_reported:
             self._back(m.time_usec)
         self.steps += 1
+        if self.steps <= KERNELS_AFTER_STEPS:
+            self._load_kernels_when_paced()
         if not self.steps & 1023:  # the counters' report, if due (every 4 s of simulated time at 250 Hz)
             self._report()
         self.after_step(m.time_usec * 1e-6)
+
+    def _load_kernels_when_paced(self) -> None:
+        """After the first KERNELS_AFTER_STEPS samples, when they came paced (at most a few times real time:
+        the autopilot waits between them), the controller's kernels are loaded in the background, in that
+        idle time, so that the first armed step finds them loaded; a pair flat out (--speed max) leaves them
+        to that first armed step (numba's import and their load, 0.3 s once, only if it ever arms)."""
+        if self.steps == 1:
+            self._first_wall = time.monotonic()
+        elif self.steps == KERNELS_AFTER_STEPS and time.monotonic() - self._first_wall >= KERNELS_PACED_S:
+            compiled.in_background(self.stack.controller.load_kernels)
 
     # --------------------------------------------------------- off the clock
     def _off_clock(self, t: int) -> bool:
