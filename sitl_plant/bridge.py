@@ -519,6 +519,8 @@ class PlantBridge:
                 else:
                     send(datagram, peer)  # type: ignore[arg-type]  # unanswered: the sample sent before
                 send(truth, peer)  # type: ignore[arg-type]  # (as above)
+                if view is not None and view.due(time.monotonic()):
+                    self.publish_view()  # while the autopilot answers: not on the lockstep's path
                 if self.lockstep:
                     r = self._await_answer(RESEND_SILENT_S if self.silent else self._resend_after)
                     if r == _STOPPED:
@@ -571,8 +573,6 @@ class PlantBridge:
                 if self._stop:
                     break
                 core.advance()
-                if view is not None and view.due(time.monotonic()):
-                    self.publish_view()
         finally:
             link.close()
             self._peer_wait.close()

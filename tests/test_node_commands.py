@@ -87,18 +87,22 @@ def test_int32_bytewise_round_trip():
 
 
 def test_a_ground_station_heartbeat_reaches_the_commander_and_others_do_not():
-    """The node's HEARTBEAT hook (autopilot/mavlink/node.py): MAV_TYPE_GCS keeps the data link alive,
-    on the plant's time; a companion computer's or another vehicle's heartbeat does not."""
+    """The node's HEARTBEAT hook (autopilot/mavlink/node.py): MAV_TYPE_GCS on the GCS or API link keeps the
+    data link alive, on the plant's time; a companion computer's or another vehicle's heartbeat does not, nor
+    a GCS's on the view link (the 3-D viewer's)."""
     from types import SimpleNamespace
 
+    from autopilot.mavlink.gcs_links import Peer
     from autopilot.mavlink.node import AutopilotNode
 
     s, _ = _services()
     fc = s.stack.commander
     fc.time = 12.5
     node = SimpleNamespace(fc=fc)
+    gcs, view = Peer("gcs", None, ("127.0.0.1", 40001)), Peer("view", None, ("127.0.0.1", 40002))
     for mav_type in (mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_QUADROTOR):
-        AutopilotNode._on_heartbeat(node, mavlink.MAVLink_heartbeat_message(mav_type, 8, 0, 0, 4, 3), None)
+        AutopilotNode._on_heartbeat(node, mavlink.MAVLink_heartbeat_message(mav_type, 8, 0, 0, 4, 3), gcs)
+    AutopilotNode._on_heartbeat(node, mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 4, 3), view)
     assert fc.data_link.last == -math.inf and fc.data_link.deadline == math.inf
-    AutopilotNode._on_heartbeat(node, mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 4, 3), None)
+    AutopilotNode._on_heartbeat(node, mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 4, 3), gcs)
     assert fc.data_link.last == 12.5 and fc.data_link.deadline == 12.5 + 10.0  # COM_DL_LOSS_T

@@ -37,7 +37,7 @@ class ScanEveryStream:
 
 
 def test_the_schedule_is_a_look_at_every_stream_every_step():
-    """Both links' default streams over 12 simulated s at 250 Hz, with a gap of 0.5 s (a plant that paused),
+    """Every link's default streams over 12 simulated s at 250 Hz, with a gap of 0.5 s (a plant that paused),
     a stream stopped, one changed, one added and one set back to its default on the way: the same streams at
     the same steps, in the same order."""
     for rates in DEFAULT_RATES.values():
@@ -64,7 +64,9 @@ def test_the_schedule_is_a_look_at_every_stream_every_step():
             got = s.due(t)
             assert got == ref.due(t), (k, t)
             sent += len(got)
-        assert sent > 1000  # the schedule did send: about 83 or 153 messages a simulated second
+        # the schedule did send: about 83 or 153 messages a simulated second (GCS, API link), the view link's
+        # HEARTBEAT and what the changes add (ATTITUDE for 4.8 s, HIGHRES_IMU for 6.8 s)
+        assert sent > (700 if rates == {"HEARTBEAT": 1} else 1000)
 
 
 def test_a_stream_keeps_its_rate_and_phase():

@@ -1,7 +1,8 @@
 """The 3-D view without a browser (docs/view.md): the plant's truth datagram and its wall-clock pacing, what
 the page's snapshot holds of a vehicle (its items in the scene, a fleet's offsets), the replay of a flight
-log (slider, speed, pause), and the viewer's server: the page and three.js served from the package, the
-current state to a page the moment it connects, and the truth datagrams of a plant reaching it."""
+log (slider, speed, pause), the viewer's server: the page and three.js served from the package, the
+current state to a page the moment it connects, and the truth datagrams of a plant reaching it; the
+viewer's MAVLink tap (the streams it asks for at wall rates) and the autopilot's view link it talks to."""
 
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ from trisitl_foundation.px4_modes import custom_mode
 from trisitl_foundation.view_wire import VIEW_RATE_HZ, ViewPublisher, decode, encode, geometry_of
 from trisitl.view import replay
 from trisitl.view.replay import Player, ReplayError, log_events, tlog_events
-from trisitl.view.server import STATIC, ViewServer, _TruthProtocol
+from trisitl.view.server import STATIC, ViewServer
 from trisitl.view.state import FENCE, MISSION, RALLY, Fleet
 
 GEOM = geometry_of(load_airframe(None))
@@ -421,11 +422,10 @@ def test_a_late_page_gets_the_current_state_at_once_and_truth_datagrams_reach_th
     port = _free_udp_port()
     try:
         # a plant's truth datagrams, as sitl_plant sends them, on a port the server listens to
-        fut = asyncio.run_coroutine_threadsafe(
-            served.loop.create_datagram_endpoint(lambda: _TruthProtocol(server), local_addr=("127.0.0.1", port)),
-            served.loop,
-        )
-        fut.result(5)
+        async def listen():
+            server.listen_truth(port)
+
+        asyncio.run_coroutine_threadsafe(listen(), served.loop).result(5)
         pub = ViewPublisher(port)
         pub.send(
             encode(
@@ -496,16 +496,18 @@ def test_campaign_replay_view_plays_the_trials_flight_with_its_own_airframe(tmp_
         main(["campaign", "replay", str(out), "1"])
 
 
-def test_the_tap_is_a_ground_station_it_decodes_only_what_it_shows_and_downloads_the_lists():
+def test_the_tap_is_a_ground_station_of_the_view_link_it_asks_for_what_it_shows_at_wall_rates():
+    """On the view link: HEARTBEAT, the shown streams asked for at their rates per wall second (at x1 first, then
+    at the speed factor the plant's truth says), only the shown messages decoded, the lists downloaded."""
     from trisitl_foundation.hil import ports_for
     from trisitl.testing import free_instance, release_instance
-    from trisitl.view.mavlink_tap import DEBUG_VECT_INTERVAL_US, VehicleTap
+    from trisitl.view.mavlink_tap import STREAMS, VehicleTap
     from trisitl.view.state import VehicleView
 
     n = free_instance()
-    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the autopilot's GCS port, played here
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the autopilot's view link, played here
     try:
-        vehicle.bind(("127.0.0.1", ports_for(n).gcs_local))
+        vehicle.bind(("127.0.0.1", ports_for(n).view_local))
         vehicle.settimeout(2.0)
         sysid = n + 1
         av = mavlink.MAVLink(None, sysid, 1)
@@ -516,6 +518,15 @@ def test_the_tap_is_a_ground_station_it_decodes_only_what_it_shows_and_downloads
         def heard():
             data, addr = vehicle.recvfrom(65535)
             return parser.parse_buffer(data)[0], addr
+
+        def asked_intervals():
+            out = {}
+            for _ in STREAMS:
+                cmd, _a = heard()
+                assert cmd.get_type() == "COMMAND_LONG" and cmd.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+                assert (cmd.target_system, cmd.target_component) == (sysid, 1)
+                out[mavlink.mavlink_map[int(cmd.param1)].msgname] = cmd.param2
+            return out
 
         tap.tick(0.0)
         hb, addr = heard()
@@ -535,14 +546,10 @@ def test_the_tap_is_a_ground_station_it_decodes_only_what_it_shows_and_downloads
         tap.tick(0.1)
         assert view.mode == "POSCTL" and view.armed and view.estimate == [1.0, 2.0, -3.0]
         assert tap.skipped == 1 and tap.decoded == 2
-        asked = {}
-        for _ in range(2):  # DEBUG_VECT asked for, and the mission list
-            m, _a = heard()
-            asked[m.get_type()] = m
-        cmd = asked["COMMAND_LONG"]
-        assert cmd.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and cmd.target_system == sysid
-        assert (cmd.param1, cmd.param2) == (mavlink.MAVLINK_MSG_ID_DEBUG_VECT, DEBUG_VECT_INTERVAL_US)
-        assert asked["MISSION_REQUEST_LIST"].mission_type == MISSION
+        # no speed factor known yet: the wall rates at x1
+        assert asked_intervals() == {name: int(1e6 / hz) for name, hz in STREAMS.items()}
+        req, _a = heard()
+        assert req.get_type() == "MISSION_REQUEST_LIST" and req.mission_type == MISSION
         say(mavlink.MAVLink_mission_count_message(254, 190, 1, MISSION))
         tap.tick(0.2)
         req, _a = heard()
@@ -559,10 +566,50 @@ def test_the_tap_is_a_ground_station_it_decodes_only_what_it_shows_and_downloads
         tap.tick(0.5)
         req, _a = heard()
         assert req.get_type() == "MISSION_REQUEST_LIST" and req.mission_type == RALLY  # and on to the next
+        # the plant's truth says 20x: asked again at once (x1 was a guess), each interval 20 times longer
+        view.on_truth(_truth(sysid=sysid, t=10.0, wall=100.0))
+        view.on_truth(_truth(sysid=sysid, t=30.0, wall=101.0))
+        tap.tick(0.9)
+        assert asked_intervals() == {name: int(20e6 / hz) for name, hz in STREAMS.items()}
+
+        def nothing_more():
+            vehicle.settimeout(0.1)
+            with pytest.raises(socket.timeout):
+                heard()
+            vehicle.settimeout(2.0)
+
+        nothing_more()
+        view.on_truth(_truth(sysid=sysid, t=90.0, wall=102.0))  # now 40x: moved, asked again a second later
+        tap.tick(1.5)
+        hb, _a = heard()
+        assert hb.get_type() == "HEARTBEAT"  # and nothing asked yet
+        nothing_more()
+        tap.tick(2.0)
+        assert asked_intervals() == {name: int(40e6 / hz) for name, hz in STREAMS.items()}
+        tap.tick(2.4)  # the same factor: nothing asked again
+        nothing_more()
         tap.close()
     finally:
         vehicle.close()
         release_instance(n)
+
+
+def test_the_tap_measures_the_speed_factor_on_the_autopilots_clock_without_the_plants_truth():
+    from trisitl.view.mavlink_tap import VehicleTap
+    from trisitl.view.state import VehicleView
+
+    view = VehicleView(1)
+    tap = VehicleTap(view, 0)
+    try:
+        assert tap.speed_factor(0.0) is None
+        for k in range(31):  # one wall second of estimates of a vehicle running at 12x
+            view.on_message(mavlink.MAVLink_local_position_ned_message(int(k / 30.0 * 12000), 0, 0, 0, 0, 0, 0))
+            factor = tap.speed_factor(k / 30.0)
+        assert factor == pytest.approx(12.0, rel=0.01)
+        assert tap.intervals(12.0)["LOCAL_POSITION_NED"] == 800_000  # 15 a wall second: 0.8 s of the vehicle's
+        assert tap.intervals(0.01)["DEBUG_VECT"] == 4000  # never more often than a control step
+    finally:
+        tap.close()
 
 
 def test_estimator_error_compares_truth_and_estimate_at_one_time():
@@ -575,3 +622,83 @@ def test_estimator_error_compares_truth_and_estimate_at_one_time():
     assert v.estimate_error() == pytest.approx(0.1, abs=1e-6)  # not the 1.005 m of the raw difference
     v.on_message(mavlink.MAVLink_local_position_ned_message(12000, 10.0, 0.0, -5.0, 5.0, 0, 0))
     assert v.estimate_error() is None  # 2 s apart: not compared
+
+
+def test_estimator_error_takes_the_truth_nearest_to_the_estimate():
+    """At 25x the truths come 0.83 simulated seconds apart and the estimate between them: the nearest one is
+    compared, not the latest."""
+    v = Fleet().vehicle(1)
+    for k in range(4):
+        truth = _truth(t=10.0 + 0.83 * k, x=(5.0 * 0.83 * k, 0.0, -5.0))
+        truth["v"] = [5.0, 0.0, 0.0]
+        v.on_truth(truth)
+    # 0.76 s before the latest truth (too far apart to compare), 0.07 s after the third: 0.05 m east of it
+    v.on_message(mavlink.MAVLink_local_position_ned_message(11730, 5.0 * 1.73, 0.05, -5.0, 5.0, 0, 0))
+    assert v.estimate_error() == pytest.approx(0.05, abs=1e-6)
+
+
+def test_the_view_link_streams_only_what_its_viewer_asks_and_the_gcs_link_is_as_without_it(tmp_path):
+    """The autopilot's view link: HEARTBEAT only by default, and only to whoever talks to it; the viewer's
+    SET_MESSAGE_INTERVAL changes that link's streams, not the GCS link's; its HEARTBEAT is no ground
+    station's (the data link's failsafe sees no GCS), and it is no peer of the GCS link."""
+    from autopilot.mavlink.node import AutopilotNode
+    from trisitl_foundation.hil import ports_for
+    from trisitl.testing import free_instance, release_instance
+
+    n = free_instance()
+    p = ports_for(n, 0)
+    socks = []
+
+    def udp(port=0):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", port))
+        s.settimeout(1.0)
+        socks.append(s)
+        return s
+
+    node = AutopilotNode(load_airframe(None), n, tmp_path / "state", {"TRI_ESTIMATOR": 0}, None, quiet=True, gcs_port=0)
+    try:
+        gcs, viewer = udp(p.gcs_own), udp()
+        mav = mavlink.MAVLink(None, 254, 190)
+        parser = mavlink.MAVLink(None, 0, 0)
+
+        def received(sock) -> list[str]:
+            sock.settimeout(0.2)
+            out = []
+            try:
+                while True:
+                    out += [m.get_type() for m in parser.parse_buffer(sock.recv(65535)) or []]
+            except socket.timeout:
+                return out
+
+        node._after_step(0.0)  # nobody has talked to the view link: it sends nobody anything
+        assert node.view_link.destinations() == () and node.view_link.sent == 0
+        assert "HEARTBEAT" in received(gcs)
+        heartbeat = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 4, 3)
+        ask = mavlink.MAVLink_command_long_message(
+            n + 1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mavlink.MAVLINK_MSG_ID_SYS_STATUS, 100_000, 0, 0, 0, 0, 0
+        )
+        for msg in (heartbeat, ask):
+            viewer.sendto(msg.pack(mav), ("127.0.0.1", p.view_local))
+        time.sleep(0.05)
+        node.links.service(force=True)
+        assert node.fc.data_link.last == -math.inf  # the viewer's HEARTBEAT: no ground station's
+        assert node.streams["view"].interval == pytest.approx({"HEARTBEAT": 1.0, "SYS_STATUS": 0.1})
+        assert node.streams["gcs"].interval == node.streams["gcs"].default  # the GCS link's as they were
+        assert node.gcs.destinations() == (("127.0.0.1", p.gcs_own),)  # the viewer is no peer of the GCS link
+        assert received(viewer) == ["COMMAND_ACK"]
+        for k in range(1, 251):  # one simulated second
+            node._after_step(k * 0.004)
+        got = received(viewer)
+        assert set(got) == {"HEARTBEAT", "SYS_STATUS"} and got.count("SYS_STATUS") in (10, 11)  # at 10 Hz
+        assert "SYS_STATUS" in received(gcs)
+        gcs_station = udp()
+        gcs_station.sendto(heartbeat.pack(mav), ("127.0.0.1", p.gcs_local))
+        time.sleep(0.05)
+        node.links.service(force=True)
+        assert node.fc.data_link.last == node.fc.time  # a ground station's HEARTBEAT on the GCS link
+    finally:
+        node.close()
+        for s in socks:
+            s.close()
+        release_instance(n)

@@ -70,7 +70,7 @@ def instance_ports(n: int) -> tuple[int, ...]:
     """The UDP ports a test's instance ``n`` needs to itself: the shared ground-station port (14550) is not
     one of them: the harness starts its vehicles with ``--gcs-port 0`` (a fleet: its first vehicle's own port)."""
     p = ports_for(n)
-    return (p.plant, p.gcs_local, p.api_local, p.gcs_own, p.api_remote, truth_port(n))
+    return (p.plant, p.gcs_local, p.api_local, p.gcs_own, p.api_remote, p.view_local, truth_port(n))
 
 
 def ports_free(n: int) -> bool:

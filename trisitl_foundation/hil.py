@@ -40,13 +40,16 @@ from trisitl_foundation.mavlink_io import mavlink
 #   simulator 4560 + N; GCS link local 18570 + N -> 14550 (every instance: one ground station sees the
 #   fleet); API/offboard link local 14580 + N -> 14540 + N. trisitl's GCS link also sends to a port of the
 #   instance's own, 14550 + N (the same port for instance 0), for a ground station that wants one vehicle
-#   only (what `trisitl run --instance N` offered before fleets; the test harness listens there).
+#   only (what `trisitl run --instance N` offered before fleets; the test harness listens there). A third
+#   link of trisitl's, the view link, local 19270 + N, has no remote: it answers whoever talks to it and
+#   streams HEARTBEAT only, unless asked for more (the 3-D viewer, docs/view.md).
 PLANT_PORT_BASE = 4560  # plant listens here (+ instance), UDP, loopback
 GCS_REMOTE_PORT = 14550  # QGroundControl / MAVProxy listen here: the shared ground-station port of a fleet
 GCS_OWN_PORT_BASE = 14550  # + instance: this vehicle's own ground-station port
 API_REMOTE_PORT_BASE = 14540  # MAVSDK / offboard APIs listen here (+ instance)
 GCS_LOCAL_PORT_BASE = 18570  # autopilot's own end of the GCS link (PX4's)
 API_LOCAL_PORT_BASE = 14580  # autopilot's own end of the API link (PX4's)
+VIEW_LOCAL_PORT_BASE = 19270  # autopilot's own end of the view link (+ instance): streams only what it is asked for
 LOOPBACK = "127.0.0.1"
 MAX_INSTANCE = 200
 
@@ -66,6 +69,7 @@ class InstancePorts:
     gcs_local: int
     api_local: int
     gcs_own: int
+    view_local: int
 
     @property
     def system_id(self) -> int:
@@ -93,6 +97,7 @@ def ports_for(instance: int, gcs_remote: int = GCS_REMOTE_PORT) -> InstancePorts
         GCS_LOCAL_PORT_BASE + instance,
         API_LOCAL_PORT_BASE + instance,
         GCS_OWN_PORT_BASE + instance,
+        VIEW_LOCAL_PORT_BASE + instance,
     )
 
 

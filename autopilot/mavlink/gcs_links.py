@@ -3,9 +3,12 @@
 - GCS: local ``18570 + instance``, sends to the shared ``14550`` (as every PX4 SITL instance; a fleet's
   ground station sees every vehicle there) and to the instance's own ``14550 + instance``
   (QGroundControl, MAVProxy);
-- API: local ``14580 + instance``, sends to ``14540 + instance`` (MAVSDK).
+- API: local ``14580 + instance``, sends to ``14540 + instance`` (MAVSDK);
+- view: local ``19270 + instance``, no remote: it sends only to whoever talks to it, and of the streams
+  only HEARTBEAT unless asked (SET_MESSAGE_INTERVAL): the 3-D viewer's link (docs/view.md), whose
+  telemetry costs the GCS link's peers nothing.
 
-Both answer whoever talks to them. A handler gets the message and the
+Every link answers whoever talks to it. A handler gets the message and the
 :class:`Peer` it came from, and answers through :meth:`GcsLinks.reply` /
 :meth:`GcsLinks.say_to`; :meth:`GcsLinks.broadcast` goes to every link.
 """
@@ -25,7 +28,7 @@ GCS_POLL_PERIOD = 0.001  # s of wall time between polls of the GCS sockets
 
 
 class Peer(NamedTuple):
-    """Where a message came from: the link's name ("gcs" or "api"), the link, the sender's address."""
+    """Where a message came from: the link's name ("gcs", "api" or "view"), the link, the sender's address."""
 
     name: str
     link: UdpLink
@@ -36,10 +39,21 @@ class GcsLinks:
     """``statustexts(severity, text)`` chunks a text into STATUSTEXT messages; ``say`` queues a
     text for every link; ``drain_events`` sends what is queued; ``log`` writes a line."""
 
-    def __init__(self, gcs: UdpLink, api: UdpLink, system_id: int, statustexts, say, drain_events, log):
+    def __init__(
+        self,
+        gcs: UdpLink,
+        api: UdpLink,
+        system_id: int,
+        statustexts,
+        say,
+        drain_events,
+        log,
+        view: UdpLink | None = None,
+    ):
         self.gcs = gcs
         self.api = api
-        self.links = {"gcs": gcs, "api": api}
+        self.view = view
+        self.links = {"gcs": gcs, "api": api} if view is None else {"gcs": gcs, "api": api, "view": view}
         self.system_id = system_id
         self.statustexts = statustexts
         self.say = say

@@ -1,6 +1,6 @@
 """The autopilot process: the MAVLink node around the pure flight stack.
 
-Composed of the plant link (:mod:`.hil_link`), the GCS and API links
+Composed of the plant link (:mod:`.hil_link`), the GCS, API and view links
 (:mod:`.gcs_links`) and the handlers behind them: commands
 (:mod:`.commands`), parameters (:mod:`.params_protocol`), missions
 (:mod:`.mission_protocol`), offboard setpoints (:mod:`.offboard_input`).
@@ -141,10 +141,19 @@ class AutopilotNode:
             AUTOPILOT_COMPONENT_ID,
             on_traffic=self._traffic_in_only if traffic else None,
         )
+        # the view link: no remote, HEARTBEAT only unless asked (the 3-D viewer's, docs/view.md); what it sends
+        # stays out of the .tlog, as the API link's
+        self.view_link = UdpLink(
+            (bind, self.ports.view_local),
+            None,
+            self.sysid,
+            AUTOPILOT_COMPONENT_ID,
+            on_traffic=self._traffic_in_only if traffic else None,
+        )
         if isinstance(self.estimator, Ekf):  # the truth is not read, only logged: leave it undecoded
             self.plant.undecoded = frozenset({mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION})
         self.links = GcsLinks(
-            self.gcs, self.api, self.sysid, self._statustexts, self.fc.say, self.drain_events, self._log
+            self.gcs, self.api, self.sysid, self._statustexts, self.fc.say, self.drain_events, self._log, self.view_link
         )
         self.hil = HilLink(
             self.plant,
@@ -255,7 +264,10 @@ class AutopilotNode:
         ground-station sockets when the wait found them readable, else at most every GCS_POLL_PERIOD of wall
         time (a lockstep stream of samples need not leave the wait a moment to notice them)."""
         gcs = ", ".join(str(p) for p in self.ports.gcs_remotes)
-        self._log(f"plant 127.0.0.1:{self.ports.plant}, GCS -> {gcs}, API -> {self.ports.api_remote}")
+        self._log(
+            f"plant 127.0.0.1:{self.ports.plant}, GCS -> {gcs}, API -> {self.ports.api_remote}, "
+            f"view link {self.ports.view_local}"
+        )
         service_plant, service_gcs, fc, files = self.hil.service, self.links.service, self.fc, self.files
         waiter = PeerWait([self.plant.sock, *self.links.sockets()], busy=self.busy_poll)
         self.waiter = waiter
@@ -386,7 +398,9 @@ class AutopilotNode:
 
     # ============================================== small ground-station messages
     def _on_heartbeat(self, msg, peer: Peer) -> None:
-        if msg.type == mavlink.MAV_TYPE_GCS:  # the data link is alive (the link already remembers the peer)
+        # a ground station's: the data link is alive (the link already remembers the peer); not the view link's,
+        # whose viewer watches only (the vehicle flies the same with it or without it)
+        if msg.type == mavlink.MAV_TYPE_GCS and peer.name != "view":
             self.fc.gcs_heartbeat()
 
     def _on_timesync(self, msg, peer: Peer) -> None:

@@ -54,8 +54,8 @@ SENSOR_CONTROL = (
 SENSOR_AHRS = S.MAV_SYS_STATUS_AHRS
 SENSOR_PREARM = S.MAV_SYS_STATUS_PREARM_CHECK
 
-# Default stream rates (Hz of simulated time) per link kind, PX4-like "normal" and "onboard".
-DEFAULT_RATES = {
+# Default stream rates (Hz of simulated time) per link kind, PX4-like "normal", "onboard" and "custom".
+DEFAULT_RATES: dict[str, dict[str, float]] = {
     "gcs": {
         "HEARTBEAT": 1,
         "ESTIMATOR_STATUS": 1,
@@ -101,6 +101,8 @@ DEFAULT_RATES = {
         "SCALED_PRESSURE": 1,
         "SYSTEM_TIME": 1,
     },
+    # the view link (autopilot/mavlink/gcs_links.py): a link's HEARTBEAT, the rest on request, as PX4's custom mode
+    "view": {"HEARTBEAT": 1},
 }
 
 
@@ -489,8 +491,8 @@ class Telemetry:
 
     def debug_vect(self):
         """The paper's e_x, e_R and chi in turn, one a message, as DEBUG_VECT named E_X, E_R, CHI: streamed
-        only to a link that asks with SET_MESSAGE_INTERVAL (the 3-D viewer, docs/view.md); at interval T each
-        one comes every 3 T."""
+        only to a link that asks with SET_MESSAGE_INTERVAL (the 3-D viewer on the view link, docs/view.md); at
+        interval T each one comes every 3 T."""
         c = self.stack.control
         if c is None:
             return None

@@ -7,11 +7,14 @@
   is skipped (no queue grows for a slow or hung page); a page may send ``{"replay": ...}`` commands.
 - UDP ``19570 + instance`` for each instance watched: its plant's truth datagrams
   (:mod:`trisitl_foundation.view_wire`).
-- :class:`~trisitl.view.mavlink_tap.VehicleTap` per live vehicle: what its autopilot knows (its socket
-  drained at each push, not watched by the event loop).
+- :class:`~trisitl.view.mavlink_tap.VehicleTap` per live vehicle: what its autopilot knows, over its view
+  link.
 
-The pair never waits for any of this: the plant sends its datagrams and forgets them, and the autopilot
-streams to us as to any ground station.
+The sockets of both are drained at each push, not watched by the event loop: the viewer wakes
+:data:`PAGE_RATE_HZ` times a wall second while a page is open (:data:`IDLE_RATE_HZ` while none is),
+whatever arrives in between. The pair never waits for any of this:
+the plant sends its datagrams and forgets them, and the autopilot streams to us what we ask for on a link of
+our own.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import asyncio
 import json
 import math
 import mimetypes
+import socket
 import sys
 import time
 from pathlib import Path
@@ -34,6 +38,7 @@ if TYPE_CHECKING:
 
 STATIC = Path(__file__).parent / "static"
 PAGE_RATE_HZ = 30.0
+IDLE_RATE_HZ = 10.0  # with no page open (nor a replay): the sources read this many times a wall second
 BACKLOG_BYTES = 256 * 1024  # a page with this much unsent is skipped until it has read it
 DEFAULT_HTTP_PORT = 8470  # the first port tried; the next free one above it when taken (another fleet's view),
 # then one the kernel picks
@@ -51,15 +56,38 @@ def _finite(obj):
     return obj
 
 
-class _TruthProtocol(asyncio.DatagramProtocol):
-    def __init__(self, server: "ViewServer"):
-        self.server = server
+class TruthPort:
+    """A plant's truth port: a non-blocking UDP socket on ``VIEW_HOST:port`` (OSError when it is taken)."""
 
-    def datagram_received(self, data: bytes, addr) -> None:
-        truth = decode(data)
-        if truth is not None:
-            self.server.truth_received += 1
-            self.server.fleet.on_truth(truth)
+    def __init__(self, port: int):
+        self.port = port
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((VIEW_HOST, port))
+        except OSError:
+            self.sock.close()
+            raise
+        self.sock.setblocking(False)
+
+    def drain(self, fleet: Fleet, limit: int = 1000) -> int:
+        """Every truth datagram the kernel holds for us into ``fleet``: how many were truths."""
+        n = 0
+        recv = self.sock.recv
+        for _ in range(limit):
+            try:
+                data = recv(65535)
+            except BlockingIOError:
+                break
+            except OSError:
+                continue
+            truth = decode(data)
+            if truth is not None:
+                n += 1
+                fleet.on_truth(truth)
+        return n
+
+    def close(self) -> None:
+        self.sock.close()
 
 
 class ViewServer:
@@ -78,7 +106,7 @@ class ViewServer:
         self.fleet = fleet or Fleet()
         self.http_port = http_port
         self.instances = tuple(instances)
-        self.truth_ports: list[int] = []
+        self.truth_ports: list[TruthPort] = []
         self.player = player
         self.out = out or sys.stdout
         self.pages: set = set()
@@ -116,6 +144,7 @@ class ViewServer:
     async def _page(self, ws) -> None:
         self.pages.add(ws)
         try:
+            self._read(time.monotonic())  # read up to now: the loop may be in a wait of IDLE_RATE_HZ's
             await ws.send(self._frame())  # a page that connects late gets the current state at once
             async for text in ws:
                 self._command(text)
@@ -138,17 +167,21 @@ class ViewServer:
             text = json.dumps(_finite(self.fleet.snapshot()), separators=(",", ":"))
         return text
 
+    def _read(self, now: float) -> None:
+        """The sources up to ``now``: the replay advanced, or what the truth ports and the taps hold."""
+        if self.player is not None:
+            self.player.advance(now)
+        for port in self.truth_ports:
+            self.truth_received += port.drain(self.fleet)
+        for tap in self.taps.values():
+            tap.tick(now)
+
     async def _push(self) -> None:
         from websockets.asyncio.server import broadcast
 
-        period = 1.0 / PAGE_RATE_HZ
         nxt = time.monotonic()
         while True:
-            now = time.monotonic()
-            if self.player is not None:
-                self.player.advance(now)
-            for tap in self.taps.values():
-                tap.tick(now)
+            self._read(time.monotonic())
             if self.pages:
                 ready = [
                     p
@@ -159,21 +192,23 @@ class ViewServer:
                 if ready:
                     broadcast(ready, self._frame())
                     self.sent += len(ready)
-            nxt += period
+            nxt += 1.0 / (PAGE_RATE_HZ if self.pages or self.player is not None else IDLE_RATE_HZ)
             await asyncio.sleep(max(0.0, nxt - time.monotonic()))
             if time.monotonic() - nxt > 1.0:  # far behind (a stalled machine): do not burst
                 nxt = time.monotonic()
 
     # ------------------------------------------------------------ taps
+    def listen_truth(self, port: int) -> None:
+        """Take the plant's truth datagrams on ``port`` (OSError when it is taken); call it in the loop's thread."""
+        self.truth_ports.append(TruthPort(port))
+
     async def _attach(self, instance: int) -> None:
         """The truth port and the ground-station tap of one instance (system id instance + 1)."""
         from trisitl.view.mavlink_tap import VehicleTap
 
         port = truth_port(instance)
-        loop = asyncio.get_running_loop()
         try:
-            await loop.create_datagram_endpoint(lambda: _TruthProtocol(self), local_addr=(VIEW_HOST, port))
-            self.truth_ports.append(port)
+            self.listen_truth(port)
         except OSError as exc:  # another viewer has it: this one draws the vehicle from its estimate
             print(
                 f"view: truth port {port} of instance {instance}: {exc.strerror}; drawing its estimate",
@@ -187,8 +222,17 @@ class ViewServer:
         from websockets.asyncio.server import serve
 
         self._loop = asyncio.get_running_loop()
-        for n in self.instances:
-            await self._attach(n)
+        try:
+            for n in self.instances:
+                await self._attach(n)
+            await self._serve_http(serve, ready)
+        finally:
+            for port in self.truth_ports:
+                port.close()
+            for tap in self.taps.values():
+                tap.close()
+
+    async def _serve_http(self, serve, ready) -> None:
         ports = (
             [self.http_port]
             if self.http_port is not None

@@ -29,6 +29,7 @@ FENCE_POLYGON = frozenset({5001, 5002})  # MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCL
 FENCE_CIRCLE = frozenset({5003, 5004})  # MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION / EXCLUSION
 SPEED_WINDOW_S = 2.0  # wall seconds over which the speed factor is measured
 ESTIMATE_SKEW_S = 0.5  # simulated seconds between a truth and an estimate still compared
+TRUTHS_KEPT = 64  # truths kept to compare the estimate with (two wall seconds of them)
 
 
 class VehicleView:
@@ -56,10 +57,17 @@ class VehicleView:
         self.time_boot: float | None = None  # s, the autopilot's clock
         self.e_R_norm: float | None = None  # |e_R| where only the norm is known (a headless flight's log)
         self._speed_marks: list[tuple[float, float]] = []  # (wall, sim) of recent truths
+        self._recent: list[dict] = []  # the last TRUTHS_KEPT truths: the estimate is compared with the nearest
 
     # ------------------------------------------------------------ the truth
     def on_truth(self, truth: dict) -> None:
         self.truth = truth
+        recent = self._recent
+        if recent and truth["t"] < recent[-1]["t"]:  # the plant restarted: its clock from 0 again
+            recent.clear()
+        recent.append(truth)
+        if len(recent) > TRUTHS_KEPT:
+            del recent[0]
         if self.origin is None and truth.get("home"):
             self.origin = tuple(truth["home"])
         marks = self._speed_marks
@@ -162,13 +170,15 @@ class VehicleView:
         }
 
     def estimate_error(self) -> float | None:
-        """|estimate - truth| in metres at the estimate's time: the truth (30 a wall second, so a quarter of a
-        simulated second apart at 7x) carried there by its velocity; None without both, or more than
-        :data:`ESTIMATE_SKEW_S` apart (the autopilot's clock offset from the plant's after a restart)."""
-        tr = self.truth
-        if tr is None or self.estimate is None or self.time_boot is None:
+        """|estimate - truth| in metres at the estimate's time: of the last :data:`TRUTHS_KEPT` truths (30 a
+        wall second, so a quarter of a simulated second apart at 7x) the nearest in time, carried there by its
+        velocity; None without both, or more than :data:`ESTIMATE_SKEW_S` apart (the autopilot's clock offset
+        from the plant's after a restart)."""
+        if not self._recent or self.estimate is None or self.time_boot is None:
             return None
-        dt = self.time_boot - tr["t"]
+        tb = self.time_boot
+        tr = min(self._recent, key=lambda truth: abs(truth["t"] - tb))
+        dt = tb - tr["t"]
         if abs(dt) > ESTIMATE_SKEW_S:
             return None
         v = tr.get("v") or (0.0, 0.0, 0.0)
