@@ -370,6 +370,7 @@ class PlantBridge:
                 self._geometry,
                 None if b is None else (b.voltage, b.soc),
                 core.sensors.home,
+                core.time_usec,
             )
         )
 

@@ -624,6 +624,41 @@ def test_estimator_error_compares_truth_and_estimate_at_one_time():
     assert v.estimate_error() is None  # 2 s apart: not compared
 
 
+def test_estimator_error_is_on_the_autopilots_clock():
+    """A live plant's truth carries its HIL time (the autopilot's clock, a second ahead of the plant's own
+    simulated time): the estimate is compared at that time."""
+    v = Fleet().vehicle(1)
+    truth = decode(
+        encode(
+            1, 0, 10.0, 2500, 1.0, (0, 0, -5), (5, 0, 0), (1, 0, 0, 0), (0, 0, 0), 0, False, GEOM, None, DEFAULT_HOME
+        )
+    )
+    assert "usec" not in truth
+    truth = decode(
+        encode(
+            1,
+            0,
+            10.0,
+            2500,
+            1.0,
+            (0, 0, -5),
+            (5, 0, 0),
+            (1, 0, 0, 0),
+            (0, 0, 0),
+            0,
+            False,
+            GEOM,
+            None,
+            DEFAULT_HOME,
+            11_000_000,
+        )
+    )
+    assert truth["usec"] == 11_000_000 and truth["t"] == 10.0
+    v.on_truth(truth)
+    v.on_message(mavlink.MAVLink_local_position_ned_message(11200, 1.0, 0.1, -5.0, 5.0, 0, 0))  # 0.2 s after it
+    assert v.estimate_error() == pytest.approx(0.1, abs=1e-6)
+
+
 def test_estimator_error_takes_the_truth_nearest_to_the_estimate():
     """At 25x the truths come 0.83 simulated seconds apart and the estimate between them: the nearest one is
     compared, not the latest."""

@@ -56,30 +56,33 @@ def encode(
     geometry: dict,
     battery: tuple[float, float] | None,
     home: tuple[float, float, float],
+    time_usec: int | None = None,
 ) -> bytes:
     """One datagram. ``speed``: the plant's pacing (inf: max, sent as 0); ``geometry``: the airframe's
     arms (``l1``, ``l2``, ``l3`` m, ``servo_max`` rad, ``rpm_max``); ``battery``: (volts, state of charge 0..1) or
-    None; ``home``: the plant's origin (lat deg, lon deg, alt m)."""
-    return json.dumps(
-        {
-            "sysid": system_id,
-            "instance": instance,
-            "t": round(sim_time, 6),
-            "step": step,
-            "wall": round(time.time(), 4),
-            "speed": 0.0 if speed == float("inf") else speed,
-            "x": [round(v, 4) for v in position],
-            "v": [round(v, 3) for v in velocity],
-            "q": [round(v, 6) for v in quaternion],
-            "rpm": [round(v, 1) for v in rotor_speeds],
-            "tail": round(servo_angle, 5),
-            "ground": bool(on_ground),
-            "geom": geometry,
-            "battery": None if battery is None else [round(battery[0], 3), round(battery[1], 4)],
-            "home": list(home),
-        },
-        separators=(",", ":"),
-    ).encode()
+    None; ``home``: the plant's origin (lat deg, lon deg, alt m); ``time_usec``: the HIL time of the state (the
+    ``time_usec`` of its HIL_SENSOR: the autopilot's clock, which starts a second after ``sim_time``'s 0), sent as
+    ``usec`` when given."""
+    obj = {
+        "sysid": system_id,
+        "instance": instance,
+        "t": round(sim_time, 6),
+        "step": step,
+        "wall": round(time.time(), 4),
+        "speed": 0.0 if speed == float("inf") else speed,
+        "x": [round(v, 4) for v in position],
+        "v": [round(v, 3) for v in velocity],
+        "q": [round(v, 6) for v in quaternion],
+        "rpm": [round(v, 1) for v in rotor_speeds],
+        "tail": round(servo_angle, 5),
+        "ground": bool(on_ground),
+        "geom": geometry,
+        "battery": None if battery is None else [round(battery[0], 3), round(battery[1], 4)],
+        "home": list(home),
+    }
+    if time_usec is not None:
+        obj["usec"] = int(time_usec)
+    return json.dumps(obj, separators=(",", ":")).encode()
 
 
 def decode(data: bytes) -> dict | None:

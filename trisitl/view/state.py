@@ -32,6 +32,12 @@ ESTIMATE_SKEW_S = 0.5  # simulated seconds between a truth and an estimate still
 TRUTHS_KEPT = 64  # truths kept to compare the estimate with (two wall seconds of them)
 
 
+def _autopilot_time(truth: dict) -> float:
+    """A truth's time on the autopilot's clock: its HIL time (``usec``, a plant's), else its ``t`` (a replay's)."""
+    usec = truth.get("usec")
+    return usec * 1e-6 if usec is not None else truth["t"]
+
+
 class VehicleView:
     """One vehicle: the latest truth, the autopilot's view, and the items it holds."""
 
@@ -171,14 +177,14 @@ class VehicleView:
 
     def estimate_error(self) -> float | None:
         """|estimate - truth| in metres at the estimate's time: of the last :data:`TRUTHS_KEPT` truths (30 a
-        wall second, so a quarter of a simulated second apart at 7x) the nearest in time, carried there by its
-        velocity; None without both, or more than :data:`ESTIMATE_SKEW_S` apart (the autopilot's clock offset
-        from the plant's after a restart)."""
+        wall second, so a quarter of a simulated second apart at 7x) the nearest in time on the autopilot's
+        clock (the truth's HIL time), carried there by its velocity; None without both, or more than
+        :data:`ESTIMATE_SKEW_S` apart (the autopilot's clock offset from the plant's after a restart of either)."""
         if not self._recent or self.estimate is None or self.time_boot is None:
             return None
         tb = self.time_boot
-        tr = min(self._recent, key=lambda truth: abs(truth["t"] - tb))
-        dt = tb - tr["t"]
+        tr = min(self._recent, key=lambda truth: abs(_autopilot_time(truth) - tb))
+        dt = tb - _autopilot_time(tr)
         if abs(dt) > ESTIMATE_SKEW_S:
             return None
         v = tr.get("v") or (0.0, 0.0, 0.0)
