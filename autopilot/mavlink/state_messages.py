@@ -191,8 +191,8 @@ class StateMessages:
 
     def debug_vect(self):
         """The paper's e_x, e_R and chi in turn, one a message, as DEBUG_VECT named E_X, E_R, CHI: streamed
-        only to a link that asks with SET_MESSAGE_INTERVAL (the 3-D viewer, docs/view.md); at interval T each
-        one comes every 3 T."""
+        only to a link that asks with SET_MESSAGE_INTERVAL (the 3-D viewer on the view link, docs/view.md); at
+        interval T each one comes every 3 T."""
         c = self.stack.control
         if c is None:
             return None

@@ -19,8 +19,8 @@ from autopilot.mavlink.sensor_streams import SensorStreams
 from autopilot.mavlink.state_messages import StateMessages
 from autopilot.mavlink.status_messages import StatusMessages
 
-# Default stream rates (Hz of simulated time) per link kind, PX4-like "normal" and "onboard".
-DEFAULT_RATES = {
+# Default stream rates (Hz of simulated time) per link kind, PX4-like "normal", "onboard" and "custom".
+DEFAULT_RATES: dict[str, dict[str, float]] = {
     "gcs": {
         "HEARTBEAT": 1,
         "ESTIMATOR_STATUS": 1,
@@ -66,6 +66,8 @@ DEFAULT_RATES = {
         "SCALED_PRESSURE": 1,
         "SYSTEM_TIME": 1,
     },
+    # the view link (autopilot/mavlink/gcs_links.py): a link's HEARTBEAT, the rest on request, as PX4's custom mode
+    "view": {"HEARTBEAT": 1},
 }
 
 
