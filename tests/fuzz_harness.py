@@ -25,6 +25,7 @@ from unittest import mock
 
 from autopilot.missions.fence_rally import validate_fence, validate_rally
 from autopilot.mavlink import node as node_module
+from autopilot.mavlink import node_sockets
 from autopilot.mavlink.commands import COMMANDS
 from autopilot.mavlink.gcs_links import Peer
 from autopilot.missions.mission import FRAME_LOCAL_NED, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, validate_mission
@@ -88,7 +89,7 @@ def _mission() -> list[MissionItem]:
 
 class FuzzedVehicle:
     def __init__(self, airframe, state_dir: Path, seed: int = 0, **fuzz):
-        with mock.patch.object(node_module, "UdpLink", RecordingLink):
+        with mock.patch.object(node_sockets, "UdpLink", RecordingLink):
             self.node = node_module.AutopilotNode(airframe, 0, state_dir, {"TRI_ESTIMATOR": 0}, None, quiet=True)
         node = self.node
         self.v = SimulatedVehicle(airframe, params=node.params)

@@ -13,6 +13,7 @@ from unittest import mock
 import pytest
 
 from autopilot.mavlink import node as node_module
+from autopilot.mavlink import node_sockets
 from autopilot.mavlink.params_protocol import float_bytes_to_int32, int32_to_float_bytes
 from fuzz_harness import RecordingLink
 from trisitl_foundation.mavlink_io import mavlink
@@ -40,7 +41,7 @@ class AddressedLink(RecordingLink):
 
 @pytest.fixture
 def node(tmp_path, airframe):
-    with mock.patch.object(node_module, "UdpLink", AddressedLink):
+    with mock.patch.object(node_sockets, "UdpLink", AddressedLink):
         n = node_module.AutopilotNode(airframe, 0, tmp_path / "state", {"TRI_ESTIMATOR": 0}, None, quiet=True)
     yield n
     n.close()

@@ -13,6 +13,7 @@ from pymavlink import mavutil
 from autopilot.logger import tlog as tlog_module
 from autopilot.system.events import CRITICAL
 from autopilot.mavlink import node as node_module
+from autopilot.mavlink import node_sockets
 from autopilot.logger.tlog import MIN_FREE_BYTES, TlogWriter
 from fuzz_harness import RecordingLink
 from trisitl_foundation.mavlink_io import mavlink
@@ -86,7 +87,7 @@ def test_a_failed_write_stops_the_log_and_does_not_raise(tmp_path):
 def test_the_autopilot_says_it_once_and_flies_on(tmp_path, airframe, monkeypatch):
     free = [10_000 * MIB]
     monkeypatch.setattr(tlog_module, "free_bytes", lambda path: free[0])
-    with mock.patch.object(node_module, "UdpLink", RecordingLink):
+    with mock.patch.object(node_sockets, "UdpLink", RecordingLink):
         node = node_module.AutopilotNode(
             airframe, 0, tmp_path / "state", {"TRI_ESTIMATOR": 0}, tmp_path / "logs" / "x.tlog", quiet=True
         )

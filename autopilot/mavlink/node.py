@@ -22,8 +22,8 @@ from pathlib import Path
 
 from trisitl_foundation import cpu, lifetime
 from trisitl_foundation.airframe import Airframe
-from trisitl_foundation.hil import AUTOPILOT_COMPONENT_ID, GCS_REMOTE_PORT, LOOPBACK, ports_for
-from trisitl_foundation.mavlink_io import PeerWait, UdpLink, mavlink
+from trisitl_foundation.hil import GCS_REMOTE_PORT, LOOPBACK, ports_for
+from trisitl_foundation.mavlink_io import PeerWait, mavlink
 from trisitl_foundation.signing import SigningKeyError, read_key_file
 
 from autopilot.estimation.ekf import Ekf, ekf_from_params
@@ -50,7 +50,8 @@ from autopilot.mavlink.offboard_input import OffboardInput
 from autopilot.mavlink.params_protocol import ParamsProtocol
 from autopilot.mavlink.tunes import TuneInput
 from autopilot.mavlink.ulogger import FlightLogger
-from autopilot.mavlink.signing import SigningControl, carries_key
+from autopilot.mavlink.signing import SigningControl
+from autopilot.mavlink.node_sockets import open_sockets
 from autopilot.mavlink.telemetry import DEFAULT_RATES, Streams, Telemetry
 from autopilot.missions.mission import MissionStore
 from autopilot.system.params import ParamError, ParamStore
@@ -116,40 +117,8 @@ class AutopilotNode:
         )
 
         # the links
-        traffic = self._traffic if self.tlog is not None else None
-        self.plant = UdpLink(
-            (bind, hil_port),
-            (LOOPBACK if bind == "0.0.0.0" else bind, self.ports.plant),
-            self.sysid,
-            AUTOPILOT_COMPONENT_ID,
-            on_traffic=traffic,
-            remember_peers=False,
-        )
-        gcs_remotes = tuple((LOOPBACK, port) for port in self.ports.gcs_remotes)
-        self.gcs = UdpLink(
-            (bind, self.ports.gcs_local),
-            gcs_remotes[0],
-            self.sysid,
-            AUTOPILOT_COMPONENT_ID,
-            on_traffic=self._traffic_no_key if traffic else None,
-            also=gcs_remotes[1:],
-        )
-        self.api = UdpLink(
-            (bind, self.ports.api_local),
-            (LOOPBACK, self.ports.api_remote),
-            self.sysid,
-            AUTOPILOT_COMPONENT_ID,
-            on_traffic=self._traffic_in_only if traffic else None,
-        )
-        # the view link: no remote, HEARTBEAT only unless asked (the 3-D viewer's, docs/view.md); what it sends
-        # stays out of the .tlog, as the API link's
-        self.view_link = UdpLink(
-            (bind, self.ports.view_local),
-            None,
-            self.sysid,
-            AUTOPILOT_COMPONENT_ID,
-            on_traffic=self._traffic_in_only if traffic else None,
-        )
+        sockets = open_sockets(self.ports, self.sysid, bind, hil_port, self.tlog)
+        self.plant, self.gcs, self.api, self.view_link = sockets.plant, sockets.gcs, sockets.api, sockets.view
         if isinstance(self.estimator, Ekf):  # the truth is not read, only logged: leave it undecoded
             self.plant.undecoded = frozenset({mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION})
         self.links = GcsLinks(
@@ -218,18 +187,7 @@ class AutopilotNode:
         self.running = True
         self._check_log()
 
-    # ================================================================ traffic
-    def _traffic(self, raw: bytes, incoming: bool) -> None:
-        self.tlog.write(raw)  # type: ignore[union-attr]  # the _traffic* hooks are set only with a tlog
-
-    def _traffic_no_key(self, raw: bytes, incoming: bool) -> None:
-        if not carries_key(raw):  # a SETUP_SIGNING: the key stays out of the log
-            self.tlog.write(raw)  # type: ignore[union-attr]  # (as above)
-
-    def _traffic_in_only(self, raw: bytes, incoming: bool) -> None:
-        if incoming and not carries_key(raw):
-            self.tlog.write(raw)  # type: ignore[union-attr]  # (as above)
-
+    # ================================================================ events
     def _statustexts(self, severity: int, text: str) -> list:
         """Every STATUSTEXT the vehicle sends is built here: into the flight log too ('L', with its time)."""
         if self.ulog is not None:
