@@ -1,6 +1,6 @@
 """What the 3-D view costs the lockstep: one pair at ``--speed max``, the viewer attached and detached in turn.
 
-    python3 -m trisitl.bench.view_cost [--windows 8] [--seconds 6] [--page] [--instance N] [--beside]
+    python3 -m trisitl.bench.view_cost [--windows 8] [--seconds 6] [--page] [--instance N]
 
 One ``trisitl run --speed max`` takes off and hovers; then, ``--windows`` times, the lockstep speed factor
 (simulated seconds per wall second of the vehicle's clock, sampled as ``trisitl/bench/lockstep_speed.py``
@@ -14,14 +14,6 @@ usual case), so this is the cost of a viewer and a page, not of the datagrams.
 Besides the speed factor (which a busy machine moves by tens of per cent from one window to the next) each
 window records the CPU time the plant and the autopilot spent per simulated second (the pair's own work,
 what the speed factor is on an idle machine: far steadier under load), and the viewer's share of a core.
-
-``--beside``: two pairs (instances N and N+1) hover side by side, and in each window the viewer is attached
-to one of them, to each in turn. A window's ratio is the attached pair's speed factor over the other's in
-the same window: a machine's load falls on both at once, so the ratio moves far less from one window to the
-next than the speed does; the two pairs' own difference cancels between consecutive windows (the median of
-the geometric means of each two). With two pairs on the cores the viewer takes its CPU time from either of
-them, or from other work: this is what the viewer costs the pair it watches through the pair's own work
-(the autopilot's link to it, the plant's datagrams); its share of a core is the rest.
 """
 
 from __future__ import annotations
@@ -184,71 +176,14 @@ def measure(windows: int, seconds: float, page: bool, instance: int) -> dict:
     }
 
 
-def measure_beside(windows: int, seconds: float, page: bool, instance: int) -> dict:
-    """Two pairs, the viewer on each in turn (``--beside``, above)."""
-    tmp = tempfile.mkdtemp()
-    instances = (instance, instance + 1)
-    vehicles = [Vehicle(f"udpin:127.0.0.1:{14550 + n}", timeout=30) for n in instances]
-    pairs = [_pair(n, f"{tmp}/instance{n}") for n in instances]
-    rows = []  # (which pair had the viewer, the two speed factors, the viewer's core share)
-    try:
-        for v in vehicles:
-            v.connect()
-        parsers = [hover(v) for v in vehicles]
-        for k in range(windows):
-            which = k % 2
-            viewer, browser = _viewer(instances[which], page, f"{tmp}/chromium{k}")
-            try:
-                c0, w0 = _cpu_one(viewer.pid), time.monotonic()
-                marks0 = [_clock(v, p) for v, p in zip(vehicles, parsers)]
-                time.sleep(seconds)
-                marks1 = [_clock(v, p) for v, p in zip(vehicles, parsers)]
-                share = (_cpu_one(viewer.pid) - c0) / (time.monotonic() - w0)
-            finally:
-                _stop(browser, viewer)
-            speeds = [(b[0] - a[0]) * 1e-3 / (b[1] - a[1]) for a, b in zip(marks0, marks1)]
-            rows.append((which, speeds, share))
-            print(
-                json.dumps(
-                    {
-                        "window": k,
-                        "viewer_on": instances[which],
-                        "speeds": [round(x, 3) for x in speeds],
-                        "ratio": round(speeds[which] / speeds[1 - which], 4),
-                        "viewer_core_share": round(share, 4),
-                    }
-                ),
-                flush=True,
-            )
-            time.sleep(1.0)
-    finally:
-        for v in vehicles:
-            v.close()
-        _stop(*pairs)
-    ratios = [sp[w] / sp[1 - w] for w, sp, _ in rows]
-    both = [(ratios[i] * ratios[i + 1]) ** 0.5 for i in range(0, len(ratios) - 1, 2)]
-    return {
-        "windows": windows,
-        "seconds": seconds,
-        "page": page,
-        "beside": True,
-        "speeds": [[round(x, 3) for x in sp] for _, sp, _ in rows],
-        "speed_ratios": [round(r, 4) for r in ratios],
-        "median_speed_ratio": round(statistics.median(ratios), 4),
-        "median_speed_ratio_of_both": round(statistics.median(both), 4) if both else None,
-        "viewer_core_share_median": round(statistics.median(share for _, _, share in rows), 4),
-    }
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--windows", type=int, default=8)
     ap.add_argument("--seconds", type=float, default=6.0, help="wall seconds of each window")
     ap.add_argument("--page", action="store_true", help="the page open in headless chromium while attached")
     ap.add_argument("--instance", type=int, default=120)
-    ap.add_argument("--beside", action="store_true", help="two pairs, the viewer on each in turn (see above)")
     a = ap.parse_args()
-    print(json.dumps((measure_beside if a.beside else measure)(a.windows, a.seconds, a.page, a.instance)))
+    print(json.dumps(measure(a.windows, a.seconds, a.page, a.instance)))
 
 
 if __name__ == "__main__":
