@@ -521,7 +521,7 @@ class PlantBridge:
                     send(datagram, peer)  # type: ignore[arg-type]  # unanswered: the sample sent before
                 send(truth, peer)  # type: ignore[arg-type]  # (as above)
                 if view is not None and view.due(time.monotonic()):
-                    self.publish_view()  # while the autopilot answers: not on the lockstep's path
+                    self.publish_view()  # while the autopilot computes its answer (after the step, it would delay it)
                 if self.lockstep:
                     r = self._await_answer(RESEND_SILENT_S if self.silent else self._resend_after)
                     if r == _STOPPED:

@@ -12,9 +12,8 @@
 
 The sockets of both are drained at each push, not watched by the event loop: the viewer wakes
 :data:`PAGE_RATE_HZ` times a wall second while a page is open (:data:`IDLE_RATE_HZ` while none is),
-whatever arrives in between. The pair never waits for any of this:
-the plant sends its datagrams and forgets them, and the autopilot streams to us what we ask for on a link of
-our own.
+whatever arrives in between. The pair never waits for any of this: the plant sends its datagrams and
+forgets them, and the autopilot streams to us what we ask for, on a link of our own.
 """
 
 from __future__ import annotations
