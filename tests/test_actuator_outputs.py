@@ -157,3 +157,24 @@ def test_outputs_on_the_ground_and_after_a_termination(airframe):
     assert v.commander.terminate().ok
     v.run(0.1)
     assert v.stack.output_pwm() == [DIS] * 4 + [1200] + [DIS] * 3  # PWM_MAIN_FAILn, -1: the disarmed value
+
+
+def test_a_changed_pwm_limit_applies_at_the_next_output(airframe):
+    """The limits are read once and again after any PWM_MAIN_* change: a PARAM_SET shows in the next output."""
+    v = _hovering(airframe)
+    v.params.set("PWM_MAIN_FUNC6", 2)  # constant max (armed: applied at the next disarm)
+    before = v.stack.output_pwm()
+    assert before[4] == DIS and before[5] == DIS
+    v.params.set("PWM_MAIN_DIS5", 950)
+    v.params.set("PWM_MAIN_MIN1", 1100)
+    v.params.set("PWM_MAIN_MAX2", 1900)
+    pwm = v.stack.output_pwm()
+    out = v.stack.delivered
+    c = controls_from_actuators(airframe, out.rotor_speeds, out.servo_angle)
+    value = [2.0 * x - 1.0 for x in c[:3]]  # a motor's thrust 0..1 as -1..1, onto its MIN..MAX
+    assert pwm[0] == round(1100 + (value[0] + 1.0) * 0.5 * (MAX - 1100))
+    assert pwm[1] == round(MIN + (value[1] + 1.0) * 0.5 * (1900 - MIN))
+    assert pwm[2] == _pwm(value[2]) and pwm[4] == 950 and pwm[5] == DIS
+    assert v.commander.disarm(force=True).ok
+    v.run(0.1)
+    assert v.stack.output_pwm() == [DIS] * 4 + [950, DIS, DIS, DIS]  # disarmed: every output at its DIS

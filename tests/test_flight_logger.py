@@ -10,6 +10,7 @@ import io
 import math
 import os
 import signal
+import struct
 import subprocess
 import sys
 import textwrap
@@ -20,7 +21,7 @@ import pytest
 pyulog = pytest.importorskip("pyulog")
 from pyulog import ULog  # noqa: E402
 
-from autopilot.logger.log_topics import PROFILES, TOPICS, selected  # noqa: E402
+from autopilot.logger.log_topics import PROFILES, TOPICS, Samplers, selected  # noqa: E402
 from autopilot.mavlink.ulogger import FlightLogger, log_name  # noqa: E402
 from autopilot.system.modes import Mode  # noqa: E402
 from trisitl_foundation import ulog  # noqa: E402
@@ -267,6 +268,19 @@ def test_position_and_attitude_agree_with_the_truth(flight):
         dot = abs(sum(att[f"q[{k}]"][i] * q[k] for k in range(4)))
         worst = max(worst, 2 * math.degrees(math.acos(min(1.0, dot))))
     assert worst < 3.0  # degrees: the EKF's attitude error with the data-sheet sensors
+
+
+def test_the_accuracy_is_the_estimators_std(flight):
+    """eph / epv, read from the EKF's covariance, are what its std() gives (the position sigmas), as float32."""
+    v = flight.v
+    topic = TOPICS["vehicle_local_position"]
+    data = Samplers(v.stack, 1).bind("vehicle_local_position", 7)(round(v.commander.time * 1e6))
+    assert data[:5] == struct.pack("<HBH", topic.size + 2, ord("D"), 7)
+    values = dict(zip([name for _, name in topic.fields], struct.unpack("<" + topic.codes, data[5:])))
+    std = v.stack.estimator.std()
+    f32 = struct.Struct("<f")
+    assert values["eph"] == f32.unpack(f32.pack(max(std[0], std[1])))[0] > 0.0
+    assert values["epv"] == f32.unpack(f32.pack(std[2]))[0] > 0.0
 
 
 def test_pyulog_cli_tools_run_on_it(flight, tmp_path):

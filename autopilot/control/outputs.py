@@ -69,9 +69,14 @@ class ActuatorSet:
         return True
 
 
+# the parameter names of each output, made once (pwm() reads three per output at every call)
+_FUNC_NAMES = tuple(param_name("FUNC", n) for n in range(1, OUTPUT_COUNT + 1))
+_LIMIT_NAMES = tuple(tuple(param_name(k, n) for k in ("DIS", "MIN", "MAX", "FAIL")) for n in range(1, OUTPUT_COUNT + 1))
+
+
 def _interpolate(value: float, lo: float, hi: float) -> int:
     """-1..1 onto lo..hi, clamped (PX4's math::interpolate, rounded)."""
-    value = min(max(value, -1.0), 1.0)
+    value = -1.0 if value < -1.0 else (1.0 if value > 1.0 else value)  # min(max(value, -1), 1), no calls
     return int(round(lo + (value + 1.0) * 0.5 * (hi - lo)))
 
 
@@ -81,11 +86,18 @@ class OutputMap:
     def __init__(self, params):
         self.params = params
         self.functions: tuple[int, ...] = ()
+        self._limits: tuple[tuple[int, ...], ...] | None = None  # (DIS, MIN, MAX, FAIL) of each output
+        params.subscribe(self._changed)  # the limits read again after a change of one
         self.latch()
+
+    def _changed(self, name: str, value: float) -> None:
+        if name.startswith("PWM_MAIN_"):
+            self._limits = None
 
     def latch(self) -> None:
         """Take the functions from the parameters (disarmed, and at arming: they hold while armed)."""
-        self.functions = tuple(self.params.get_int(param_name("FUNC", n)) for n in range(1, OUTPUT_COUNT + 1))
+        get_int = self.params.get_int
+        self.functions = tuple(get_int(name) for name in _FUNC_NAMES)
 
     def _value(self, function: int, controls, actuator_set: ActuatorSet) -> float:
         """The function's value, -1..1 (NaN: none)."""
@@ -106,17 +118,17 @@ class OutputMap:
         plant's channel map). Disarmed, the functions are taken again from the parameters."""
         if not armed:
             self.latch()
-        p = self.params
+        limits = self._limits
+        if limits is None:
+            get_int = self.params.get_int
+            limits = self._limits = tuple(tuple(get_int(name) for name in names) for names in _LIMIT_NAMES)
+        if terminated:
+            return [disarmed if fail == FAILSAFE_OF_FUNCTION else fail for disarmed, _, _, fail in limits]
+        if not armed:
+            return [disarmed for disarmed, _, _, _ in limits]
         out = []
-        for n, function in enumerate(self.functions, start=1):
-            disarmed = p.get_int(param_name("DIS", n))
-            if terminated:
-                fail = p.get_int(param_name("FAIL", n))
-                out.append(disarmed if fail == FAILSAFE_OF_FUNCTION else fail)
-                continue
-            value = self._value(function, controls, actuator_set) if armed else math.nan
-            if math.isfinite(value):
-                out.append(_interpolate(value, p.get_int(param_name("MIN", n)), p.get_int(param_name("MAX", n))))
-            else:
-                out.append(disarmed)
+        value_of = self._value
+        for function, (disarmed, lo, hi, _) in zip(self.functions, limits):
+            value = value_of(function, controls, actuator_set)
+            out.append(_interpolate(value, lo, hi) if math.isfinite(value) else disarmed)
         return out

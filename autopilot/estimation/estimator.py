@@ -12,8 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from trisitl_foundation.geodesy import geodetic_to_ned
 from trisitl_foundation.rotations import Mat3, Vec3, quat_to_rot
@@ -81,8 +80,10 @@ class Estimate:
     alt = property(lambda self: self.geodetic[2])
 
 
-@dataclass(frozen=True)
-class EstimatorHealth:
+class EstimatorHealth(NamedTuple):
+    """What the estimator can be trusted for now (a NamedTuple: telemetry and the flight log ask for one
+    several times a second, and a frozen dataclass's __init__ costs four times as much)."""
+
     attitude: bool
     velocity: bool
     position: bool  # local position

@@ -4,10 +4,16 @@ Each topic is a :class:`trisitl_foundation.ulog.Topic` with the fields of
 PX4-Autopilot's ``msg/<Name>.msg`` this vehicle can fill (a subset of each
 message, in PX4's order, with PX4's names and types), and a sampler that
 reads the flight stack's state (estimate, controller output ``control``,
-commander, navigator, last sensor sample and fix) and returns the field
-values, or None when the vehicle has nothing to say (no estimate yet, no
-controller step). ``tri_controller_status`` is this vehicle's own: the
+commander, navigator, last sensor sample and fix) and makes the topic's
+``D`` message, or None when the vehicle has nothing to say (no estimate yet,
+no controller step). ``tri_controller_status`` is this vehicle's own: the
 paper's quantities of the last control step.
+
+A sampler (:meth:`Samplers.bind`) is a closure with the topic's ``struct``
+and message id bound: the values go from the flight stack's objects
+straight into the pack, no tuple or dict in between, and what costs (the
+estimator's sigmas, a geodetic conversion, the preflight checks) is worked
+out once per logged time, per change or per second.
 
 When each is logged (``SDLOG_PROFILE`` bits -> intervals, PX4's
 ``src/modules/logger/logged_topics.cpp``) is :data:`PROFILES`; how often a
@@ -18,10 +24,12 @@ on change, on a new GPS fix). No files, no sockets, no clocks.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from math import sqrt
 
 from trisitl_foundation.geodesy import ned_to_geodetic
 from trisitl_foundation.hil import FIELDS_BARO, FIELDS_MAG, controls_from_actuators
-from trisitl_foundation.rotations import euler_from_rot, rot_to_quat
+from trisitl_foundation.rotations import rot_to_quat
 from trisitl_foundation.ulog import Topic
 
 from autopilot.control.controller import AttitudeReference
@@ -512,8 +520,17 @@ def selected(profile: int) -> dict[str, int]:
     return out
 
 
+_NONE13 = (0, False, 0, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN)  # position_setpoint: none
+_NAN9 = (NAN,) * 9
+Sampler = Callable[[int], "bytes | None"]  # a topic's D message at a log time (us), None when there is none
+
+
 class Samplers:
-    """The values of each topic, read from one flight stack; ``epoch_us``: the UTC time of the clock's 0."""
+    """The topics' ``D`` messages, read from one flight stack; ``epoch_us``: the UTC time of the clock's 0.
+
+    :meth:`bind` gives each topic's :data:`Sampler` for its message id: a closure with the topic's
+    ``struct`` and header bound, that packs the values straight from the flight stack's objects (no
+    tuple of values in between: the logger runs after every sample)."""
 
     def __init__(self, stack, system_id: int, epoch_us: int = 0):
         self.stack = stack
@@ -522,396 +539,433 @@ class Samplers:
         self.epoch_us = epoch_us
         self.armed_time = 0
         self._imu_us = 0
-        self._std_at, self._std = -1, None  # the estimator's sigmas, once per logged time
+        self._acc_at, self._acc = -1, None  # the estimator's position accuracy (eph, epv), once per logged time
         self._checks_at, self._checks_ok = -1e9, False  # the preflight checks, looked at once a second
-        self.by_name = {name: getattr(self, name) for name in TOPICS}
+
+    def bind(self, name: str, msg_id: int) -> Sampler:
+        topic = TOPICS[name]
+        return getattr(self, "_" + name)(topic.pack_data, topic.length, msg_id)
 
     # ------------------------------------------------------------- the state
-    def _sigmas(self, us):
-        if us != self._std_at:
-            self._std_at, self._std = us, self.stack.estimator.std()
-        return self._std
+    def _accuracy(self, us):
+        """(eph, epv) of the estimator's position sigmas, None when it has none; once per logged time.
 
-    def vehicle_local_position(self, us):
+        With a covariance ``P`` (the EKF's) the square roots of its first three diagonal elements, as
+        its ``std()`` has them, read element by element (``std()`` goes through numpy's diag and clip:
+        about 10 us a call in flight, against half a microsecond); ``std()`` otherwise."""
+        if us != self._acc_at:
+            self._acc_at = us
+            est = self.stack.estimator
+            P = getattr(est, "P", None)
+            if P is not None:
+                vx, vy, vz = P.item(0, 0), P.item(1, 1), P.item(2, 2)  # sqrt(clip(v, 0)): NaN stays NaN
+                x, y = sqrt(0.0 if vx < 0.0 else vx), sqrt(0.0 if vy < 0.0 else vy)
+                self._acc = (y if y > x else x, sqrt(0.0 if vz < 0.0 else vz))  # max(x, y)
+            else:
+                std = est.std()
+                if std is None:
+                    self._acc = None
+                else:
+                    x, y = std[0], std[1]
+                    self._acc = (float(y if y > x else x), float(std[2]))  # max(x, y)
+        return self._acc
+
+    def _vehicle_local_position(self, pack, n, i):
+        fc, accuracy = self.fc, self._accuracy
+
+        def take(us):
+            e = fc.estimate
+            if e is None:
+                return None
+            p, v, R = e.position, e.velocity, e.R
+            origin = fc.origin
+            o = origin or (NAN, NAN, NAN)
+            eph, epv = accuracy(us) or (0.0, 0.0)
+            h = e.horizontal_valid
+            g = origin is not None
+            # heading: the yaw of euler_from_rot(R)
+            return pack(
+                n, 68, i, us, us, h, True, h, True, p[0], p[1], p[2], v[0], v[1], v[2],
+                math.atan2(R[1][0], R[0][0]), g, g, 0, o[0], o[1], o[2], eph, epv, not h,
+            )  # fmt: skip
+
+        return take
+
+    def _vehicle_global_position(self, pack, n, i):
+        fc, accuracy = self.fc, self._accuracy
+
+        def take(us):
+            e = fc.estimate
+            if e is None or fc.origin is None:
+                return None
+            eph, epv = accuracy(us) or (0.0, 0.0)
+            lat, lon, alt = e.geodetic
+            return pack(n, 68, i, us, us, lat, lon, alt, alt, eph, epv, not e.horizontal_valid)
+
+        return take
+
+    def _vehicle_attitude(self, pack, n, i):
         fc = self.fc
-        e = fc.estimate
-        if e is None:
-            return None
-        p, v = e.position, e.velocity
-        o = fc.origin or (NAN, NAN, NAN)
-        std = self._sigmas(us)
-        eph, epv = (float(max(std[0], std[1])), float(std[2])) if std is not None else (0.0, 0.0)
-        h = e.horizontal_valid
-        return (
-            us,
-            us,
-            h,
-            True,
-            h,
-            True,
-            p[0],
-            p[1],
-            p[2],
-            v[0],
-            v[1],
-            v[2],
-            euler_from_rot(e.R)[2],
-            fc.origin is not None,
-            fc.origin is not None,
-            0,
-            o[0],
-            o[1],
-            o[2],
-            eph,
-            epv,
-            not h,
-        )
 
-    def vehicle_global_position(self, us):
-        e = self.fc.estimate
-        if e is None or self.fc.origin is None:
-            return None
-        std = self._sigmas(us)
-        eph, epv = (float(max(std[0], std[1])), float(std[2])) if std is not None else (0.0, 0.0)
-        return (us, us, e.lat, e.lon, e.alt, e.alt, eph, epv, not e.horizontal_valid)
+        def take(us):
+            e = fc.estimate
+            if e is None:
+                return None
+            q = e.quaternion
+            return pack(n, 68, i, us, us, q[0], q[1], q[2], q[3])
 
-    def vehicle_attitude(self, us):
-        e = self.fc.estimate
-        if e is None:
-            return None
-        q = e.quaternion
-        return (us, us, q[0], q[1], q[2], q[3])
+        return take
 
-    def vehicle_angular_velocity(self, us):
-        e = self.fc.estimate
-        if e is None:
-            return None
-        w = e.angular_velocity
-        return (us, us, w[0], w[1], w[2])
-
-    def _thrust_body(self, c):
-        return (0.0, 0.0, -c.thrust / self.stack.controller.collective_max)
-
-    def vehicle_attitude_setpoint(self, us):
-        c = self.stack.control
-        if c is None:
-            return None
-        q = rot_to_quat(c.R_d)
-        return (us, 0.0, q[0], q[1], q[2], q[3], *self._thrust_body(c), c.integrator_frozen)
-
-    def vehicle_rates_setpoint(self, us):
-        c = self.stack.control
-        if c is None:
-            return None
-        w = c.omega_d
-        return (us, w[0], w[1], w[2], *self._thrust_body(c), False)
-
-    def _position_reference(self):
-        ref = self.fc.reference
-        if ref is None or isinstance(ref, AttitudeReference):
-            return None
-        return ref
-
-    def vehicle_local_position_setpoint(self, us):
-        ref, c = self._position_reference(), self.stack.control
-        if ref is None or c is None:
-            return None
-        p, v, a = ref.position, ref.velocity, ref.acceleration
-        s = -c.thrust / self.stack.controller.collective_max
-        R = c.R_d
-        return (
-            us,
-            p[0],
-            p[1],
-            p[2],
-            v[0],
-            v[1],
-            v[2],
-            a[0],
-            a[1],
-            a[2],
-            s * R[0][2],
-            s * R[1][2],
-            s * R[2][2],
-            ref.yaw,
-            NAN,
-        )
-
-    def trajectory_setpoint(self, us):
-        ref = self._position_reference()
-        if ref is None:
-            return None
-        p, v, a = ref.position, ref.velocity, ref.acceleration
-        return (us, p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2], NAN, NAN, NAN, ref.yaw, NAN)
-
-    def position_setpoint_triplet(self, us):
+    def _vehicle_angular_velocity(self, pack, n, i):
         fc = self.fc
-        ref = self._position_reference()
-        if ref is None or fc.origin is None or not fc.armed:
-            return None
-        lat, lon, alt = ned_to_geodetic(fc.origin, *ref.position)
-        v = ref.velocity
-        none = (0, False, 0, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN)
-        current = (
-            us,
-            True,
-            SETPOINT_TYPE.get(fc.mode, 0),
-            v[0],
-            v[1],
-            v[2],
-            lat,
-            lon,
-            alt,
-            ref.yaw,
-            NAN,
-            NAN,
-            self.stack.params["MPC_XY_CRUISE"],
-        )
-        return (us, *none, *current, *none)
 
-    def _controls(self):
-        out = self.stack.delivered
-        return out, controls_from_actuators(self.stack.af, out.rotor_speeds, out.servo_angle)
+        def take(us):
+            e = fc.estimate
+            if e is None:
+                return None
+            w = e.angular_velocity
+            return pack(n, 68, i, us, us, w[0], w[1], w[2])
 
-    def actuator_motors(self, us):
-        out, c = self._controls()
-        m = (c[0], c[1], c[2]) if out.armed else (NAN, NAN, NAN)
-        return (us, us, 0, *m, *(NAN,) * 9)
+        return take
 
-    def actuator_servos(self, us):
-        out, c = self._controls()
-        return (us, us, c[3] if out.armed else NAN, *(NAN,) * 7)
+    def _vehicle_attitude_setpoint(self, pack, n, i):
+        stack = self.stack
 
-    def actuator_outputs(self, us):
+        def take(us):
+            c = stack.control
+            if c is None:
+                return None
+            q = rot_to_quat(c.R_d)
+            return pack(
+                n, 68, i, us, 0.0, q[0], q[1], q[2], q[3], 0.0, 0.0, -c.thrust / stack.controller.collective_max,
+                c.integrator_frozen,
+            )  # fmt: skip
+
+        return take
+
+    def _vehicle_rates_setpoint(self, pack, n, i):
+        stack = self.stack
+
+        def take(us):
+            c = stack.control
+            if c is None:
+                return None
+            w = c.omega_d
+            return pack(n, 68, i, us, w[0], w[1], w[2], 0.0, 0.0, -c.thrust / stack.controller.collective_max, False)
+
+        return take
+
+    def _vehicle_local_position_setpoint(self, pack, n, i):
+        stack, fc = self.stack, self.fc
+
+        def take(us):
+            ref, c = fc.reference, stack.control
+            if ref is None or c is None or isinstance(ref, AttitudeReference):
+                return None
+            p, v, a = ref.position, ref.velocity, ref.acceleration
+            s = -c.thrust / stack.controller.collective_max
+            R = c.R_d
+            return pack(
+                n, 68, i, us, p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2],
+                s * R[0][2], s * R[1][2], s * R[2][2], ref.yaw, NAN,
+            )  # fmt: skip
+
+        return take
+
+    def _trajectory_setpoint(self, pack, n, i):
+        fc = self.fc
+
+        def take(us):
+            ref = fc.reference
+            if ref is None or isinstance(ref, AttitudeReference):
+                return None
+            p, v, a = ref.position, ref.velocity, ref.acceleration
+            return pack(n, 68, i, us, p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2], NAN, NAN, NAN, ref.yaw, NAN)
+
+        return take
+
+    def _position_setpoint_triplet(self, pack, n, i):
+        stack, fc = self.stack, self.fc
+        params = stack.params
+        seen = [None, None]  # (origin, position) and its geodetic position: converted when either changes
+
+        def take(us):
+            ref, o = fc.reference, fc.origin
+            if ref is None or isinstance(ref, AttitudeReference) or o is None or not fc.armed:
+                return None
+            p = ref.position
+            key = (o, p[0], p[1], p[2])
+            if seen[0] != key:
+                seen[0], seen[1] = key, ned_to_geodetic(o, *p)
+            lat, lon, alt = seen[1]
+            v = ref.velocity
+            current = (
+                us, True, SETPOINT_TYPE.get(fc.mode, 0), v[0], v[1], v[2], lat, lon, alt, ref.yaw, NAN, NAN,
+                params["MPC_XY_CRUISE"],
+            )  # fmt: skip
+            return pack(n, 68, i, us, *_NONE13, *current, *_NONE13)
+
+        return take
+
+    def _actuator_motors(self, pack, n, i):
+        stack = self.stack
+
+        def take(us):
+            out = stack.delivered
+            if not out.armed:
+                return pack(n, 68, i, us, us, 0, NAN, NAN, NAN, *_NAN9)
+            c = controls_from_actuators(stack.af, out.rotor_speeds, out.servo_angle)
+            return pack(n, 68, i, us, us, 0, c[0], c[1], c[2], *_NAN9)
+
+        return take
+
+    def _actuator_servos(self, pack, n, i):
+        stack = self.stack
+
+        def take(us):
+            out = stack.delivered
+            c = controls_from_actuators(stack.af, out.rotor_speeds, out.servo_angle)[3] if out.armed else NAN
+            return pack(n, 68, i, us, us, c, NAN, NAN, NAN, NAN, NAN, NAN, NAN)
+
+        return take
+
+    def _actuator_outputs(self, pack, n, i):
         """pwm_out_sim's actuator_outputs: the PWM (us) of PWM_MAIN 1..8 (autopilot/control/outputs.py), 16 slots."""
-        pwm = self.stack.output_pwm()
-        return (us, OUTPUT_COUNT, *pwm, *(0.0,) * (16 - len(pwm)))
+        stack = self.stack
+        spare = (0.0,) * (16 - OUTPUT_COUNT)
 
-    def tri_controller_status(self, us):
-        c = self.stack.control
-        if c is None:
-            return None
-        a = c.allocation
-        sat = sum(1 << i for i, s in enumerate(a.saturated) if s)
-        return (
-            us,
-            *c.e_x,
-            *c.e_v,
-            *c.e_R,
-            *c.e_Omega,
-            *c.chi,
-            c.thrust,
-            *c.torque,
-            *c.omega_d,
-            *a.rotor_speeds,
-            a.servo_angle,
-            min(255, a.iterations),
-            a.residual,
-            sat,
-            c.integrator_frozen,
-            c.limited,
-        )
+        def take(us):
+            return pack(n, 68, i, us, OUTPUT_COUNT, *stack.output_pwm(), *spare)
+
+        return take
+
+    def _tri_controller_status(self, pack, n, i):
+        stack = self.stack
+
+        def take(us):
+            c = stack.control
+            if c is None:
+                return None
+            a = c.allocation
+            s = a.saturated
+            k = a.iterations
+            ex, ev, er, ew, chi, tau, wd, w = c.e_x, c.e_v, c.e_R, c.e_Omega, c.chi, c.torque, c.omega_d, a.rotor_speeds
+            return pack(
+                n, 68, i, us, ex[0], ex[1], ex[2], ev[0], ev[1], ev[2], er[0], er[1], er[2], ew[0], ew[1], ew[2],
+                chi[0], chi[1], chi[2], c.thrust, tau[0], tau[1], tau[2], wd[0], wd[1], wd[2], w[0], w[1], w[2],
+                a.servo_angle, k if k < 255 else 255, a.residual,
+                (1 if s[0] else 0) | (2 if s[1] else 0) | (4 if s[2] else 0) | (8 if s[3] else 0),
+                c.integrator_frozen, c.limited,
+            )  # fmt: skip
+
+        return take
 
     # ------------------------------------------------------------- sensors
-    def sensor_combined(self, us):
-        m = self.stack.last_sample
-        if m is None or not self.stack.last_fields & 3:
-            return None
-        dt = max(0, min(0xFFFFFFFF, m.time_usec - self._imu_us)) if self._imu_us else 0
-        self._imu_us = m.time_usec
-        return (m.time_usec, m.xgyro, m.ygyro, m.zgyro, dt, 0, m.xacc, m.yacc, m.zacc, dt)
+    def _sensor_combined(self, pack, n, i):
+        stack = self.stack
 
-    def vehicle_magnetometer(self, us):
-        m = self.stack.last_sample
-        if m is None or not self.stack.last_fields & FIELDS_MAG:
-            return None
-        return (us, m.time_usec, self.stack.params.get_int("CAL_MAG0_ID"), m.xmag, m.ymag, m.zmag)
+        def take(us):
+            m = stack.last_sample
+            if m is None or not stack.last_fields & 3:  # the IMU's fields
+                return None
+            t, prev = m.time_usec, self._imu_us  # the previous IMU sample's: the integral dt
+            self._imu_us = t
+            dt = t - prev if prev else 0  # max(0, min(0xFFFFFFFF, dt)), without the builtins' calls
+            dt = (dt if dt <= 0xFFFFFFFF else 0xFFFFFFFF) if dt > 0 else 0
+            return pack(n, 68, i, t, m.xgyro, m.ygyro, m.zgyro, dt, 0, m.xacc, m.yacc, m.zacc, dt)
 
-    def vehicle_air_data(self, us):
-        m = self.stack.last_sample
-        if m is None or not self.stack.last_fields & FIELDS_BARO:
-            return None
-        p = m.abs_pressure * 100.0
-        rho = p / (287.1 * (m.temperature + 273.15))
-        return (us, m.time_usec, 0, m.pressure_alt, p, m.temperature, rho)
+        return take
 
-    def vehicle_gps_position(self, us):
-        g = self.stack.gps
-        if g is None:
-            return None
-        vn, ve, vd = g.vn * 0.01, g.ve * 0.01, g.vd * 0.01
-        return (
-            us,
-            g.time_usec,
-            self.epoch_us + g.time_usec,
-            0,
-            g.lat * 1e-7,
-            g.lon * 1e-7,
-            g.alt * 1e-3,
-            g.alt * 1e-3,
-            g.fix_type,
-            g.eph * 0.01 if g.eph != 65535 else NAN,
-            g.epv * 0.01 if g.epv != 65535 else NAN,
-            g.vel * 0.01,
-            vn,
-            ve,
-            vd,
-            math.radians(g.cog * 0.01) if g.cog != 65535 else NAN,
-            True,
-            g.satellites_visible,
-        )
+    def _vehicle_magnetometer(self, pack, n, i):
+        stack = self.stack
 
-    def battery_status(self, us):
-        b = self.fc.battery
-        if not b.known:
-            return None
-        return (
-            us,
-            True,
-            b.voltage,
-            b.current,
-            b.consumed,
-            b.remaining,
-            self.stack.params.get_int("BAT1_N_CELLS"),
-            b.warning,
-        )
+        def take(us):
+            m = stack.last_sample
+            if m is None or not stack.last_fields & FIELDS_MAG:
+                return None
+            return pack(n, 68, i, us, m.time_usec, stack.params.get_int("CAL_MAG0_ID"), m.xmag, m.ymag, m.zmag)
 
-    def manual_control_setpoint(self, us):
-        m = self.fc.navigator.manual
-        if m.time == -math.inf:
-            return None
-        return (us, int(m.time * 1e6), m.fresh(self.fc.time, 0.5), 2, m.roll, m.pitch, m.yaw, m.throttle)
+        return take
 
-    def estimator_status(self, us):
-        est = self.stack.estimator
-        h = est.health(self.fc.time)
-        std = self._sigmas(us)
-        r = est.test_ratio
-        flags = (
-            (1 if h.attitude else 0)
-            | (6 if h.velocity else 0)
-            | (8 if h.position else 0)
-            | (16 if h.global_position else 0)
-            | (32 if h.attitude and self.fc.estimate is not None else 0)
-        )
-        return (
-            us,
-            us,
-            float(max(std[0], std[1])) if std is not None else NAN,
-            float(std[2]) if std is not None else NAN,
-            r.get("mag", 0.0),
-            r.get("gps_vel", 0.0),
-            r.get("gps_pos", 0.0),
-            r.get("baro", 0.0),
-            flags,
-        )
+    def _vehicle_air_data(self, pack, n, i):
+        stack = self.stack
 
-    def estimator_innovations(self, us):
-        i = self.stack.estimator.innovation
-        if not i:
-            return None
-        p = i.get("gps_pos", (NAN, NAN, NAN))
-        v = i.get("gps_vel", (NAN, NAN, NAN))
-        m = i.get("mag", (NAN, NAN, NAN))
-        return (
-            us,
-            us,
-            float(v[0]),
-            float(v[1]),
-            float(v[2]),
-            float(p[0]),
-            float(p[1]),
-            float(p[2]),
-            float(i.get("baro", NAN)),
-            float(m[0]),
-            float(m[1]),
-            float(m[2]),
-        )
+        def take(us):
+            m = stack.last_sample
+            if m is None or not stack.last_fields & FIELDS_BARO:
+                return None
+            p = m.abs_pressure * 100.0
+            rho = p / (287.1 * (m.temperature + 273.15))
+            return pack(n, 68, i, us, m.time_usec, 0, m.pressure_alt, p, m.temperature, rho)
+
+        return take
+
+    def _vehicle_gps_position(self, pack, n, i):
+        stack, epoch_us = self.stack, self.epoch_us
+
+        def take(us):
+            g = stack.gps
+            if g is None:
+                return None
+            return pack(
+                n, 68, i, us, g.time_usec, epoch_us + g.time_usec, 0, g.lat * 1e-7, g.lon * 1e-7, g.alt * 1e-3,
+                g.alt * 1e-3, g.fix_type, g.eph * 0.01 if g.eph != 65535 else NAN,
+                g.epv * 0.01 if g.epv != 65535 else NAN, g.vel * 0.01, g.vn * 0.01, g.ve * 0.01, g.vd * 0.01,
+                math.radians(g.cog * 0.01) if g.cog != 65535 else NAN, True, g.satellites_visible,
+            )  # fmt: skip
+
+        return take
+
+    def _battery_status(self, pack, n, i):
+        fc, params = self.fc, self.stack.params
+
+        def take(us):
+            b = fc.battery
+            if not b.known:
+                return None
+            return pack(
+                n, 68, i, us, True, b.voltage, b.current, b.consumed, b.remaining, params.get_int("BAT1_N_CELLS"),
+                b.warning,
+            )  # fmt: skip
+
+        return take
+
+    def _manual_control_setpoint(self, pack, n, i):
+        fc = self.fc
+
+        def take(us):
+            m = fc.navigator.manual
+            if m.time == -math.inf:
+                return None
+            return pack(n, 68, i, us, int(m.time * 1e6), m.fresh(fc.time, 0.5), 2, m.roll, m.pitch, m.yaw, m.throttle)
+
+        return take
+
+    def _estimator_status(self, pack, n, i):
+        stack, fc, accuracy = self.stack, self.fc, self._accuracy
+
+        def take(us):
+            est = stack.estimator
+            h = est.health(fc.time)
+            acc = accuracy(us)
+            r = est.test_ratio
+            flags = (
+                (1 if h.attitude else 0)
+                | (6 if h.velocity else 0)
+                | (8 if h.position else 0)
+                | (16 if h.global_position else 0)
+                | (32 if h.attitude and fc.estimate is not None else 0)
+            )
+            return pack(
+                n, 68, i, us, us, acc[0] if acc is not None else NAN, acc[1] if acc is not None else NAN,
+                r.get("mag", 0.0), r.get("gps_vel", 0.0), r.get("gps_pos", 0.0), r.get("baro", 0.0), flags,
+            )  # fmt: skip
+
+        return take
+
+    def _estimator_innovations(self, pack, n, i):
+        stack = self.stack
+        none = (NAN, NAN, NAN)
+
+        def take(us):
+            inn = stack.estimator.innovation
+            if not inn:
+                return None
+            p = inn.get("gps_pos", none)
+            v = inn.get("gps_vel", none)
+            m = inn.get("mag", none)
+            return pack(
+                n, 68, i, us, us, float(v[0]), float(v[1]), float(v[2]), float(p[0]), float(p[1]), float(p[2]),
+                float(inn.get("baro", NAN)), float(m[0]), float(m[1]), float(m[2]),
+            )  # fmt: skip
+
+        return take
 
     # ------------------------------------------------------------- status
-    def vehicle_status(self, us):
+    def _vehicle_status(self, pack, n, i):
+        fc, system_id = self.fc, self.system_id
+
+        def take(us):
+            if fc.armed and not self.armed_time:
+                self.armed_time = us
+            elif not fc.armed:
+                self.armed_time = 0
+            if fc.time - self._checks_at >= 1.0:  # the checks are the costly part: once a second is enough
+                self._checks_at, self._checks_ok = fc.time, not fc.preflight_problems()
+            return pack(
+                n, 68, i, us, self.armed_time, 2 if fc.armed else 1,
+                13 if fc.terminated else NAV_STATE.get(fc.mode, 4), 1, 1, fc.failsafe is not None, 15, system_id, 1,
+                self._checks_ok,
+            )  # fmt: skip
+
+        return take
+
+    def _vehicle_land_detected(self, pack, n, i):
         fc = self.fc
-        if fc.armed and not self.armed_time:
-            self.armed_time = us
-        elif not fc.armed:
-            self.armed_time = 0
-        if fc.time - self._checks_at >= 1.0:  # the checks are the costly part: once a second is enough
-            self._checks_at, self._checks_ok = fc.time, not fc.preflight_problems()
-        return (
-            us,
-            self.armed_time,
-            2 if fc.armed else 1,
-            13 if fc.terminated else NAV_STATE.get(fc.mode, 4),
-            1,
-            1,
-            fc.failsafe is not None,
-            15,
-            self.system_id,
-            1,
-            self._checks_ok,
-        )
 
-    def vehicle_land_detected(self, us):
-        s = self.fc.land_detector.state
-        on_ground = s is LandedState.ON_GROUND
-        return (us, False, on_ground, on_ground, on_ground, s is LandedState.LANDING)
+        def take(us):
+            s = fc.land_detector.state
+            on_ground = s is LandedState.ON_GROUND
+            return pack(n, 68, i, us, False, on_ground, on_ground, on_ground, s is LandedState.LANDING)
 
-    def failsafe_flags(self, us):
+        return take
+
+    def _failsafe_flags(self, pack, n, i):
         fc = self.fc
-        active = fc.failsafes.active
-        e = fc.estimate
-        return (
-            us,
-            e is None,
-            e is None or not e.horizontal_valid,
-            fc.origin is None or e is None,
-            "offboard setpoints lost" in active,
-            fc.home is None,
-            "manual control lost" in active,
-            "data link lost" in active,
-            fc.battery.warning,
-            "battery disconnected" in active,
-            "geofence breached" in active,
-            "attitude failure" in active,
-            "motor failure" in active,
-        )
 
-    def home_position(self, us):
+        def take(us):
+            active = fc.failsafes.active
+            e = fc.estimate
+            return pack(
+                n, 68, i, us, e is None, e is None or not e.horizontal_valid, fc.origin is None or e is None,
+                "offboard setpoints lost" in active, fc.home is None, "manual control lost" in active,
+                "data link lost" in active, fc.battery.warning, "battery disconnected" in active,
+                "geofence breached" in active, "attitude failure" in active, "motor failure" in active,
+            )  # fmt: skip
+
+        return take
+
+    def _home_position(self, pack, n, i):
         fc = self.fc
-        if fc.home is None or fc.origin is None:
-            return None
-        h = fc.home
-        lat, lon, alt = ned_to_geodetic(fc.origin, *h)
-        return (us, lat, lon, alt, h[0], h[1], h[2], fc.home_yaw, True, True, True)
+        seen = [None, None]  # (home, origin) and its geodetic position: converted when either changes
 
-    def mission_result(self, us):
+        def take(us):
+            h, o = fc.home, fc.origin
+            if h is None or o is None:
+                return None
+            if seen[0] != (h, o):
+                seen[0], seen[1] = (h, o), ned_to_geodetic(o, *h)
+            lat, lon, alt = seen[1]
+            return pack(n, 68, i, us, lat, lon, alt, h[0], h[1], h[2], fc.home_yaw, True, True, True)
+
+        return take
+
+    def _mission_result(self, pack, n, i):
         fc = self.fc
-        store = fc.mission.store
-        n = len(store.items)
-        return (us, -1, store.current, n, n > 0, fc.mission_state() == "complete")
 
-    def vehicle_command(self, us, msg=None, source=(0, 0)):
-        """A COMMAND_LONG / COMMAND_INT as it arrived (``msg``: its fields, x/y scaled to degrees for INT)."""
-        if msg is None:
-            return None
-        x, y = (msg.x * 1e-7, msg.y * 1e-7) if hasattr(msg, "x") else (msg.param5, msg.param6)
-        z = msg.z if hasattr(msg, "z") else msg.param7
-        return (
-            us,
-            msg.param1,
-            msg.param2,
-            msg.param3,
-            msg.param4,
-            x,
-            y,
-            z,
-            msg.command,
-            msg.target_system,
-            msg.target_component,
-            source[0],
-            source[1],
-            True,
-        )
+        def take(us):
+            store = fc.mission.store
+            k = len(store.items)
+            return pack(n, 68, i, us, -1, store.current, k, k > 0, fc.mission_state() == "complete")
 
-    def parameter_update(self, us):
-        return (us, 0)
+        return take
+
+    def _vehicle_command(self, pack, n, i):
+        def take(us, msg=None, source=(0, 0)):
+            """A COMMAND_LONG / COMMAND_INT as it arrived (``msg``: its fields, x/y scaled to degrees for INT)."""
+            if msg is None:
+                return None
+            x, y = (msg.x * 1e-7, msg.y * 1e-7) if hasattr(msg, "x") else (msg.param5, msg.param6)
+            z = msg.z if hasattr(msg, "z") else msg.param7
+            return pack(
+                n, 68, i, us, msg.param1, msg.param2, msg.param3, msg.param4, x, y, z, msg.command,
+                msg.target_system, msg.target_component, source[0], source[1], True,
+            )  # fmt: skip
+
+        return take
+
+    def _parameter_update(self, pack, n, i):
+        def take(us):
+            return pack(n, 68, i, us, 0)
+
+        return take

@@ -2,7 +2,9 @@
 
 Owned by the node. ``step(t)`` runs after every answered sample (never on
 the critical path): it samples the topics that are due (:mod:`autopilot.logger.log_topics`,
-at the intervals of the ``SDLOG_PROFILE`` sets) from the flight stack and
+at the intervals of the ``SDLOG_PROFILE`` sets; the topics of one interval
+share a schedule, so a sample compares its time with the next one due and
+looks only at the topics whose time has come) from the flight stack and
 appends their ``D`` messages to a buffer in memory; ``flush()`` (the node's
 once-a-second housekeeping, and at disarm) writes the buffer to the file
 with one ``write`` and a sync marker, so a killed process leaves a file that
@@ -24,7 +26,6 @@ flush, which writes a dropout ``O`` with the log time lost.
 
 from __future__ import annotations
 
-import heapq
 import time
 from pathlib import Path
 from typing import BinaryIO
@@ -32,7 +33,7 @@ from typing import BinaryIO
 from trisitl_foundation import VERSION
 from trisitl_foundation import ulog
 
-from autopilot.logger.log_topics import NESTED, SOURCE, TOPICS, Samplers, selected
+from autopilot.logger.log_topics import NESTED, SOURCE, TOPICS, Sampler, Samplers, selected
 from autopilot.system.params import INT32
 from autopilot.logger.tlog import MIN_FREE_BYTES, free_bytes
 
@@ -47,15 +48,14 @@ def log_name(utc_us: int) -> str:
     return time.strftime("%Y-%m-%d/%H_%M_%S.ulg", time.gmtime(utc_us / 1e6))
 
 
-class _Entry:
-    __slots__ = ("name", "topic", "msg_id", "interval", "next", "sampler", "source", "last", "last_t", "pack", "length")
+class _Slot:
+    """The topics logged on one schedule: from ``next`` every ``interval`` s, ``samplers`` in order."""
 
-    def __init__(self, name, msg_id, interval, sampler, source):
-        self.name, self.topic, self.msg_id = name, TOPICS[name], msg_id
-        self.interval, self.next, self.sampler, self.source = interval, 0.0, sampler, source
-        self.last = None  # the control output, fix or values last logged (what "changed" compares)
-        self.last_t = -1e9
-        self.pack, self.length = self.topic.pack_data, self.topic.length  # pack(length, 68, msg_id, *values)
+    __slots__ = ("interval", "next", "samplers")
+
+    def __init__(self, interval: float):
+        self.interval, self.next = interval, 0.0
+        self.samplers: list[Sampler] = []
 
 
 class FlightLogger:
@@ -81,6 +81,7 @@ class FlightLogger:
         self.profile = params.get_int("SDLOG_PROFILE")
         self.samplers = Samplers(stack, system_id, epoch_us)
         self.intervals = selected(self.profile)
+        self._samplers = {name: self.samplers.bind(name, msg_id) for msg_id, name in enumerate(self.intervals)}
         self.path: Path | None = None  # the file being written
         self.paths: list[Path] = []  # every file this logger wrote
         self.stopped: str | None = None
@@ -90,13 +91,17 @@ class FlightLogger:
         self._dropped_to = 0
         self._boot_done = False  # mode 1: the first disarm ended the log, no more
         self._was_armed = False
-        self._entries: list[_Entry] = []
-        self._per_sample: list[_Entry] = []
-        self._ids: dict = {}
+        self._every: list[Sampler] = []  # the topics of every sample
+        self._every_control: list[Sampler] = []  # the topics of every control step
+        self._control_seen = None  # the control step they last logged
+        self._slots: list[_Slot] = []  # the topics logged at an interval, a slot per interval
+        self._changes: list[list] = []  # [sampler, last message's values, last time] of the on-change topics
+        self._change_next = 1e18
+        self._gps = self._samplers.get("vehicle_gps_position")
+        self._gps_interval = self.intervals.get("vehicle_gps_position", 0) / 1000.0
+        self._gps_next, self._gps_last = 1e18, None
         self._pending: list[bytes] = []  # texts and commands since the last sample while not logging
-        self._heap: list[tuple[float, int]] = []  # (next time, index in _entries) of the sampled topics
-        self._next = 0.0
-        self._us = 0
+        self._next = 1e18  # the first slot's next time
 
     @property
     def active(self) -> bool:
@@ -106,6 +111,32 @@ class FlightLogger:
     def step(self, t: float) -> None:
         """After an answered sample at plant time ``t`` (s): start / stop, and the topics that are due."""
         armed = self.fc.armed
+        if (armed is not self._was_armed or self._fh is None or self._pending) and not self._begin(armed, t):
+            return
+        us = round(t * 1e6)
+        buf = self._buf
+        if len(buf) > self.max_buffer:
+            self._drop(us)
+            return
+        for sampler in self._every:
+            data = sampler(us)
+            if data is not None:
+                buf += data
+        if self._every_control:
+            c = self.stack.control
+            if c is not None and c is not self._control_seen:
+                self._control_seen = c
+                for sampler in self._every_control:
+                    data = sampler(us)
+                    if data is not None:
+                        buf += data
+        if t >= self._next:
+            self._due(t, us)
+        if t >= self._gps_next:
+            self._gps_fix(t, us)
+
+    def _begin(self, armed: bool, t: float) -> bool:
+        """An arming or a disarm, a log to start, what was said since the last sample: is a log open?"""
         if armed is not self._was_armed:
             self._was_armed = armed
             self._transition(armed, t)
@@ -115,58 +146,51 @@ class FlightLogger:
             if self._fh is not None:
                 self._buf += b"".join(self._pending)
             self._pending = []
-        if self._fh is None:
-            return
-        us = self._us = round(t * 1e6)
-        buf = self._buf
-        if len(buf) > self.max_buffer:
-            self._drop(us)
-            return
-        for e in self._per_sample:
-            if e.source == "control":
-                c = self.stack.control
-                if c is None or c is e.last:
-                    continue
-                e.last = c
-            v = e.sampler(us)
-            if v is not None:
-                buf += e.pack(e.length, 68, e.msg_id, *v)
-        if t >= self._next:
-            self._due(t, us)
+        return self._fh is not None
 
     def _due(self, t: float, us: int) -> None:
-        """The topics whose time has come (a heap of (next, index): only those are looked at)."""
-        buf = self._buf
-        heap, entries = self._heap, self._entries
-        retry = []
-        while heap and heap[0][0] <= t:
-            i = heapq.heappop(heap)[1]
-            e = entries[i]
-            if e.source == "gps":
-                g = self.stack.gps
-                if g is None or g is e.last:
-                    retry.append((e.next, i))  # looked at again next sample
-                    continue
-                e.last = g
-            v = e.sampler(us)
-            if e.source == "change":
-                e.next = t + CHANGE_PERIOD
-                if v is not None and (v[1:] != e.last or t - e.last_t >= CHANGE_MIN_RATE_PERIOD):
-                    e.last, e.last_t = v[1:], t
-                    buf += e.pack(e.length, 68, e.msg_id, *v)
-            else:
-                e.next = e.next + e.interval if e.next + e.interval > t else t + e.interval
-                if v is not None:
-                    buf += e.pack(e.length, 68, e.msg_id, *v)
-            heapq.heappush(heap, (e.next, i))
-        for item in retry:
-            heapq.heappush(heap, item)
-        self._next = heap[0][0] if heap else 1e18
+        """The slots whose time has come, and the on-change topics ten times a second."""
+        buf, nxt = self._buf, 1e18
+        for s in self._slots:
+            n = s.next
+            if n <= t:
+                n = s.next = n + s.interval if n + s.interval > t else t + s.interval
+                for sampler in s.samplers:
+                    data = sampler(us)
+                    if data is not None:
+                        buf += data
+            if n < nxt:
+                nxt = n
+        if self._change_next <= t:
+            self._change_next = t + CHANGE_PERIOD
+            for c in self._changes:
+                data = c[0](us)
+                if data is not None and (data[13:] != c[1] or t - c[2] >= CHANGE_MIN_RATE_PERIOD):
+                    c[1], c[2] = data[13:], t  # what follows the header and the timestamp
+                    buf += data
+        self._next = nxt if nxt < self._change_next else self._change_next
+
+    def _gps_fix(self, t: float, us: int) -> None:
+        """A new fix, at most every interval (the same one: looked at again next sample)."""
+        g = self.stack.gps
+        if g is None or g is self._gps_last or self._gps is None:
+            return
+        self._gps_last = g
+        data = self._gps(us)
+        if data is not None:
+            self._buf += data
+        n, iv = self._gps_next, self._gps_interval
+        self._gps_next = n + iv if n + iv > t else t + iv
 
     def _schedule(self) -> None:
-        self._heap = [(e.next, i) for i, e in enumerate(self._entries)]
-        heapq.heapify(self._heap)
-        self._next = self._heap[0][0] if self._heap else 1e18
+        """Every topic due at once (a log's start)."""
+        for s in self._slots:
+            s.next = 0.0
+        self._change_next = 0.0
+        self._next = 0.0
+        self._gps_next = 0.0 if self._gps is not None else 1e18
+        self._gps_last = None
+        self._control_seen = None
 
     def _drop(self, us: int) -> None:
         if self._dropped_from is None:
@@ -185,19 +209,19 @@ class FlightLogger:
     def param_changed(self, name: str, value: float) -> None:
         if self._fh is None:
             return
-        us = round(self.fc.time * 1e6)
-        e = self._ids.get("parameter_update")
-        if e is not None:
-            self._buf += e.topic.pack(e.msg_id, us, 0)
+        update = self._samplers.get("parameter_update")
+        if update is not None:
+            self._buf += update(round(self.fc.time * 1e6)) or b""
         self._buf += ulog.parameter(name, value, self.params.definition(name).kind == INT32)
 
     def command(self, msg, source=(0, 0)) -> None:
         """A COMMAND_LONG / COMMAND_INT the vehicle received."""
-        if "vehicle_command" not in self.intervals:
+        sampler = self._samplers.get("vehicle_command")
+        if sampler is None:
             return
-        msg_id = list(self.intervals).index("vehicle_command")  # as _preamble numbers them
-        v = self.samplers.vehicle_command(round(self.fc.time * 1e6), msg, source)
-        data = TOPICS["vehicle_command"].pack(msg_id, *v)
+        data = sampler(round(self.fc.time * 1e6), msg, source)  # type: ignore[call-arg]  # (its own arguments)
+        if data is None:
+            return
         if self._fh is not None:
             self._buf += data
         elif len(self._pending) < MAX_PENDING:  # the arm command: in the log the arming starts
@@ -218,10 +242,7 @@ class FlightLogger:
 
     def step_data(self, t: float) -> None:
         """The on-change topics once more (the disarm itself), before a log ends."""
-        for e in self._entries:
-            if e.source == "change":
-                e.next = 0.0
-        self._schedule()
+        self._change_next = self._next = 0.0
         self._due(t, round(t * 1e6))
 
     def _room(self, folder: Path) -> bool:
@@ -282,17 +303,18 @@ class FlightLogger:
             out.append(ulog.parameter(d.name, p[d.name], is_int))
         for d in p.defs:
             out.append(ulog.parameter_default(d.name, d.default, d.kind == INT32, 3))
-        self._entries, self._per_sample, self._ids = [], [], {}
+        self._every, self._every_control, self._changes = [], [], []
+        slots: dict[int, _Slot] = {}
         for msg_id, (name, ms) in enumerate(self.intervals.items()):
             out.append(ulog.add_logged(0, msg_id, name))
-            e = _Entry(name, msg_id, ms / 1000.0, self.samplers.by_name[name], SOURCE[name])
-            self._ids[name] = e
-            if e.source == "event":
-                continue
-            if ms == 0 and e.source in ("sample", "control"):
-                self._per_sample.append(e)
-            else:
-                self._entries.append(e)
+            source, sampler = SOURCE[name], self._samplers[name]
+            if source == "change":
+                self._changes.append([sampler, None, -1e9])
+            elif source in ("sample", "control") and ms == 0:
+                (self._every if source == "sample" else self._every_control).append(sampler)
+            elif source in ("sample", "control"):
+                slots.setdefault(ms, _Slot(ms / 1000.0)).samplers.append(sampler)
+        self._slots = [slots[ms] for ms in sorted(slots)]
         self._schedule()
         return b"".join(out)
 

@@ -6,8 +6,8 @@ One ``SimulatedVehicle`` (the whole flight stack on the plant, in process, EKF
 and the data-sheet sensors) arms, takes off and holds; then it flies
 ``--blocks`` blocks of ``--block-seconds`` simulated seconds, alternately with
 the node's :class:`autopilot.mavlink.ulogger.FlightLogger` stepped after every
-sample (and flushed every 250 samples, a second of simulated time) and
-without. Alternating blocks of one process share the machine's load alike,
+sample (and flushed once a second of wall time, as the node's housekeeping
+does) and without. Alternating blocks of one process share the machine's load alike,
 which separate runs do not. Prints the median speed factor (simulated seconds
 per wall second) and CPU time per simulated second of each, and their ratios.
 The flight stack here does less than the autopilot's node (no MAVLink, no
@@ -28,6 +28,7 @@ EPOCH_US = 1_766_000_000_000_000
 
 
 def measure(blocks: int = 20, block_seconds: float = 2.0, profile: int = 1) -> dict:
+    from autopilot.mavlink.node import HOUSEKEEPING_PERIOD
     from autopilot.mavlink.ulogger import FlightLogger
     from trisitl_foundation.airframe import load_airframe
     from trisitl.headless import SimulatedVehicle
@@ -36,13 +37,16 @@ def measure(blocks: int = 20, block_seconds: float = 2.0, profile: int = 1) -> d
     v = SimulatedVehicle(af, estimator="ekf", sensor_noise="default", param_overrides={"SDLOG_PROFILE": profile})
     root = Path(tempfile.mkdtemp(prefix="ulog-cost-"))
     log = FlightLogger(root, v.stack, v.params, 1, af.name, EPOCH_US)
-    steps = [0]
+    steps, flush_at = [0], [time.perf_counter() + HOUSEKEEPING_PERIOD]
 
     def logged(sv) -> None:
         log.step(sv.time)
         steps[0] += 1
-        if steps[0] % 250 == 0:
-            log.flush()
+        if steps[0] % 25 == 0:  # the node's housekeeping: once a second of wall time
+            now = time.perf_counter()
+            if now >= flush_at[0]:
+                flush_at[0] = now + HOUSEKEEPING_PERIOD
+                log.flush()
 
     v.run(0.5, logged)
     c = v.commander
