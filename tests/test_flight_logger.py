@@ -21,7 +21,8 @@ import pytest
 pyulog = pytest.importorskip("pyulog")
 from pyulog import ULog  # noqa: E402
 
-from autopilot.logger.log_topics import PROFILES, TOPICS, Samplers, selected  # noqa: E402
+from autopilot.logger.log_topics import PROFILES, TOPICS, selected  # noqa: E402
+from autopilot.logger.samplers import Samplers  # noqa: E402
 from autopilot.mavlink.ulogger import FlightLogger, log_name  # noqa: E402
 from autopilot.system.modes import Mode  # noqa: E402
 from trisitl_foundation import ulog  # noqa: E402

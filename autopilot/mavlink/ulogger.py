@@ -33,7 +33,8 @@ from typing import BinaryIO
 from trisitl_foundation import VERSION
 from trisitl_foundation import ulog
 
-from autopilot.logger.log_topics import NESTED, SOURCE, TOPICS, Sampler, Samplers, selected
+from autopilot.logger.log_topics import NESTED, SOURCE, TOPICS, selected
+from autopilot.logger.samplers import Sampler, Samplers
 from autopilot.system.params import INT32
 from autopilot.logger.tlog import MIN_FREE_BYTES, free_bytes
 
