@@ -281,29 +281,8 @@ class FlightLogger:
         self.flush()
 
     def _preamble(self, us: int) -> bytes:
-        """Header, flag bits, formats, info, parameters with their defaults, subscriptions."""
-        out = [ulog.header(us), ulog.flag_bits()]
-        out += [ulog.format_message(t) for t in NESTED]
-        out += [ulog.format_message(TOPICS[name]) for name in self.intervals]
-        out += [
-            ulog.info("sys_name", "PX4"),
-            ulog.info("ver_sw", f"trisitl-{VERSION}"),
-            ulog.info("ver_sw_release", _release(VERSION), "uint32_t"),
-            ulog.info("ver_hw", "TRISITL_SITL"),
-            ulog.info("sys_os_name", "Linux"),
-            ulog.info("sys_uuid", f"trisitl-{self.system_id:04d}"),
-            ulog.info("time_ref_utc", 0),
-            ulog.info("sys_airframe", self.airframe),
-            ulog.info("sys_mav_type", 15, "int32_t"),
-            ulog.info("ver_data_format", 1, "uint32_t"),
-        ]
-        out += [ulog.multi_info("trisitl_profile_topics", " ".join(f"{n}:{ms}" for n, ms in self.intervals.items()))]
-        p = self.params
-        for d in p.defs:
-            is_int = d.kind == INT32
-            out.append(ulog.parameter(d.name, p[d.name], is_int))
-        for d in p.defs:
-            out.append(ulog.parameter_default(d.name, d.default, d.kind == INT32, 3))
+        """Header, flag bits, formats, info, parameters with their defaults (:func:`definitions`), subscriptions."""
+        out = [definitions(us, self.intervals, self.system_id, self.airframe, self.params)]
         self._every, self._every_control, self._changes = [], [], []
         slots: dict[int, _Slot] = {}
         for msg_id, (name, ms) in enumerate(self.intervals.items()):
@@ -364,6 +343,30 @@ class FlightLogger:
         """Shutdown: what is buffered to the file, the file closed."""
         if self._fh is not None:
             self._finish()
+
+
+def definitions(us: int, intervals: dict[str, int], system_id: int, airframe: str, params) -> bytes:
+    """A ULog file's definitions section as PX4's logger writes it: header, flag bits, the formats of the
+    logged topics, the info messages tools read, the parameters with their defaults."""
+    out = [ulog.header(us), ulog.flag_bits()]
+    out += [ulog.format_message(t) for t in NESTED]
+    out += [ulog.format_message(TOPICS[name]) for name in intervals]
+    out += [
+        ulog.info("sys_name", "PX4"),
+        ulog.info("ver_sw", f"trisitl-{VERSION}"),
+        ulog.info("ver_sw_release", _release(VERSION), "uint32_t"),
+        ulog.info("ver_hw", "TRISITL_SITL"),
+        ulog.info("sys_os_name", "Linux"),
+        ulog.info("sys_uuid", f"trisitl-{system_id:04d}"),
+        ulog.info("time_ref_utc", 0),
+        ulog.info("sys_airframe", airframe),
+        ulog.info("sys_mav_type", 15, "int32_t"),
+        ulog.info("ver_data_format", 1, "uint32_t"),
+    ]
+    out += [ulog.multi_info("trisitl_profile_topics", " ".join(f"{n}:{ms}" for n, ms in intervals.items()))]
+    out += [ulog.parameter(d.name, params[d.name], d.kind == INT32) for d in params.defs]
+    out += [ulog.parameter_default(d.name, d.default, d.kind == INT32, 3) for d in params.defs]
+    return b"".join(out)
 
 
 def _release(version: str) -> int:
