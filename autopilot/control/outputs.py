@@ -72,6 +72,7 @@ class ActuatorSet:
 # the parameter names of each output, made once (pwm() reads three per output at every call)
 _FUNC_NAMES = tuple(param_name("FUNC", n) for n in range(1, OUTPUT_COUNT + 1))
 _LIMIT_NAMES = tuple(tuple(param_name(k, n) for k in ("DIS", "MIN", "MAX", "FAIL")) for n in range(1, OUTPUT_COUNT + 1))
+_LIMITS = frozenset(name for names in _LIMIT_NAMES for name in names)  # a change to one: the limits read again
 
 
 def _interpolate(value: float, lo: float, hi: float) -> int:
@@ -91,7 +92,7 @@ class OutputMap:
         self.latch()
 
     def _changed(self, name: str, value: float) -> None:
-        if name.startswith("PWM_MAIN_"):
+        if name in _LIMITS:
             self._limits = None
 
     def latch(self) -> None:
