@@ -80,12 +80,33 @@ def _interpolate(value: float, lo: float, hi: float) -> int:
     return int(round(lo + (value + 1.0) * 0.5 * (hi - lo)))
 
 
+_NONE, _MOTOR, _SERVO, _SET, _CONSTANT = range(5)  # where an output's value comes from
+
+
+def _source(function: int) -> tuple[int, float]:
+    """(kind, index or constant) of a function's value: a motor's thrust 0..1 (controls[index], as -1..1),
+    the servo (controls[3]), an actuator set's value, a constant; _NONE: no value (disabled, or a motor
+    or servo this vehicle does not have)."""
+    if MOTOR1 <= function < MOTOR1 + 3:
+        return _MOTOR, function - MOTOR1
+    if function == SERVO1:
+        return _SERVO, 3
+    if ACTUATOR_SET1 <= function < ACTUATOR_SET1 + ACTUATOR_SET_COUNT:
+        return _SET, function - ACTUATOR_SET1
+    if function == CONSTANT_MIN:
+        return _CONSTANT, -1.0
+    if function == CONSTANT_MAX:
+        return _CONSTANT, 1.0
+    return _NONE, 0
+
+
 class OutputMap:
     """The PWM (us) of each output from the step's motor and servo commands and the actuator set."""
 
     def __init__(self, params):
         self.params = params
         self.functions: tuple[int, ...] = ()
+        self._sources: tuple[tuple[int, float], ...] = ()  # _source() of each function
         self._limits: tuple[tuple[int, ...], ...] | None = None  # (DIS, MIN, MAX, FAIL) of each output
         params.subscribe(self._changed)  # the limits read again after a change of one
         self.latch()
@@ -97,21 +118,9 @@ class OutputMap:
     def latch(self) -> None:
         """Take the functions from the parameters (disarmed, and at arming: they hold while armed)."""
         get_int = self.params.get_int
-        self.functions = tuple(get_int(name) for name in _FUNC_NAMES)
-
-    def _value(self, function: int, controls, actuator_set: ActuatorSet) -> float:
-        """The function's value, -1..1 (NaN: none)."""
-        if MOTOR1 <= function < MOTOR1 + 3:
-            return 2.0 * controls[function - MOTOR1] - 1.0  # thrust 0..1 as -1..1
-        if function == SERVO1:
-            return controls[3]
-        if ACTUATOR_SET1 <= function < ACTUATOR_SET1 + ACTUATOR_SET_COUNT:
-            return actuator_set.values[function - ACTUATOR_SET1]
-        if function == CONSTANT_MIN:
-            return -1.0
-        if function == CONSTANT_MAX:
-            return 1.0
-        return math.nan  # disabled, or a motor or servo this vehicle does not have
+        functions = tuple(get_int(name) for name in _FUNC_NAMES)
+        if functions != self.functions:
+            self.functions, self._sources = functions, tuple(_source(f) for f in functions)
 
     def pwm(self, controls, armed: bool, terminated: bool, actuator_set: ActuatorSet) -> list[int]:
         """Each output's PWM. ``controls``: rotors 1-3 as 0..1 of the maximum speed, the servo -1..1 (the
@@ -127,8 +136,18 @@ class OutputMap:
         if not armed:
             return [disarmed for disarmed, _, _, _ in limits]
         out = []
-        value_of = self._value
-        for function, (disarmed, lo, hi, _) in zip(self.functions, limits):
-            value = value_of(function, controls, actuator_set)
+        values = actuator_set.values
+        for (kind, k), (disarmed, lo, hi, _) in zip(self._sources, limits):
+            if kind == _MOTOR:
+                value = 2.0 * controls[k] - 1.0  # thrust 0..1 as -1..1
+            elif kind == _SERVO:
+                value = controls[k]
+            elif kind == _SET:
+                value = values[k]
+            elif kind == _CONSTANT:
+                value = k
+            else:
+                out.append(disarmed)
+                continue
             out.append(_interpolate(value, lo, hi) if math.isfinite(value) else disarmed)
         return out
