@@ -222,7 +222,8 @@ class Commander:
             self.motor_detector.update(t, commanded, reported, self.params["FD_ACT_MOT_TOUT"] * 1e-3)
 
     def gcs_heartbeat(self) -> None:
-        """A ground station's HEARTBEAT (MAV_TYPE_GCS, on any link) arrived now (plant time)."""
+        """A ground station's HEARTBEAT (MAV_TYPE_GCS, on the GCS or API link; the view link's viewer only watches)
+        arrived now (plant time)."""
         self.failsafe_response.heard(self.data_link, self.status.time, self.params)
 
     def battery_report(
