@@ -6,6 +6,7 @@ material the project was started from (a ``shared`` folder next to the
 repository) would be a dead link for anyone who clones it.
 """
 
+import re
 import subprocess
 from pathlib import Path
 
@@ -39,3 +40,34 @@ def test_no_tracked_text_file_cites_the_shared_folder():
 
 def test_the_flight_model_doc_is_there():
     assert (ROOT / "docs" / "flight-model.md").is_file()
+
+
+# an absolute folder of one machine (a checkout, a temporary folder, a home), as a JSON string or in prose
+MACHINE_PATH = re.compile(r"(?:^|[\s\"'`(=])/(?:work|tmp|root|home|Users)/")
+
+
+def test_no_doc_names_a_machine_path():
+    """The docs and the figures' JSON name folders by their role (``.``, ``$TMPDIR``, ``~``), never as they
+    were on the machine that wrote them (``trisitl.bench.suite.portable`` writes the bench's JSON so)."""
+    offenders = []
+    for path in tracked_files():
+        rel = path.relative_to(ROOT)
+        if rel.parts[0] != "docs" and rel.name != "README.md":
+            continue
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (UnicodeDecodeError, OSError):
+            continue
+        offenders += [
+            f"{rel}:{n}: {line.strip()}" for n, line in enumerate(text.splitlines(), 1) if MACHINE_PATH.search(line)
+        ]
+    assert not offenders, "\n".join(offenders)
+
+
+def test_the_bench_json_is_written_without_machine_paths():
+    import tempfile
+
+    from trisitl.bench.suite import REPO, portable
+
+    result = {"cache": f"{REPO}/trisitl_foundation/__pycache__/k", "runs": [f"{tempfile.gettempdir()}/x", 3]}
+    assert portable(result) == {"cache": "./trisitl_foundation/__pycache__/k", "runs": ["$TMPDIR/x", 3]}

@@ -648,6 +648,19 @@ def _short(file: str) -> str:
     return file
 
 
+def portable(value):
+    """``value`` (the result, nested) with this machine's folders replaced by their role: the checkout by
+    ``.``, the temporary folder by ``$TMPDIR``, the home by ``~``; a JSON to commit names no machine path."""
+    if isinstance(value, dict):
+        return {k: portable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [portable(v) for v in value]
+    if isinstance(value, str) and "/" in value:
+        for folder, role in ((str(REPO), "."), (tempfile.gettempdir(), "$TMPDIR"), (str(Path.home()), "~")):
+            value = value.replace(folder + "/", role + "/")
+    return value
+
+
 def _lockstep(key: str, detail: str, seconds: float, instance: int, runs: int, **options) -> dict:
     """The median of ``runs`` measurements (the VM's scheduling spreads a single one by 10-20 %); the
     details are the median run's, with every run's factor."""
@@ -1013,7 +1026,6 @@ def run(args: argparse.Namespace) -> int:
         + (f" --instance {args.instance}" if args.instance != LOCKSTEP_INSTANCE else "")
         + (f" --profile {args.profile}" if args.profile else "")
     )
-    result["argv"] = sys.argv[:]
     if args.profile:
         say("profiling the autopilot step ...")
         from trisitl_foundation.airframe import load_airframe
@@ -1029,7 +1041,7 @@ def run(args: argparse.Namespace) -> int:
             )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=1, default=str) + "\n")
+        args.json.write_text(json.dumps(portable(result), indent=1, default=str) + "\n")
         print(f"\nwrote {args.json}")
     bad = missing_figures(result)
     if bad:
