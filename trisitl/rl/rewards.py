@@ -22,8 +22,6 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-TERMS = ("alive", "position", "velocity", "tilt", "angular_velocity", "action_rate", "lost", "waypoint")
-
 
 @dataclass(frozen=True)
 class RewardWeights:
@@ -55,6 +53,9 @@ class RewardWeights:
         if unknown:
             raise ValueError(f"unknown reward term {unknown[0]!r} (one of {', '.join(TERMS)})")
         return dataclasses.replace(cls(), **weights)
+
+
+TERMS = tuple(f.name for f in dataclasses.fields(RewardWeights))  # the reward's terms, in their order
 
 
 def reward_terms(
