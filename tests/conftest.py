@@ -1,8 +1,33 @@
 import math
 import os
 import re
+import sys
+from pathlib import Path
 
 import pytest
+
+
+def _cache_bytecode() -> None:
+    """Compile each module once per run, not once per process, where the environment turns bytecode off.
+
+    With PYTHONDONTWRITEBYTECODE set (a common container default) every process compiles every source
+    it imports: here each xdist worker re-compiles and assertion-rewrites about 250 modules to collect
+    (4 s of its 7 s), and each of the few hundred autopilot, plant and pytest processes the suite starts
+    compiles the flight stack again. The suite then writes its bytecode outside the checkout (into
+    PYTHONPYCACHEPREFIX, or the user's cache when that is unset), so the tree stays as clean as the
+    setting asked, and passes the same to every process it starts. Bytecode is checked against its
+    source's time stamp as always: an edited module is compiled again."""
+    if not os.environ.get("PYTHONDONTWRITEBYTECODE"):
+        return
+    prefix = os.environ.get("PYTHONPYCACHEPREFIX") or str(
+        Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "trisitl" / "pycache"
+    )
+    del os.environ["PYTHONDONTWRITEBYTECODE"]
+    os.environ["PYTHONPYCACHEPREFIX"] = prefix
+    sys.dont_write_bytecode, sys.pycache_prefix = False, prefix
+
+
+_cache_bytecode()
 
 from trisitl_foundation.airframe import load_airframe
 
