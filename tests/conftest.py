@@ -48,6 +48,18 @@ def pytest_ignore_collect(collection_path, config):
     return None
 
 
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` with the SITL tests: half as many workers again as cores (3 on 2 cores). Much of their
+    time is SITL pairs paced by the wall clock (``--speed 1`` and ``4``, the clients' own timers), when a
+    worker's core idles; the extra worker fills it (2 cores: 6 min 24 s instead of 7 min 51 s). The fast
+    suite (``-m "not sitl"``) computes all the time: one worker a core. PYTEST_XDIST_AUTO_NUM_WORKERS,
+    when set, decides as xdist documents."""
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return cores if config.getoption("markexpr") == "not sitl" else cores + max(1, cores // 2)
+
+
 def pytest_sessionstart(session):
     """The compiled kernels (trisitl_foundation/compiled.py) compiled, or loaded from their cache, once
     before any test: on a fresh clone the xdist workers and the SITL pairs then load them instead of

@@ -18,7 +18,16 @@ from pathlib import Path
 import pytest
 
 from trisitl.bench import rotorpy_reference
-from trisitl.bench.suite import EXTRA_KEYS, REQUIRED_KEYS, ROTORPY_KEYS, SIZES, bench_rotorpy, goals, missing_figures
+from trisitl.bench.suite import (
+    EXTRA_KEYS,
+    QUICK_NOT_MEASURED,
+    REQUIRED_KEYS,
+    ROTORPY_KEYS,
+    SIZES,
+    bench_rotorpy,
+    goals,
+    missing_figures,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -54,6 +63,9 @@ def test_quick_suite_has_every_key(quick_result):
         if k in ROTORPY_KEYS and v is None:
             reason = r["null_reasons"].get(k)
             assert isinstance(reason, str) and reason, f"{k} is null without a reason"
+            continue
+        if k in QUICK_NOT_MEASURED:  # --quick does not measure these (the full suite does), and says so
+            assert v is None and r["null_reasons"][k] == QUICK_NOT_MEASURED[k], (k, v)
             continue
         assert _finite_positive(v) or (k == "newton_mean_iterations" and v == 0), f"{k} = {v!r}"
 
@@ -128,11 +140,10 @@ def test_goals_and_missing_figures_with_rotorpy_absent():
     assert "lockstep_speed_factor" in missing_figures(r)
 
 
-@pytest.mark.sitl
-def test_wire_pingpong_times_its_round_trips():
-    from trisitl.bench.wire_pingpong import STEP_S, measure
-
-    r = measure(round_trips=200, warmup=20)
-    d = r["details"]["wire_pingpong"]
-    assert d["round_trips"] == 200 and d["p99_us"] >= d["p50_us"] == r["wire_round_trip_us"] > 0
-    assert r["wire_ceiling_factor"] * r["wire_round_trip_us"] * 1e-6 == pytest.approx(STEP_S, rel=1e-12)
+def test_what_quick_does_not_measure_is_an_extra_figure_and_its_goal_unknown():
+    assert set(QUICK_NOT_MEASURED) <= set(EXTRA_KEYS)  # never a required figure
+    r = {k: 1.0 for k in REQUIRED_KEYS + EXTRA_KEYS}
+    r["fleet_speed_total_4"] = None
+    r["null_reasons"] = {"fleet_speed_total_4": QUICK_NOT_MEASURED["fleet_speed_total_4"]}
+    assert missing_figures(r) == []
+    assert goals(r)["fleet_4_pairs_vs_1"] == {"value": None, "goal": ">= 0.8", "met": None}

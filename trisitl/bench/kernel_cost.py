@@ -149,8 +149,11 @@ print(json.dumps({"numba_import_s": t_numba, "import_s": t_import, "first_plant_
 """
 
 
-def _child(cache_dir: str) -> dict:
-    env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir, "PYTHONPATH": str(REPO), "TRISITL_NO_COMPILE": "0"}
+def _child(cache_dir: str | None) -> dict:
+    """The CHILD in a fresh process on ``cache_dir`` (None: the installation's own cache)."""
+    env = {**os.environ, "PYTHONPATH": str(REPO), "TRISITL_NO_COMPILE": "0"}
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True, timeout=600)
     wall = time.perf_counter() - t0
@@ -161,13 +164,17 @@ def _child(cache_dir: str) -> dict:
     return out
 
 
-def compile_cost() -> dict:
-    """The first run on an empty cache (compiling) and the next (loading), each in a fresh process."""
-    with tempfile.TemporaryDirectory(prefix="trisitl-kernels-") as d:
-        cold = _child(d)
-        warm = _child(d)
+def compile_cost(afresh: bool = True) -> dict:
+    """The first run on an empty cache (compiling) and the next (loading), each in a fresh process;
+    ``afresh`` False: one run loading from the installation's cache (``kernel_compile_s`` None)."""
+    if afresh:
+        with tempfile.TemporaryDirectory(prefix="trisitl-kernels-") as d:
+            cold = _child(d)
+            warm = _child(d)
+    else:
+        cold, warm = None, _child(None)
     return {
-        "kernel_compile_s": cold["first_control_step_s"] - cold["import_s"],
+        "kernel_compile_s": None if cold is None else cold["first_control_step_s"] - cold["import_s"],
         "kernel_cache_load_s": warm["first_control_step_s"] - warm["import_s"],
         "numba_import_s": warm["numba_import_s"],
         "cold": cold,

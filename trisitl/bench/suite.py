@@ -55,7 +55,7 @@ What each figure is (docs/performance.md has the numbers and the command):
 - ``kernel_compile_s``, ``kernel_cache_load_s``: :func:`trisitl.bench.kernel_cost.compile_cost`, a fresh
   process's first plant and control step with an empty machine-code cache (the first run of a fresh
   installation: numba compiles the kernels), then on that cache (every later run); ``details.kernels``
-  says where the cache is and the import of numba alone.
+  says where the cache is and the import of numba alone (``--quick``: the cache's load only).
 """
 
 from __future__ import annotations
@@ -159,6 +159,8 @@ SIZES: dict[str, dict[str, Any]] = {
         "headless_s": 20.0,
         "headless_runs": 3,
         "wire_round_trips": 20000,
+        "fleet_pairs": (1, 2, 4),
+        "compile_afresh": True,
     },
     "quick": {
         "calls": 5000,
@@ -175,7 +177,13 @@ SIZES: dict[str, dict[str, Any]] = {
         "headless_s": 4.0,
         "headless_runs": 1,
         "wire_round_trips": 2000,
+        "fleet_pairs": (1, 2),  # the 4 pairs' figure is null with the reason (their seven start-ups: 7 s)
+        "compile_afresh": False,  # kernel_compile_s null with the reason (a fresh compile: 10 s)
     },
+}
+QUICK_NOT_MEASURED = {
+    "fleet_speed_total_4": "--quick flies 1 and 2 pairs only; trisitl bench flies 4",
+    "kernel_compile_s": "--quick loads the kernels from their cache only; trisitl bench compiles them afresh",
 }
 PLANT_DT_S = 0.004  # PlantConfig's default step (250 Hz)
 # SITL instances: the tests take 20..99 and 150..199; these (and their local ports 14580 + N, 18570 + N)
@@ -752,13 +760,14 @@ def bench_headless(airframe, seconds: float, runs: int = 1) -> dict:
     return out
 
 
-def bench_kernels(airframe, calls: int, flight=None) -> dict:
-    """The compiled kernels against their interpreted source, and what compiling them costs."""
+def bench_kernels(airframe, calls: int, flight=None, afresh: bool = True) -> dict:
+    """The compiled kernels against their interpreted source, and what compiling them costs (``afresh``
+    False: what loading them from the installation's cache costs only, ``kernel_compile_s`` None)."""
     from trisitl.bench import kernel_cost
     from trisitl_foundation import compiled
 
     r = kernel_cost.per_call(airframe, calls=max(500, calls // 4), blocks=5, flight=flight)
-    c = kernel_cost.compile_cost()
+    c = kernel_cost.compile_cost(afresh=afresh)
     return {
         "plant_step_interpreted_us": r["plant_step_interpreted_us"],
         "control_step_interpreted_us": r["control_step_interpreted_us"],
@@ -866,7 +875,7 @@ def run_suite(quick: bool = False, lockstep_instance: int = LOCKSTEP_INSTANCE, p
                 "kernel_compile_s",
                 "kernel_cache_load_s",
             ),
-            lambda: bench_kernels(airframe, sizes["calls"], flight()),
+            lambda: bench_kernels(airframe, sizes["calls"], flight(), afresh=sizes["compile_afresh"]),
         ),
         (
             "the wire alone (ping-pong)",
@@ -886,7 +895,7 @@ def run_suite(quick: bool = False, lockstep_instance: int = LOCKSTEP_INSTANCE, p
         (
             "pairs side by side",
             ("fleet_speed_total_1", "fleet_speed_total_2", "fleet_speed_total_4"),
-            lambda: bench_fleet(sizes["fleet_window_s"], hover=not quick),
+            lambda: bench_fleet(sizes["fleet_window_s"], pairs=sizes["fleet_pairs"], hover=not quick),
         ),
     ]
     if sizes["profile_s"] > 0:  # --quick: no stage profile (a takeoff to 20 simulated s first)
@@ -907,6 +916,8 @@ def run_suite(quick: bool = False, lockstep_instance: int = LOCKSTEP_INSTANCE, p
         result["details"].update(r.pop("details", {}))
         result["null_reasons"].update(r.pop("null_reasons", {}))
         result.update(r)
+        if quick:
+            result["null_reasons"].update({k: why for k, why in QUICK_NOT_MEASURED.items() if k in keys})
         result["details"].setdefault("wall_s", {})[name] = round(time.perf_counter() - t0, 2)
     result["goals"] = goals(result)
     result["machine"]["loadavg_at_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
@@ -966,9 +977,12 @@ def format_table(result: dict) -> str:
             "",
             "compiled kernels (trisitl_foundation/compiled.py): "
             + (f"numba {rep.get('numba')}, cache {rep.get('cache')}" if rep["compiled"] else f"off: {rep['reason']}")
-            + f"; a fresh installation's first run compiles them ({comp['kernel_compile_s']:.1f} s), every "
-            f"later run loads them ({comp['kernel_cache_load_s']:.2f} s, plus {comp['numba_import_s']:.2f} s "
-            "to import numba)",
+            + (
+                f"; a fresh installation's first run compiles them ({comp['kernel_compile_s']:.1f} s), every later run"
+                if comp["kernel_compile_s"] is not None
+                else "; a run"
+            )
+            + f" loads them ({comp['kernel_cache_load_s']:.2f} s, plus {comp['numba_import_s']:.2f} s to import numba)",
         ]
     lines += ["", "goals (ratios in this run):"]
     for name, g in result.get("goals", {}).items():
