@@ -22,8 +22,9 @@ autopilot streams is still sent to it.
 ``--compare-logging`` measures the flight logs' cost in one run: each round
 flies three pairs one after the other (no log; the .tlog alone, ``SDLOG_MODE``
 -1; the .tlog and the ULog flight log, ``SDLOG_MODE`` 0, logging from the
-arming on), and prints the median of each and their ratios, so that the load
-of the machine falls on all three alike. Each measurement also gives the CPU
+arming on), each setting first, second and third in turn, and prints the median
+of each and the median of the ratios within a round, so that the load of the
+machine falls on all three alike. Each measurement also gives the CPU
 time the autopilot process and the pair spent per simulated second
 (``/proc``: user + system), which other processes on the machine change far
 less than they change the wall-clock factor.
@@ -243,8 +244,10 @@ def compare_logging(a, params: dict) -> None:
     """The three logging settings interleaved, ``a.runs`` rounds: the medians and the ratios to "off"."""
     factors: dict[str, list[float]] = {k: [] for k in LOGGING}
     cpu: dict[str, list[float]] = {k: [] for k in LOGGING}
-    for _ in range(a.runs):
-        for name, (log, extra) in LOGGING.items():
+    names = list(LOGGING)
+    for round_ in range(a.runs):
+        for name in names[round_ % 3 :] + names[: round_ % 3]:  # each setting first, second, third in turn
+            log, extra = LOGGING[name]
             r = measure(
                 a.seconds,
                 a.preset,
