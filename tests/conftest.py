@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from trisitl_foundation.airframe import load_airframe
+
 
 def _cache_bytecode() -> None:
     """Compile each module once per run, not once per process, where the environment turns bytecode off.
@@ -28,8 +30,6 @@ def _cache_bytecode() -> None:
 
 
 _cache_bytecode()
-
-from trisitl_foundation.airframe import load_airframe
 
 SITL_MODULE = re.compile(r"^pytestmark = pytest\.mark\.sitl\b", re.MULTILINE)  # every test of the module is sitl
 

@@ -76,6 +76,7 @@ class Sitl:
             str(tmp / "state"),
             "--log",
             str(self.log_dir),
+            "--tlog",  # what the tests read the flight from
             "--quiet",
             *extra_args,
         ]

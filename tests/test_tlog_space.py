@@ -104,3 +104,25 @@ def test_the_autopilot_says_it_once_and_flies_on(tmp_path, airframe, monkeypatch
         assert node.running
     finally:
         node.close()
+
+
+def test_the_tlog_is_recorded_only_when_asked_and_trisitl_run_passes_it_on():
+    """The ULog is the flight log; the .tlog is the option (``--tlog``, or ``--log-serve tlog``, which
+    serves it), in the ``--log`` folder, never with ``--no-log``."""
+    import argparse
+
+    from trisitl import launcher
+
+    def autopilot_args(argv):
+        p = argparse.ArgumentParser()
+        node_module.add_arguments(p)
+        return p.parse_args(["--instance", "3", *argv])
+
+    assert node_module.tlog_path(autopilot_args([])) is None
+    path = node_module.tlog_path(autopilot_args(["--log", "here", "--tlog"]))
+    assert path.parent.name == "here" and path.name.endswith("_instance3.tlog")
+    assert node_module.tlog_path(autopilot_args(["--log-serve", "tlog"])) is not None
+    assert node_module.tlog_path(autopilot_args(["--tlog", "--no-log"])) is None
+    for argv, passed in (([], False), (["--tlog"], True), (["--tlog", "--no-log"], False)):
+        _, auto = launcher.commands(launcher.build_args(argv))
+        assert ("--tlog" in auto) is passed, (argv, auto)

@@ -94,10 +94,16 @@ def add_arguments(p) -> None:
     p.add_argument("--log", metavar="DIR", default="logs", help="flight log folder (default ./logs)")
     p.add_argument("--no-log", action="store_true", help="write no flight log")
     p.add_argument(
+        "--tlog",
+        action="store_true",
+        help="also record each vehicle's links as a .tlog in the --log folder (QGroundControl's telemetry "
+        "replay; ground truth for trisitl plot and view): about 15 %% of the lockstep speed",
+    )
+    p.add_argument(
         "--log-serve",
         choices=("ulg", "tlog"),
         default="ulg",
-        help="what LOG_REQUEST_LIST lists: the ULog files (default, as PX4) or the .tlog recordings",
+        help="what LOG_REQUEST_LIST lists: the ULog files (default, as PX4) or the .tlog recordings (as --tlog)",
     )
     p.add_argument(
         "--state-dir",
@@ -199,7 +205,7 @@ def commands(
     gcs_port = getattr(args, "gcs_port", GCS_REMOTE_PORT)
     if gcs_port != GCS_REMOTE_PORT:
         auto += ["--gcs-port", str(gcs_port)]
-    auto += ["--no-log"] if args.no_log else ["--log", args.log]
+    auto += ["--no-log"] if args.no_log else ["--log", args.log] + (["--tlog"] if getattr(args, "tlog", False) else [])
     if not args.no_log and getattr(args, "count", 1) > 1:  # a fleet: each vehicle's ULog files its own, as PX4's
         auto += ["--ulog-dir", os.path.join(args.log, f"instance{instance}")]  # rootfs/N/log
     if getattr(args, "log_serve", "ulg") != "ulg":

@@ -353,6 +353,7 @@ class SitlPair:
             str(self.state_dir),
             "--log",
             str(self.log_dir),
+            "--tlog",  # the ground truth the flight checks read (flight_checks.read_tlog)
             "--quiet",
             "--gcs-port",
             str(self.gcs_port),

@@ -382,9 +382,16 @@ def add_arguments(p) -> None:
         metavar="DIR",
         default="logs",
         help="write the flight logs here (default ./logs): ULog files DIR/YYYY-MM-DD/HH_MM_SS.ulg "
-        "(SDLOG_MODE, SDLOG_PROFILE; docs/logs.md) and the .tlog telemetry recording",
+        "(SDLOG_MODE, SDLOG_PROFILE; docs/logs.md), and the .tlog with --tlog",
     )
     p.add_argument("--no-log", action="store_true", help="write no flight log")
+    p.add_argument(
+        "--tlog",
+        action="store_true",
+        help="also record the links as a .tlog in the --log folder (QGroundControl's telemetry replay; "
+        "ground truth and the controller's internals for trisitl plot and view): about 15 %% of the "
+        "lockstep speed (docs/logs.md)",
+    )
     p.add_argument(
         "--ulog-dir",
         metavar="DIR",
@@ -396,7 +403,7 @@ def add_arguments(p) -> None:
         choices=("ulg", "tlog"),
         default="ulg",
         help="the logs LOG_REQUEST_LIST lists and LOG_REQUEST_DATA sends: the ULog files (default, as "
-        "PX4) or the .tlog recordings (QGroundControl's telemetry replay)",
+        "PX4) or the .tlog recordings (QGroundControl's telemetry replay; records the .tlog as --tlog)",
     )
     p.add_argument("--bind", default=LOOPBACK, help="address to bind (default 127.0.0.1)")
     p.add_argument(
@@ -450,6 +457,13 @@ def log_file_name(instance: int) -> str:
     return time.strftime("%Y-%m-%d_%H-%M-%S") + f"_instance{instance}.tlog"
 
 
+def tlog_path(args) -> Path | None:
+    """Where this run records its .tlog: only with ``--tlog`` (or ``--log-serve tlog``, which serves
+    them), in the ``--log`` folder; None with ``--no-log``. The ULog files are the flight log."""
+    wanted = getattr(args, "tlog", False) or getattr(args, "log_serve", "ulg") == "tlog"
+    return Path(args.log) / log_file_name(args.instance) if wanted and not args.no_log else None
+
+
 def run(args) -> int:
     from trisitl_foundation.airframe import load_airframe
     from trisitl_foundation.presets import preset
@@ -469,7 +483,7 @@ def run(args) -> int:
         overrides[name.strip()] = value.strip()
     if args.estimator is not None:
         overrides["TRI_ESTIMATOR"] = 1 if args.estimator == "ekf" else 0
-    log_path = None if args.no_log else Path(args.log) / log_file_name(args.instance)
+    log_path = tlog_path(args)
     try:
         key = read_key_file(args.signing_key) if args.signing_key else None
         node = AutopilotNode(

@@ -1,7 +1,7 @@
 """Lockstep speed factor of the SITL pair: simulated seconds per wall second.
 
     python3 -m trisitl.bench.lockstep_speed [--seconds 20] [--preset default] [--estimator ekf]
-        [--sensor-noise default] [--log] [--param NAME=VALUE] [--runs N] [--compare-logging]
+        [--sensor-noise default] [--log] [--tlog] [--param NAME=VALUE] [--runs N] [--compare-logging]
 
 Starts ``trisitl run --speed max``, arms, takes off, and while the vehicle
 hovers measures how far the vehicle's clock (time_boot_ms) advances per
@@ -20,11 +20,11 @@ a quarter). Every message the
 autopilot streams is still sent to it.
 
 ``--compare-logging`` measures the flight logs' cost in one run: each round
-flies three pairs one after the other (no log; the .tlog alone, ``SDLOG_MODE``
--1; the .tlog and the ULog flight log, ``SDLOG_MODE`` 0, logging from the
-arming on), each setting first, second and third in turn, and prints the median
-of each and the median of the ratios within a round, so that the load of the
-machine falls on all three alike. Each measurement also gives the CPU
+flies three pairs one after the other (no log, ``--no-log``; the ULog flight
+log as ``trisitl run`` writes it by default, ``SDLOG_MODE`` 0, logging from the
+arming on; the ULog and the ``--tlog`` recording), each setting first, second
+and third in turn, and prints the median of each and the median of the ratios
+within a round, so that the load of the machine falls on all three alike. Each measurement also gives the CPU
 time the autopilot process and the pair spent per simulated second
 (``/proc``: user + system), which other processes on the machine change far
 less than they change the wall-clock factor.
@@ -127,6 +127,7 @@ def measure(
     preset: str = "default",
     instance: int = 120,
     log: bool = False,
+    tlog: bool = False,
     estimator: str = "groundtruth",
     sensor_noise: str = "off",
     params: dict | None = None,
@@ -148,7 +149,7 @@ def measure(
         "--state-dir",
         tmp,
         "--quiet",
-    ] + (["--log", tmp] if log else ["--no-log"])
+    ] + ((["--log", tmp] + (["--tlog"] if tlog else [])) if log else ["--no-log"])
     cmd += ["--estimator", estimator, f"--sensor-noise={sensor_noise}"]
     for k, val in (params or {}).items():
         cmd += ["--param", f"{k}={val}"]
@@ -204,13 +205,14 @@ def main() -> None:
         metavar="off|default|m9n|FILE",
         help="the plant's sensor models (default off; the EKF figure uses default)",
     )
-    ap.add_argument("--log", action="store_true", help="with the .tlog flight log on")
+    ap.add_argument("--log", action="store_true", help="with the flight log on (the ULog, as trisitl run's default)")
+    ap.add_argument("--tlog", action="store_true", help="with --log: the .tlog recording too (trisitl run --tlog)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a parameter; repeatable")
     ap.add_argument("--runs", type=int, default=1, help="repeat the measurement; print each, then median and range")
     ap.add_argument(
         "--compare-logging",
         action="store_true",
-        help="each run: no log, the .tlog alone, the .tlog and the ULog; medians and ratios",
+        help="each run: no log, the ULog (the default), the ULog and the .tlog; medians and ratios",
     )
     a = ap.parse_args()
     params = dict(item.split("=", 1) for item in a.param)
@@ -219,7 +221,15 @@ def main() -> None:
         return
     results = []
     for _ in range(a.runs):
-        r = measure(a.seconds, a.preset, log=a.log, estimator=a.estimator, sensor_noise=a.sensor_noise, params=params)
+        r = measure(
+            a.seconds,
+            a.preset,
+            log=a.log,
+            tlog=a.tlog,
+            estimator=a.estimator,
+            sensor_noise=a.sensor_noise,
+            params=params,
+        )
         results.append(r)
         print(json.dumps(r, indent=1), flush=True)
     if a.runs > 1:
@@ -237,24 +247,26 @@ def main() -> None:
         )
 
 
-LOGGING = {"off": (False, {}), "tlog": (True, {"SDLOG_MODE": -1}), "tlog+ulog": (True, {"SDLOG_MODE": 0})}
+LOGGING = {"off": (False, False), "ulog": (True, False), "ulog+tlog": (True, True)}  # (--log, --tlog)
 
 
 def compare_logging(a, params: dict) -> None:
-    """The three logging settings interleaved, ``a.runs`` rounds: the medians and the ratios to "off"."""
+    """The three logging settings interleaved, ``a.runs`` rounds: the medians, and the medians of the
+    ratios within a round (each round's three pairs met the same load)."""
     factors: dict[str, list[float]] = {k: [] for k in LOGGING}
     cpu: dict[str, list[float]] = {k: [] for k in LOGGING}
     names = list(LOGGING)
     for round_ in range(a.runs):
         for name in names[round_ % 3 :] + names[: round_ % 3]:  # each setting first, second, third in turn
-            log, extra = LOGGING[name]
+            log, tlog = LOGGING[name]
             r = measure(
                 a.seconds,
                 a.preset,
                 log=log,
+                tlog=tlog,
                 estimator=a.estimator,
                 sensor_noise=a.sensor_noise,
-                params={**params, **extra},
+                params={**params, "SDLOG_MODE": 0} if log else params,
             )
             factors[name].append(r["lockstep_speed_factor"])
             cpu[name].append(r["autopilot_cpu_s_per_sim_s"])
@@ -271,6 +283,10 @@ def compare_logging(a, params: dict) -> None:
             )
     med = {k: statistics.median(v) for k, v in factors.items()}
     mc = {k: statistics.median(v) for k, v in cpu.items()}
+
+    def paired(x: dict, a: str, b: str) -> float:
+        return round(statistics.median(p / q for p, q in zip(x[a], x[b])), 4)
+
     print(
         json.dumps(
             {
@@ -279,12 +295,12 @@ def compare_logging(a, params: dict) -> None:
                 "sensor_noise": a.sensor_noise,
                 "median": {k: round(v, 3) for k, v in med.items()},
                 "factors": {k: [round(x, 2) for x in v] for k, v in factors.items()},
-                "ulog_over_tlog": round(med["tlog+ulog"] / med["tlog"], 4),
-                "ulog_over_off": round(med["tlog+ulog"] / med["off"], 4),
-                "tlog_over_off": round(med["tlog"] / med["off"], 4),
+                "ulog_over_off": paired(factors, "ulog", "off"),
+                "ulog_tlog_over_off": paired(factors, "ulog+tlog", "off"),
+                "ulog_tlog_over_ulog": paired(factors, "ulog+tlog", "ulog"),
                 "autopilot_cpu_s_per_sim_s": {k: round(v, 4) for k, v in mc.items()},
-                "autopilot_cpu_ulog_over_tlog": round(mc["tlog+ulog"] / mc["tlog"], 4),
-                "autopilot_cpu_ulog_over_off": round(mc["tlog+ulog"] / mc["off"], 4),
+                "autopilot_cpu_ulog_over_off": paired(cpu, "ulog", "off"),
+                "autopilot_cpu_ulog_tlog_over_off": paired(cpu, "ulog+tlog", "off"),
             },
             indent=1,
         )
