@@ -199,10 +199,12 @@ class ParamStore:
             used |= log.read
 
     def gain_check(self):
-        """The gain check of the current gains (cached: it runs a numerical search)."""
+        """The gain check of the current gains (cached: it runs a numerical search). Its verdict and
+        reasons, what arming and loading ask: a grid point that certifies the gains ends the search
+        (``refine=False``; gains that fail still get the refined search and its best margin)."""
         key = tuple(self.gains().values())
         if self._gain_check_key != key:
-            self._gain_check_key, self._gain_check = key, check_gains(mass=self.mass, **self.gains())
+            self._gain_check_key, self._gain_check = key, check_gains(mass=self.mass, refine=False, **self.gains())
         return self._gain_check
 
     # ----------------------------------------------------------- persistence
