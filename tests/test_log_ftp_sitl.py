@@ -2,7 +2,8 @@
 QGroundControl downloads: chunks, missing pieces re-requested), pymavlink's ``mavftp`` (MAVProxy's ``ftp``),
 MAVSDK 4's ``log_files`` and ``ftp`` plugins. The bytes received must equal the log file's.
 
-One vehicle (``trisitl run --speed max``) serves every test, with a finished 3 MB log of an earlier
+One vehicle (``trisitl run --speed 1``: nothing here needs simulated time to pass quickly, and a pair at
+``--speed max`` keeps two cores busy for the module's minute) serves every test, with a finished 3 MB log of an earlier
 flight beside the one it writes (log 1 and log 2: oldest first); the log being written is downloaded
 too (the listed size is what a download gets). The download rates are printed (``-s``) for docs/ground-station.md.
 Every wait has a timeout and the vehicle is always stopped.
@@ -33,7 +34,7 @@ ALL = 0xFFFFFFFF
 @pytest.fixture(scope="module")
 def vehicle(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("logftp")
-    sitl = Sitl(tmp, pick_instance(), extra_args=["--log-serve", "tlog"])  # the .tlog recordings over LOG_*
+    sitl = Sitl(tmp, pick_instance(), speed="1", extra_args=["--log-serve", "tlog"])  # the .tlog recordings over LOG_*
     sitl.log_dir.mkdir()
     old = sitl.log_dir / f"2020-09-13_12-26-40_instance{sitl.instance}.tlog"
     old.write_bytes(struct.pack(">Q", OLD_START_US) + os.urandom(OLD_LOG_BYTES - 8))

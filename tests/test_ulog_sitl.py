@@ -1,4 +1,5 @@
-"""The ULog flight log of a real SITL pair (``trisitl run --speed max``), over the wire: a flight (arm,
+"""The ULog flight log of a real SITL pair (``trisitl run --speed 4``: a short log, and a pair that idles
+cheaply while its log is downloaded), over the wire: a flight (arm,
 takeoff, a parameter change, land) leaves one .ulg under LOG_DIR/YYYY-MM-DD/; pyulog reads it (the
 flight's commands, STATUSTEXTs and parameter change in it); LOG_REQUEST_LIST lists it with its size on
 disk; pymavlink's LOG_* download (as QGroundControl's) and ``mavftp`` (MAVProxy's ``ftp``) under
@@ -27,7 +28,7 @@ def flown(tmp_path_factory):
     from gcs_scripts.vehicle import Vehicle
 
     tmp = tmp_path_factory.mktemp("ulogsitl")
-    sitl = Sitl(tmp, pick_instance()).start()
+    sitl = Sitl(tmp, pick_instance(), speed="4").start()
     v = Vehicle(f"udpin:127.0.0.1:{14550 + sitl.instance}", timeout=30)
     try:
         v.connect(timeout=60, alive=sitl.alive)
