@@ -298,17 +298,23 @@ def test_pyulog_cli_tools_run_on_it(flight, tmp_path):
 
 
 def test_trisitl_plot_draws_the_paper_figures_from_the_ulg(flight, tmp_path):
-    """``trisitl plot`` on the .ulg: every figure, the flight's modes, its height and its texts."""
+    """``trisitl plot`` on the .ulg: every figure, the flight's modes, its height and its texts. The CLI's
+    entry point is called in this process (the same parsing and drawing as ``python -m trisitl.cli plot``,
+    without a second interpreter importing matplotlib and drawing every figure again); its summary.json is
+    what is checked."""
     import json
 
-    from gcs_scripts import plot
+    from trisitl.cli import main
 
     path = flight.log.paths[0]
-    data = plot.read_log(path)
-    summary = plot.make_figures(data, tmp_path)
+    out = tmp_path / "cli"
+    assert main(["plot", str(path), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
     from test_gcs_tools import FIGURES  # here, not at the top: KILLED imports this module as tests.*
 
     assert set(summary["figures"]) == set(FIGURES)  # the same figures as from a .tlog
+    for name in FIGURES:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     assert summary["skipped"] == {} and summary["vehicle_system_id"] == 1
     armed = [m["mode"] for m in summary["modes"] if m["armed"]]
     assert armed[:1] == ["TAKEOFF"] and "HOLD" in armed and armed[-1] == "LAND"
@@ -324,16 +330,6 @@ def test_trisitl_plot_draws_the_paper_figures_from_the_ulg(flight, tmp_path):
     assert summary["resolver_iterations_max"] == max(d["tri_controller_status"]["iterations"])
     assert [t["text"] for t in summary["statustexts"]] == [m.message for m in ULog(str(path)).logged_messages]
     assert "vehicle_local_position" in summary["position_source"]
-    out = tmp_path / "cli"
-    r = subprocess.run(
-        [sys.executable, "-m", "trisitl.cli", "plot", str(path), "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])},
-    )
-    assert r.returncode == 0, r.stderr
-    assert json.loads((out / "summary.json").read_text())["figures"] == summary["figures"]
 
 
 # ================================================================ modes, crashes, the disk

@@ -28,10 +28,26 @@ def _floor(folder: str) -> int | None:
     return None
 
 
+BLOCKS = (ast.stmt, ast.excepthandler, ast.match_case)  # what holds statements: an import is one
+
+
+def _statements(node: ast.AST):
+    """Every statement under ``node``, at any depth (in functions, classes, if, try, with, match...): the
+    statement lists only, not the expressions (which hold no statement)."""
+    for field in node._fields:
+        value = getattr(node, field, None)
+        if isinstance(value, list):
+            for item in value:
+                if isinstance(item, BLOCKS):
+                    if isinstance(item, ast.stmt):
+                        yield item
+                    yield from _statements(item)
+
+
 def _imports(path: Path) -> list[tuple[int, str]]:
     tree = ast.parse(path.read_text(), str(path))
     found = []
-    for node in ast.walk(tree):
+    for node in _statements(tree):
         if isinstance(node, ast.Import):
             found += [(node.lineno, a.name) for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:

@@ -45,9 +45,12 @@ def local_items():
 
 
 class Link:
-    def __init__(self, airframe, tmp_path=None):
+    """The mission protocol of a new vehicle (RTL_RETURN_ALT 5 m), or of ``vehicle``: its messages out and
+    texts collected."""
+
+    def __init__(self, airframe, tmp_path=None, vehicle=None):
         store = MissionStore(tmp_path / "mission.json" if tmp_path else None)
-        self.v = SimulatedVehicle(airframe, param_overrides={"RTL_RETURN_ALT": 5.0}, mission_store=store)
+        self.v = vehicle or SimulatedVehicle(airframe, param_overrides={"RTL_RETURN_ALT": 5.0}, mission_store=store)
         self.out = []
         self.texts = []
         self.p = MissionProtocol(

@@ -634,7 +634,11 @@ def test_corner_flown_through_keeps_the_vehicle_upright(airframe, turn, setting)
         if math.dist(st.position, corner) < 2.0:
             slowest[0] = min(slowest[0], math.hypot(*st.velocity[:2]))
 
-    run_to(v, 60.0, each)
+    # flown until the mission is complete, stopped at its last waypoint (measured: 15.1 to 15.8 s at 10 m/s,
+    # 22.4 to 26.3 s at 3 m/s; at most 60 s), then WINDOW s of the hold there
+    while v.commander.plans.mission_state() != "complete" and v.plant.time < 60.0:
+        run_to(v, v.plant.time + 0.1, each)
+    run_to(v, v.plant.time + WINDOW, each)
     what = f"turn {turn:g} deg, {setting}: {watch.summary()}, slowest at the corner {slowest[0]:.2f} m/s"
     assert v.commander.plans.mission_state() == "complete", what
     assert slowest[0] > (0.1 if turn < 175.0 else 0.0), what  # flown through, not stopped

@@ -34,13 +34,15 @@ DECLARATION_FILES = {Path(str(m.__file__)).resolve() for m in DECLARING}  # they
 def names_used(source: str) -> list[tuple[int, str, bool]]:
     """(line, name, whole) of every parameter-like name in ``source``; ``whole`` False for an f-string's start."""
     found = []
+    fstring_parts: set[int] = set()  # an f-string's constant parts: its start is taken, not each part
     tree = ast.parse(source)
-    fstring_parts = {id(v) for node in ast.walk(tree) if isinstance(node, ast.JoinedStr) for v in node.values}
-    for node in ast.walk(tree):
-        if isinstance(node, ast.JoinedStr) and node.values and isinstance(node.values[0], ast.Constant):
-            start = str(node.values[0].value)
-            if start.startswith(PREFIXES) and NAME.fullmatch(start + "X"):
-                found.append((node.lineno, start, False))
+    for node in ast.walk(tree):  # breadth first: an f-string before its parts
+        if isinstance(node, ast.JoinedStr):
+            fstring_parts.update(id(v) for v in node.values)
+            if node.values and isinstance(node.values[0], ast.Constant):
+                start = str(node.values[0].value)
+                if start.startswith(PREFIXES) and NAME.fullmatch(start + "X"):
+                    found.append((node.lineno, start, False))
             continue
         text = None
         if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in fstring_parts:
@@ -70,7 +72,10 @@ def scan() -> tuple[dict[str, list[str]], set[str]]:
             path = path.resolve()
             if path == Path(__file__).resolve() or path in DECLARATION_FILES or "__pycache__" in path.parts:
                 continue
-            used = names_used(path.read_text(encoding="utf-8"))
+            source = path.read_text(encoding="utf-8")
+            if not any(prefix in source for prefix in PREFIXES):  # no name can start with one: nothing to parse
+                continue
+            used = names_used(source)
             for line, name, whole in used:
                 seen.add(name)
                 if undeclared(name, whole):

@@ -5,6 +5,7 @@ the path it takes, the peak tilt of each new path within MPC_TILTMAX_AIR."""
 
 from __future__ import annotations
 
+import copy
 import math
 
 import pytest
@@ -151,10 +152,9 @@ class Track:
         return any(math.hypot(p[0] - n, p[1] - e) < within for _, p in self.points)
 
 
-def _link(airframe, rtl_type: int, mission=None, rally=(), **params) -> Link:
-    link = Link(airframe)
-    v = link.v
-    v.run(0.3)  # the origin (the rally points' reference) set
+def _configure(v, rtl_type: int, mission=None, rally=(), **params):
+    """``v`` (its origin set) with RTL_TYPE, ``params``, the mission and the rally points (NED, m) stored."""
+    link = Link(None, vehicle=v)
     v.params.set("RTL_TYPE", rtl_type)
     for name, value in params.items():
         v.params.set(name, value)
@@ -169,21 +169,41 @@ def _link(airframe, rtl_type: int, mission=None, rally=(), **params) -> Link:
                 (FRAME_GLOBAL_RELATIVE_ALT_INT, RALLY_POINT, 0, 0, 0, 0, round(lat * 1e7), round(lon * 1e7), 0.0)
             )
         link.upload(rows, mission_type=RALLY)
+    return v
+
+
+def _link(airframe, rtl_type: int, mission=None, rally=(), **params) -> Link:
+    link = Link(airframe)
+    link.v.run(0.3)  # the origin (the rally points' reference) set
+    _configure(link.v, rtl_type, mission, rally, **params)
     return link
 
 
-def _hover_at(link: Link, n: float, e: float, d: float = -5.0):
-    v = link.v
-    v.run(0.3)
-    c = v.commander
+@pytest.fixture(scope="module")
+def hovering_at(airframe):
+    """``hovering_at(n, e, d)``: a copy of Link's vehicle (RTL_RETURN_ALT 5 m) taken off over home and held at
+    (n, e, d), flown there once for the module. A test stores its RTL_TYPE, Return parameters, mission and
+    rally points on its copy (_configure): Return reads them when it plans, so the flight there is the same."""
+    over_home = Link(airframe).v
+    over_home.run(0.3)  # the origin set
+    over_home.run(0.3)
+    c = over_home.commander
     assert c.arm().ok and c.nav_commands.takeoff().ok
-    v.run(5.0)
-    assert c.nav_commands.reposition((n, e, d), None, None).ok
-    end = v.plant.time + 40.0
-    while math.dist(v.plant.state.position, (n, e, d)) > 0.2 and v.plant.time < end:
-        v.run(0.5)
-    assert math.dist(v.plant.state.position, (n, e, d)) < 0.2
-    return v
+    over_home.run(5.0)
+    held = {}
+
+    def at(n: float, e: float, d: float = -5.0):
+        if (n, e, d) not in held:
+            v = copy.deepcopy(over_home)
+            assert v.commander.nav_commands.reposition((n, e, d), None, None).ok
+            end = v.plant.time + 40.0
+            while math.dist(v.plant.state.position, (n, e, d)) > 0.2 and v.plant.time < end:
+                v.run(0.5)
+            assert math.dist(v.plant.state.position, (n, e, d)) < 0.2
+            held[(n, e, d)] = v
+        return copy.deepcopy(held[(n, e, d)])
+
+    return at
 
 
 def _return(v, track: Track, seconds: float = 200.0):
@@ -206,10 +226,10 @@ def _return(v, track: Track, seconds: float = 200.0):
         (3, (5.0, 30.0), (0.0, 40.0), "Landing at mission landing"),  # the closer of the two
     ],
 )
-def test_direct_returns_land_where_px4_lands(airframe, rtl_type, start, landed_at, text):
+def test_direct_returns_land_where_px4_lands(hovering_at, rtl_type, start, landed_at, text):
     """The square mission stored (not flown), the vehicle held at ``start``, Return: it lands at home or at the
     mission's landing, 40 m east, as RTL_TYPE says."""
-    v = _hover_at(_link(airframe, rtl_type, SQUARE), *start)
+    v = _configure(hovering_at(*start), rtl_type, SQUARE)
     p = _return(v, Track())
     assert math.hypot(p[0] - landed_at[0], p[1] - landed_at[1]) < 0.3, p
     assert text in v.texts()
@@ -219,20 +239,20 @@ def test_direct_returns_land_where_px4_lands(airframe, rtl_type, start, landed_a
     "rally, landed_at, text",
     [(((-20.0, 0.0),), (-20.0, 0.0), "Landing at rally point 0"), ((), (7.0, 3.0), "Landing at current position")],
 )
-def test_rally_only_return_ignores_home(airframe, rally, landed_at, text):
+def test_rally_only_return_ignores_home(hovering_at, rally, landed_at, text):
     """RTL_TYPE 5 over home (7 m north, 3 m east): to the rally point 20 m south though home is closer; without
     one it lands where it is."""
-    v = _hover_at(_link(airframe, 5, rally=rally), 7.0, 3.0)
+    v = _configure(hovering_at(7.0, 3.0), 5, rally=rally)
     p = _return(v, Track())
     assert math.hypot(p[0] - landed_at[0], p[1] - landed_at[1]) < 0.3, p
     assert text in v.texts()
 
 
 @pytest.mark.parametrize("rtl_type, landed_at", [(6, (0.0, 8.0)), (0, (0.0, 0.0))])
-def test_type_6_without_battery_time_takes_the_closest_rally_point_near_home(airframe, rtl_type, landed_at):
+def test_type_6_without_battery_time_takes_the_closest_rally_point_near_home(hovering_at, rtl_type, landed_at):
     """A rally point 8 m east of home, the vehicle 10 m east: type 6 (no time remaining from this battery) lands
     at the rally point, which type 0 leaves to home (within PX4's 10 m of it)."""
-    v = _hover_at(_link(airframe, rtl_type, rally=((0.0, 8.0),)), 0.0, 10.0)
+    v = _configure(hovering_at(0.0, 10.0), rtl_type, rally=((0.0, 8.0),))
     p = _return(v, Track())
     assert math.hypot(p[0] - landed_at[0], p[1] - landed_at[1]) < 0.3, p
 
@@ -249,10 +269,27 @@ def _mission_until(link: Link, current: int, seconds: float = 120.0):
     return v
 
 
-def test_mission_path_return_flies_the_rest_of_the_mission_to_its_landing(airframe):
+@pytest.fixture(scope="module")
+def square_at_item_2(airframe):
+    """The square mission flown until item 2 is the one flown to (RTL_TYPE 0: a test sets its own on its copy;
+    Return reads it when it plans)."""
+    return _mission_until(_link(airframe, 0, SQUARE), 2)
+
+
+def _flown_on(v, current: int, seconds: float = 120.0):
+    """``v``'s mission flown on until item ``current`` is the one flown to (_mission_until's loop)."""
+    end = v.plant.time + seconds
+    while v.commander.mission.store.current < current and v.plant.time < end:
+        v.run(0.1)
+    assert v.commander.mission.store.current == current
+    return v
+
+
+def test_mission_path_return_flies_the_rest_of_the_mission_to_its_landing(square_at_item_2):
     """RTL_TYPE 2, Return while flying to item 2: items 2 and 3 at their 5 m, then the landing 40 m east
     (not home, not straight there)."""
-    v = _mission_until(_link(airframe, 2, SQUARE), 2)
+    v = copy.deepcopy(square_at_item_2)
+    v.params.set("RTL_TYPE", 2)
     track = Track()
     p = _return(v, track)
     assert math.hypot(p[0], p[1] - 40.0) < 0.3, p
@@ -275,35 +312,37 @@ def test_mission_path_return_without_a_landing_flies_it_backwards_home(airframe)
 
 
 @pytest.mark.parametrize("current, landed_at", [(3, (0.0, 40.0)), (2, (0.0, 0.0))])
-def test_type_4_takes_the_shorter_way_by_item_count(airframe, current, landed_at):
+def test_type_4_takes_the_shorter_way_by_item_count(square_at_item_2, current, landed_at):
     """RTL_TYPE 4: from item 3 one item is left to the landing (item 4), three behind: forward; from item 2,
     two each way: reversed home (PX4: forward only when strictly fewer ahead)."""
-    v = _mission_until(_link(airframe, 4, SQUARE), current)
+    v = copy.deepcopy(square_at_item_2)
+    v.params.set("RTL_TYPE", 4)
+    _flown_on(v, current)
     p = _return(v, Track())
     assert math.hypot(p[0] - landed_at[0], p[1] - landed_at[1]) < 0.3, p
 
 
-def test_cone_lowers_the_return_altitude_near_home(airframe):
+def test_cone_lowers_the_return_altitude_near_home(hovering_at):
     """6 m from home at 2 m: Return climbs to 6 m (the 45-degree cone), not RTL_RETURN_ALT's 30 m; with
     RTL_CONE_ANG 0 it climbs to 30 m."""
     for cone, top in ((45, 6.0), (0, 30.0)):
-        v = _hover_at(_link(airframe, 0, RTL_RETURN_ALT=30.0, RTL_CONE_ANG=cone), 6.0, 0.0, -2.0)
+        v = _configure(hovering_at(6.0, 0.0, -2.0), 0, RTL_RETURN_ALT=30.0, RTL_CONE_ANG=cone)
         track = Track()
         _return(v, track)
         assert max(-q[2] for _, q in track.points) == pytest.approx(top, abs=0.2)
 
 
-def test_descend_alt_and_land_delay(airframe):
+def test_descend_alt_and_land_delay(hovering_at):
     """RTL_RETURN_ALT 12, RTL_DESCEND_ALT 4, RTL_LAND_DELAY 3: out at 12 m, down to 4 m over home, 3 s there,
     then the landing. RTL_LAND_DELAY -1: it stays at 4 m ('Return: completed, loitering')."""
-    v = _hover_at(_link(airframe, 0, RTL_RETURN_ALT=12.0, RTL_DESCEND_ALT=4.0, RTL_LAND_DELAY=3.0), 20.0, 0.0)
+    v = _configure(hovering_at(20.0, 0.0), 0, RTL_RETURN_ALT=12.0, RTL_DESCEND_ALT=4.0, RTL_LAND_DELAY=3.0)
     track = Track()
     _return(v, track)
     assert max(-q[2] for _, q in track.points) == pytest.approx(12.0, abs=0.2)
     at_4 = [t for t, q in track.points if abs(q[2] + 4.0) < 0.05 and math.hypot(q[0], q[1]) < 0.2]
     # the wait, plus the reference's last approach from 5 cm to its arrival (1 cm: setpoint_shaper.py): 1.4 s
     assert 3.0 <= at_4[-1] - at_4[0] < 5.0
-    v = _hover_at(_link(airframe, 0, RTL_RETURN_ALT=12.0, RTL_DESCEND_ALT=4.0, RTL_LAND_DELAY=-1.0), 20.0, 0.0)
+    v = _configure(hovering_at(20.0, 0.0), 0, RTL_RETURN_ALT=12.0, RTL_DESCEND_ALT=4.0, RTL_LAND_DELAY=-1.0)
     assert v.commander.set_mode(Mode.RTL).ok
     v.run(60.0)
     assert v.commander.armed and v.plant.state.position == pytest.approx((0.0, 0.0, -4.0), abs=0.1)
@@ -332,8 +371,10 @@ def _e7(x: float) -> int:
     return round(x * 1e7)
 
 
-def _obstruction_flight(airframe, **params):
-    """PX4's plan flown to item 3 (flying to it from item 2), then Return; (vehicle, truth fence, track, landed)."""
+@pytest.fixture(scope="module")
+def at_item_3(airframe):
+    """PX4's plan flown to item 3 (flying to it from item 2), Return not yet commanded. The tests fly on from a
+    copy: GF_AVOID_NODES, set on one, is read only when Return plans its path (rtl.py's fence_detour)."""
     g, r = FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT
     mission = [(r, NAV_TAKEOFF, 0, 0, 0, math.nan, _e7(PLAN[0][0]), _e7(PLAN[0][1]), 20.0)]
     mission += [(r, NAV_WAYPOINT, 0, 0, 0, math.nan, _e7(lat), _e7(lon), 20.0) for lat, lon in PLAN[1:]]
@@ -341,9 +382,16 @@ def _obstruction_flight(airframe, **params):
     fence = [(g, FENCE_CIRCLE_EXCLUSION, CIRCLE[2], 0, 0, 0, _e7(CIRCLE[0]), _e7(CIRCLE[1]), 0.0)]
     fence += [(g, FENCE_POLYGON_VERTEX_EXCLUSION, 4, 0, 0, 0, _e7(lat), _e7(lon), 0.0) for lat, lon in EXCLUSION]
     fence += [(g, FENCE_POLYGON_VERTEX_INCLUSION, 4, 0, 0, 0, _e7(lat), _e7(lon), 0.0) for lat, lon in INCLUSION]
-    link = _link(airframe, 0, mission, GF_ACTION=1, RTL_RETURN_ALT=30.0, MPC_XY_CRUISE=5.0, **params)
+    link = _link(airframe, 0, mission, GF_ACTION=1, RTL_RETURN_ALT=30.0, MPC_XY_CRUISE=5.0)
     link.upload(fence, mission_type=FENCE)
-    v = _mission_until(link, 3, seconds=400.0)
+    return _mission_until(link, 3, seconds=400.0)
+
+
+def _obstruction_flight(at_item_3, **params):
+    """Return from a copy of ``at_item_3`` with ``params`` set; (vehicle, truth fence, track, landed)."""
+    v = copy.deepcopy(at_item_3)
+    for name, value in params.items():
+        v.params.set(name, value)
     c = v.commander
     truth = Fence(c.current_fence().zones)
     assert truth.path_breach(v.plant.state.position, c.home) is not None  # the straight line home crosses it
@@ -351,12 +399,12 @@ def _obstruction_flight(airframe, **params):
     return v, truth, track, _return(v, track, seconds=400.0)
 
 
-def test_return_direct_with_geofence_obstruction(airframe):
+def test_return_direct_with_geofence_obstruction(at_item_3):
     """PX4's test: GF_ACTION 1, RTL_TYPE 0, Return when the mission reaches item 3, from where the straight line
     home crosses the exclusion polygon: the return goes round the polygon's corner 2 NAV_ACC_RAD out (PX4's
     RTL_DIRECT planner: neither a climb nor the mission's path), the truth never breaches a fence, it lands at
     home."""
-    v, truth, track, p = _obstruction_flight(airframe)
+    v, truth, track, p = _obstruction_flight(at_item_3)
     c = v.commander
     assert track.breaches == [], track.breaches[:3]
     assert math.hypot(p[0] - c.home[0], p[1] - c.home[1]) < 0.5, p
@@ -367,28 +415,39 @@ def test_return_direct_with_geofence_obstruction(airframe):
     assert max(-q[2] for _, q in track.points) < 30.5  # at RTL_RETURN_ALT: no climb over the fence
 
 
-def test_geofence_avoidance_off_flies_straight_through(airframe):
+def test_geofence_avoidance_off_flies_straight_through(at_item_3):
     """GF_AVOID_NODES 0 (PX4: avoidance off, Return flies directly): the same return crosses the exclusion
     polygon, which the test above shows the planner avoids."""
-    v, truth, track, p = _obstruction_flight(airframe, GF_AVOID_NODES=0)
+    v, truth, track, p = _obstruction_flight(at_item_3, GF_AVOID_NODES=0)
     assert track.breaches and math.hypot(p[0], p[1]) < 0.5
     assert "Return: avoiding geofence" not in v.texts()
 
 
 # ------------------------------------------------------------------ no-flip: Return entered at speed
+@pytest.fixture(scope="module")
+def going_north_at_speed(hovering_at):
+    """Held 30 m east of home, RTL_RETURN_ALT 12, RTL_DESCEND_ALT 6, MPC_XY_CRUISE 5, then a goto 40 m north
+    at MPC_XY_VEL_MAX (5 m/s) just commanded. The tests fly on from a copy with their RTL_TYPE and mission:
+    RTL_TYPE is read when Return plans (rtl.py's plan_return), the mission only by Mission and Return."""
+    v = _configure(hovering_at(0.0, 30.0), 0, RTL_RETURN_ALT=12.0, RTL_DESCEND_ALT=6.0, MPC_XY_CRUISE=5.0)
+    assert v.commander.nav_commands.reposition((40.0, 30.0, -5.0), None, 5.0).ok
+    return v
+
+
 @pytest.mark.parametrize(
     "rtl_type, mission",
     [(0, None), (2, SQUARE), (2, SQUARE_NO_LANDING), (5, None)],
     ids=["direct-descend", "mission-forward", "mission-reverse", "rally-only-here"],
 )
 @pytest.mark.parametrize("after", [0.5, 2.0, 4.0])
-def test_return_entered_at_speed_keeps_the_vehicle_upright(airframe, rtl_type, mission, after):
+def test_return_entered_at_speed_keeps_the_vehicle_upright(going_north_at_speed, rtl_type, mission, after):
     """A goto 40 m north at MPC_XY_VEL_MAX (5 m/s), Return ``after`` s into it (accelerating, at full speed): each
     return path (the direct one with a descent to RTL_DESCEND_ALT, forward and reversed along the mission, the
     landing in place) flown from there within MPC_TILTMAX_AIR, to its landing."""
-    link = _link(airframe, rtl_type, mission, RTL_RETURN_ALT=12.0, RTL_DESCEND_ALT=6.0, MPC_XY_CRUISE=5.0)
-    v = _hover_at(link, 0.0, 30.0)
-    assert v.commander.nav_commands.reposition((40.0, 30.0, -5.0), None, 5.0).ok
+    v = copy.deepcopy(going_north_at_speed)
+    v.params.set("RTL_TYPE", rtl_type)
+    if mission:
+        Link(None, vehicle=v).upload(mission)
     track = Track()
     v.run(after, track)
     _return(v, track, seconds=300.0)

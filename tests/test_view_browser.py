@@ -281,10 +281,11 @@ def test_replay_of_a_tlog_with_its_slider_and_speed(tmp_path):
             )
             assert d["altitude"] == pytest.approx(3.5, abs=0.11)  # 3.5 s into the climb
             b.evaluate(
-                "const e = document.getElementById('replay-speed'); e.value = '5'; e.dispatchEvent(new Event('change'))"
+                "const e = document.getElementById('replay-speed'); e.value = '10';"
+                " e.dispatchEvent(new Event('change'))"
             )
-            b.wait_for("window.trisitlView.lastSnapshot.replay.speed === 5", 10, "the replay's speed")
-            b.evaluate("document.getElementById('play').click()")  # play on at x5: the end in about a second
+            b.wait_for("window.trisitlView.lastSnapshot.replay.speed === 10", 10, "the replay's speed")
+            b.evaluate("document.getElementById('play').click()")  # play on at x10: the end in about half a second
             d = b.wait_for(
                 "(window.trisitlView.lastSnapshot.replay.t >= 10) && window.trisitlView.vehicles[1]",
                 20,
