@@ -72,11 +72,16 @@ def waypoints(points, hold=None) -> list:
     return [(NAV_WAYPOINT, x, y, ALT, hold.get(i, 0.0)) for i, (x, y) in enumerate(points)]
 
 
+AFTER_COMPLETE = 2.0  # s flown on once the mission is complete (it is complete at rest on its last waypoint)
+
+
 class Flight:
     """The mission flown from the ground (no takeoff item: the vehicle climbs to item 0 first, as PX4's
-    test mission is flown), the truth sampled every step: (time, current item, position, horizontal speed)."""
+    test mission is flown), the truth sampled every step: (time, current item, position, horizontal speed).
+    ``seconds`` at most; with ``until_complete`` it ends AFTER_COMPLETE s after the mission is complete (the
+    flight after that only holds at the last waypoint)."""
 
-    def __init__(self, airframe, rows, params=None, seconds: float = 60.0, each=None):
+    def __init__(self, airframe, rows, params=None, seconds: float = 60.0, each=None, until_complete: bool = False):
         self.v = v = SimulatedVehicle(airframe, param_overrides=params or {}, mission_store=store_of(rows))
         v.run(0.2)
         assert v.commander.set_mode(Mode.MISSION).ok and v.commander.arm().ok
@@ -88,7 +93,13 @@ class Flight:
             if each is not None:
                 each(v)
 
-        v.run(seconds, sample)
+        if until_complete:
+            end = v.plant.time + seconds
+            while v.commander.plans.mission_state() != "complete" and v.plant.time < end - 1e-9:
+                v.run(0.1, sample)
+            v.run(min(AFTER_COMPLETE, end - v.plant.time), sample)
+        else:
+            v.run(seconds, sample)
         self.reached = [(t, ev.seq) for t, ev in v.events if isinstance(ev, MissionItemReached)]
 
     def speeds_to(self, seq: int) -> list[float]:
@@ -104,7 +115,7 @@ STRAIGHT = [(i * LEG, 0.0) for i in range(5)]
 
 @pytest.fixture(scope="module")
 def straight(airframe):
-    return Flight(airframe, waypoints(STRAIGHT), PX4_CRUISE, seconds=45.0)
+    return Flight(airframe, waypoints(STRAIGHT), PX4_CRUISE, seconds=45.0, until_complete=True)
 
 
 def test_straight_mission_keeps_its_speed_to_item_2_as_px4s_test_straight_mission(straight):
@@ -129,7 +140,7 @@ def test_straight_mission_reports_every_item_and_stops_at_the_last(straight):
 
 def test_a_hold_time_stops_at_its_waypoint(airframe):
     """param1 > 0: PX4 gives no next setpoint and the vehicle stops there."""
-    f = Flight(airframe, waypoints(STRAIGHT[:4], hold={2: 1.0}), PX4_CRUISE, seconds=40.0)
+    f = Flight(airframe, waypoints(STRAIGHT[:4], hold={2: 1.0}), PX4_CRUISE, seconds=40.0, until_complete=True)
     assert [seq for _, seq in f.reached] == [0, 1, 2, 3]
     assert min(r[3] for r in f.near(STRAIGHT[2], 0.5)) < 0.05  # at rest on item 2
     assert min(r[3] for r in f.near(STRAIGHT[1], 1.0)) > 4.0  # through item 1 at speed
@@ -151,7 +162,7 @@ def test_a_do_change_speed_item_is_flown_through_at_its_speed(airframe):
         + [(DO_CHANGE_SPEED, 4.0, 0.0, 0.0, 0.0)]
         + [(NAV_WAYPOINT, x, y, ALT, 0.0) for x, y in STRAIGHT[2:]]
     )
-    f = Flight(airframe, rows, PX4_CRUISE, seconds=45.0)
+    f = Flight(airframe, rows, PX4_CRUISE, seconds=45.0, until_complete=True)
     assert [seq for _, seq in f.reached] == [0, 1, 2, 3, 4, 5]
     speeds = f.speeds_to(4)  # the leg to the fourth waypoint (item 4), after the DO_CHANGE_SPEED
     assert 3.9 < min(speeds) <= max(speeds) < 4.1, (min(speeds), max(speeds))
@@ -166,7 +177,7 @@ def test_a_do_set_actuator_item_is_passed_over_for_the_next_waypoint(airframe):
         + [(DO_SET_ACTUATOR, 0.5, 0.0, 0.0, 0.0)]
         + [(NAV_WAYPOINT, x, y, ALT, 0.0) for x, y in STRAIGHT[2:4]]
     )
-    f = Flight(airframe, rows, PX4_CRUISE, seconds=40.0)
+    f = Flight(airframe, rows, PX4_CRUISE, seconds=40.0, until_complete=True)
     assert [seq for _, seq in f.reached] == [0, 1, 2, 3, 4]
     assert min(r[3] for r in f.near(STRAIGHT[1], 1.0)) > 4.0  # through item 1 at speed
     assert min(f.speeds_to(3)) > 4.0
@@ -181,7 +192,7 @@ def test_do_change_speed_in_flight_on_a_leg_flown_through(airframe):
             assert v.commander.nav_commands.change_speed(2.0).ok
             changed.append(v.plant.time)
 
-    f = Flight(airframe, waypoints(STRAIGHT), PX4_CRUISE, seconds=55.0, each=change)
+    f = Flight(airframe, waypoints(STRAIGHT), PX4_CRUISE, seconds=55.0, each=change, until_complete=True)
     assert changed
     speeds = f.speeds_to(3)
     assert 1.95 < min(speeds) <= max(speeds) < 2.05, (min(speeds), max(speeds))
@@ -215,7 +226,7 @@ def corner_points(turn_deg: float) -> list[tuple[float, float]]:
     ids=["this-vehicle's-defaults", "px4-defaults"],
 )
 def test_right_angle_corner_is_flown_at_px4s_corner_speed_inside_the_acceptance_radius(airframe, params):
-    f = Flight(airframe, waypoints(corner_points(90.0)), params, seconds=40.0)
+    f = Flight(airframe, waypoints(corner_points(90.0)), params, seconds=40.0, until_complete=True)
     p = f.v.params
     v_corner = math.sqrt(p["MPC_XY_TRAJ_P"] * p["MPC_ACC_HOR"] * p["NAV_ACC_RAD"] * math.tan(math.radians(45.0)))
     t_reached = next(t for t, seq in f.reached if seq == 1)
@@ -236,7 +247,7 @@ def test_right_angle_corner_is_flown_at_px4s_corner_speed_inside_the_acceptance_
 
 def test_a_hold_time_at_a_corner_stops_there(airframe):
     """The flight stops at a corner only where PX4 stops: with a hold time."""
-    f = Flight(airframe, waypoints(corner_points(90.0), hold={1: 0.5}), None, seconds=40.0)
+    f = Flight(airframe, waypoints(corner_points(90.0), hold={1: 0.5}), None, seconds=40.0, until_complete=True)
     assert min(r[3] for r in f.near((LEG, 0.0), 0.5)) < 0.05
 
 
@@ -244,7 +255,7 @@ def test_speed_through_a_corner_falls_with_its_angle(airframe):
     """Sharper turns, slower corners (tan(alpha / 2)); a shallow one keeps most of the cruise speed."""
     slowest = {}
     for turn in (30.0, 90.0, 150.0):
-        f = Flight(airframe, waypoints(corner_points(turn)), PX4_CRUISE, seconds=30.0)
+        f = Flight(airframe, waypoints(corner_points(turn)), PX4_CRUISE, seconds=30.0, until_complete=True)
         slowest[turn] = min(r[3] for r in f.near((LEG, 0.0), 3.0))
     assert slowest[30.0] > slowest[90.0] > slowest[150.0] > 0.1, slowest
     p = f.v.params
