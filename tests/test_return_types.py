@@ -142,8 +142,8 @@ class Track:
     def __call__(self, v) -> None:
         self.watch(v)
         self._n += 1
-        p = v.plant.state.position
         if self._n % 25 == 0:
+            p = v.plant.state.position
             self.points.append((v.plant.time, p))
             if self.fence is not None and self.fence.breach(p) is not None:
                 self.breaches.append(p)
