@@ -8,6 +8,7 @@ import asyncio
 import math
 import os
 import socket
+import threading
 import time
 
 import pytest
@@ -333,3 +334,44 @@ def _as_float32(target):
 
     lat, lon = struct.unpack("<2f", struct.pack("<2f", target[0], target[1]))
     return (lat, lon, target[2])
+
+
+def test_a_peer_that_paces_itself_is_waited_for_without_spinning(monkeypatch):
+    """Datagrams every few milliseconds (a plant at --speed 1): after one look the wait spins only
+    SPIN_SHORT and sleeps through the gaps; datagrams already there (lockstep at --speed max) keep the
+    long spin of an uncontended machine."""
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.setblocking(False)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        w = PeerWait([rx])
+        if w.pinned:
+            pytest.skip("confined to one core: a wait never spins")
+        monkeypatch.setattr(w, "runnable", lambda: 1)  # an uncontended machine
+        for _ in range(2 * PeerWait.SAMPLE_EVERY):  # every datagram already there
+            tx.sendto(b"x", rx.getsockname())
+            assert w.wait(1.0)
+            rx.recv(10)
+        assert w.spin == PeerWait.SPIN_LONG and w.paced == 0
+        stop = threading.Event()
+
+        def paced():
+            while not stop.is_set():
+                time.sleep(0.004)  # --speed 1's 250 Hz
+                tx.sendto(b"x", rx.getsockname())
+
+        sender = threading.Thread(target=paced, daemon=True)
+        sender.start()
+        try:
+            for _ in range(2 * PeerWait.SAMPLE_EVERY):
+                assert w.wait(1.0)
+                rx.recv(10)
+        finally:
+            stop.set()
+            sender.join(1.0)
+        assert w.spin == PeerWait.SPIN_SHORT and w.paced >= 1 and w.contended == 0
+        w.close()
+    finally:
+        rx.close()
+        tx.close()

@@ -443,8 +443,13 @@ class PeerWait:
     for an answer already on its way) and the wait blocks. Which it is comes from the kernel's count of
     runnable tasks (``/proc/loadavg``, read every SAMPLE_EVERY waits, ~2 us): while we wait our peer is
     running (computing our answer), so more than ``cores`` runnable tasks means someone else wants a core.
-    Where it cannot be read the spin stays short. Only wall time changes with the choice, never what is
-    received: lockstep and pacing stay deterministic.
+    Where it cannot be read the spin stays short. A peer that paces itself (a plant at ``--speed 1`` or
+    ``4`` sends a sample every few milliseconds of wall time) is not worth a spin either: when more than a
+    quarter of the last SAMPLE_EVERY waits outlasted PACED_WAIT (a step's datagrams come in twos or
+    threes, the first after the pace's gap, the others at once; in lockstep at full speed a wait that long
+    is a garbage collection's or a GPS fusion's, one in dozens), the spin is short as well, and the
+    process sleeps through the gap instead of burning a core on it. Only wall time changes with the choice, never what
+    is received: lockstep and pacing stay deterministic.
 
     ``sockets``: the first is the peer's; any others (ground-station links) end the wait too; ``ready``
     lists the (fd, events) of the last wait. ``busy``: spin only, never block (``--busy-poll``). A process
@@ -454,6 +459,8 @@ class PeerWait:
     SPIN_LONG = 2e-3  # s: uncontended, longer than the peer's slow steps (GPS fusion, a garbage collection)
     SPIN_SHORT = 20e-6  # s: contended: only an answer already in flight
     SAMPLE_EVERY = 32  # waits between two looks at the runnable count
+    PACED_WAIT = SPIN_LONG  # s: a wait the long spin would not have caught; in lockstep a step takes 0.05-0.3 ms
+    # (and a blocking wait's wake-up 0.1-0.3 ms more: a shorter threshold would keep a lockstep pair blocking)
 
     def __init__(self, sockets, busy: bool = False):
         self._poll = select.poll()
@@ -474,6 +481,8 @@ class PeerWait:
         self.blocked = 0  # waits that blocked
         self.contended = 0  # looks that found more runnable tasks than cores
         self.looks = 0
+        self.paced = 0  # looks that found most waits longer than PACED_WAIT
+        self._long = 0  # waits longer than PACED_WAIT since the last look
         self.ready: list = []
 
     def runnable(self) -> int | None:
@@ -486,12 +495,15 @@ class PeerWait:
             return None
 
     def _look(self) -> None:
-        self._count = 0
+        self._count, long_waits, self._long = 0, self._long, 0
         n = self.runnable()
         if n is None:
             return
         self.looks += 1
-        if n <= self.cores:
+        if 4 * long_waits > self.SAMPLE_EVERY:
+            self.spin = self.SPIN_SHORT
+            self.paced += 1
+        elif n <= self.cores:
             self.spin = self.SPIN_LONG
         else:
             self.spin = self.SPIN_SHORT
@@ -511,6 +523,8 @@ class PeerWait:
             if ready:
                 self.ready = ready
                 self.spun += 1
+                if mono() - t0 > self.PACED_WAIT:
+                    self._long += 1
                 return True
             if mono() >= end:
                 break
@@ -518,6 +532,8 @@ class PeerWait:
         ready = poll(max(0, math.ceil(rest * 1000.0))) if rest > 0.0 else []
         self.ready = ready
         self.blocked += 1
+        if mono() - t0 > self.PACED_WAIT:
+            self._long += 1
         return bool(ready)
 
     def close(self) -> None:
