@@ -427,3 +427,31 @@ def test_kill_9_leaves_a_file_pyulog_reads_to_the_last_flush(tmp_path):
     ts = _data(u)["sensor_combined"]["timestamp"]
     assert len(ts) == 499  # every sample up to the last flush (the first sample is logged by the second step)
     assert ts[0] == 1_000_000 and ts[-1] == 1_000_000 + 498 * 4000  # none of the 0.6 s buffered after it
+
+
+def test_sticks_are_logged_as_manual_control_setpoint_and_go_invalid_when_they_stop(tmp_path):
+    """MANUAL_CONTROL as PX4 scales it (x pitch, y roll, r yaw -1000..1000, z throttle 0..1000) in the
+    log as PX4's manual_control_setpoint (-1..1); half a second after the last one it is not valid."""
+    f = _Flight(tmp_path)
+    v, c = f.v, f.v.commander
+    v.run(0.5, f.each)
+    assert c.arm().ok and c.nav_commands.takeoff().ok
+    v.run(9.0, f.each)
+
+    def sticks(sv) -> None:
+        assert c.nav_commands.manual_control(250.0, -500.0, 750.0, 100.0).ok
+        f.each(sv)
+
+    v.run(1.0, sticks)
+    v.run(1.0, f.each)
+    assert c.nav_commands.land().ok
+    v.run(12.0, f.each)
+    assert not c.armed
+    v.run(0.5, f.each)
+    m = _data(ULog(str(f.log.paths[0])))["manual_control_setpoint"]
+    valid = [i for i, ok in enumerate(m["valid"]) if ok]
+    assert len(valid) >= 4  # 1 s of sticks at the default profile's 5 Hz
+    for i in valid:
+        assert (m["pitch"][i], m["roll"][i], m["yaw"][i]) == pytest.approx((0.25, -0.5, 0.1))
+        assert m["throttle"][i] == pytest.approx(0.5)  # z 750 of 0..1000 is +0.5 of -1..1
+    assert not m["valid"][-1]  # the sticks stopped: the last sample says so
