@@ -61,13 +61,17 @@ def pytest_xdist_auto_num_workers(config):
 
 
 def pytest_sessionstart(session):
-    """The compiled kernels (trisitl_foundation/compiled.py) compiled, or loaded from their cache, once
-    before any test: on a fresh clone the xdist workers and the SITL pairs then load them instead of
-    each compiling them at its first step (seconds each). In the controlling process only."""
+    """A kernel cache that is not complete (trisitl_foundation/compiled.py: a fresh clone, edited kernel
+    sources) filled once before any test, as ``trisitl run`` fills it: the xdist workers and the SITL
+    pairs then load the kernels instead of each compiling them at its first step (seconds each). A
+    complete cache is left to them. In the controlling process only."""
     if not hasattr(session.config, "workerinput"):
-        from trisitl.batch import warm_up
+        from trisitl_foundation import compiled
 
-        warm_up()
+        if compiled.COMPILED and not compiled.cache_is_warm():  # as trisitl run: a complete cache is loaded
+            from trisitl.batch import warm_up
+
+            warm_up()
 
 
 STRICT_SKIPS = "TRISITL_STRICT_SKIPS"  # set by .ci/run: where every extra is installed, a skip is a failure
