@@ -295,6 +295,7 @@ def test_plot_rejects_garbage_and_missing_files(tmp_path, capsys):
         assert not (out / "summary.json").exists()
 
 
+@pytest.mark.sitl  # loopback sockets (tests/README.md)
 def test_the_ground_station_socket_holds_a_flood_of_telemetry():
     """A vehicle at --speed max sends its telemetry on its own clock; the ground station's UDP socket asks for
     RECEIVE_BUFFER_BYTES (capped by the kernel's rmem_max) so a moment off the core does not drop the ACK awaited."""

@@ -392,6 +392,7 @@ def _free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.sitl  # loopback sockets (tests/README.md)
 def test_server_serves_the_page_and_three_js_from_the_package_and_no_network():
     served = _Served(ViewServer(Fleet(), 0, out=io.StringIO()))
     base = f"http://127.0.0.1:{served.server.http_port}"
@@ -413,6 +414,7 @@ def test_server_serves_the_page_and_three_js_from_the_package_and_no_network():
         assert "http://" not in text and "https://" not in text, f
 
 
+@pytest.mark.sitl  # loopback sockets (tests/README.md)
 def test_a_late_page_gets_the_current_state_at_once_and_truth_datagrams_reach_the_fleet():
     from websockets.sync.client import connect
 
@@ -496,6 +498,7 @@ def test_campaign_replay_view_plays_the_trials_flight_with_its_own_airframe(tmp_
         main(["campaign", "replay", str(out), "1"])
 
 
+@pytest.mark.sitl  # loopback sockets (tests/README.md)
 def test_the_tap_is_a_ground_station_of_the_view_link_it_asks_for_what_it_shows_at_wall_rates():
     """On the view link: HEARTBEAT, the shown streams asked for at their rates per wall second (at x1 first, then
     at the speed factor the plant's truth says), only the shown messages decoded, the lists downloaded."""
@@ -672,6 +675,7 @@ def test_estimator_error_takes_the_truth_nearest_to_the_estimate():
     assert v.estimate_error() == pytest.approx(0.05, abs=1e-6)
 
 
+@pytest.mark.sitl  # loopback sockets (tests/README.md)
 def test_the_view_link_streams_only_what_its_viewer_asks_and_the_gcs_link_is_as_without_it(tmp_path):
     """The autopilot's view link: HEARTBEAT only by default, and only to whoever talks to it; the viewer's
     SET_MESSAGE_INTERVAL changes that link's streams, not the GCS link's; its HEARTBEAT is no ground

@@ -253,6 +253,7 @@ def test_view_of_a_fleet_of_four_with_their_system_ids(tmp_path):
         sitl.stop()
 
 
+@pytest.mark.sitl  # trisitl view's server and Chromium on loopback (tests/README.md)
 def test_replay_of_a_tlog_with_its_slider_and_speed(tmp_path):
     log = tmp_path / "flight.tlog"
     write_tlog(log)  # a climb to 5 m at 1 m/s from t = 1 s
