@@ -87,7 +87,10 @@ async def fly(instance: int, log: list[str]) -> dict:
 
 
 def test_mavsdk_manual_control_in_position_mode(tmp_path):
-    out = fly_with_mavsdk(tmp_path, fly)
+    # --speed 2: the sticks come at 20 Hz of wall time, and a stall of the client's loop longer than
+    # COM_RC_LOSS_T (0.5 s of the vehicle's clock: 125 ms of wall time at --speed 4) on a loaded machine
+    # is a manual-control loss, which PX4 answers with Return
+    out = fly_with_mavsdk(tmp_path, fly, speed="2")
     assert math.hypot(*out["forward"][:2]) == pytest.approx(FORWARD, abs=0.1)
     assert out["mode"] == FlightMode.POSCTL
     assert out["climb"] == pytest.approx(-2.0, abs=0.1)
