@@ -444,7 +444,7 @@ class PeerWait:
     runnable tasks (``/proc/loadavg``, read every SAMPLE_EVERY waits, ~2 us): while we wait our peer is
     running (computing our answer), so more than ``cores`` runnable tasks means someone else wants a core.
     Where it cannot be read the spin stays short. A peer that paces itself (a plant at ``--speed 1`` or
-    ``4`` sends a sample every few milliseconds of wall time) is not worth a spin either: when more than a
+    ``2`` sends a sample every few milliseconds of wall time) is not worth a spin either: when more than a
     quarter of the last SAMPLE_EVERY waits outlasted PACED_WAIT (a step's datagrams come in twos or
     threes, the first after the pace's gap, the others at once; in lockstep at full speed a wait that long
     is a garbage collection's or a GPS fusion's, one in dozens), the spin is short as well, and the
@@ -481,7 +481,7 @@ class PeerWait:
         self.blocked = 0  # waits that blocked
         self.contended = 0  # looks that found more runnable tasks than cores
         self.looks = 0
-        self.paced = 0  # looks that found most waits longer than PACED_WAIT
+        self.paced = 0  # looks that found more than a quarter of the waits longer than PACED_WAIT
         self._long = 0  # waits longer than PACED_WAIT since the last look
         self.ready: list = []
 
@@ -522,9 +522,7 @@ class PeerWait:
             ready = poll(0)
             if ready:
                 self.ready = ready
-                self.spun += 1
-                if mono() - t0 > self.PACED_WAIT:
-                    self._long += 1
+                self.spun += 1  # within the spin: never longer than PACED_WAIT
                 return True
             if mono() >= end:
                 break
