@@ -50,7 +50,7 @@ elif importlib.util.find_spec("numba") is None:
 COMPILED = not REASON
 
 # the sources of every kernel and of what they call: a change to any of them is a new cache
-KERNEL_SOURCES = ("trisitl_foundation", "sitl_plant", "autopilot/control")
+KERNEL_SOURCES = ("trisitl_foundation", "sitl_plant", "autopilot/control", "autopilot/motion_planning", "trisitl/rl")
 _ROOT = Path(__file__).resolve().parents[1]
 
 

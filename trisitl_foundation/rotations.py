@@ -208,6 +208,7 @@ def euler_from_rot(R: Mat3) -> Vec3:
     return (roll, pitch, yaw)
 
 
+@jitable
 def rot_from_euler(roll: float, pitch: float, yaw: float) -> Mat3:
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)

@@ -9,13 +9,9 @@ into the :class:`AttitudeReference` the geometric controller flies directly
   feedforward when one is given (PX4's ``yaw_sp_move_rate``: about the world
   vertical, in the desired body frame);
 - body rates (attitude ignored): ``Omega_d`` is them, and ``R_d`` their
-  integral ``R_d <- R_d exp(Omega_d dt)`` from the attitude the vehicle had
-  when they began, kept within LEASH of the vehicle's attitude (a rate the
-  vehicle cannot follow does not wind up an attitude error) and within
-  MPC_TILTMAX_AIR: its tilt grows at most TILT_APPROACH times the tilt left
-  to the limit per second (it stops at the limit without the vehicle
-  overshooting it), and while that acts the roll and pitch rates are not fed
-  forward;
+  integral from the attitude the vehicle had when they began
+  (:func:`autopilot.motion_planning.body_rates.integrate_body_rates`: within
+  LEASH of the vehicle's attitude and approaching MPC_TILTMAX_AIR smoothly);
 - the thrust, normalised 0..1 of the maximum collective thrust as PX4's
   multicopter thrust; ignored (type_mask bit 6): the last one given, the
   hover thrust before any (PX4 would fly zero thrust).
@@ -28,19 +24,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import cast
 
-from trisitl_foundation.rotations import Mat3, Vec3, euler_from_rot, log_so3, mat_t_mul, quat_to_rot
+from trisitl_foundation.rotations import Mat3, Vec3, euler_from_rot, quat_to_rot
 
 from autopilot.system.command_result import CommandResult, denied
 from autopilot.control.controller import AttitudeReference
-from autopilot.control.envelope import limit_tilt
 from autopilot.estimation.estimator import Estimate
+from autopilot.motion_planning.body_rates import integrate_body_rates
 
 MAX_BODY_RATE = math.radians(360.0)  # rad/s, per axis: faster setpoints are refused
-LEASH = math.radians(30.0)  # rad: how far an integrated body-rate attitude may run ahead of the vehicle
-# 1/s: the tilt of an integrated body-rate attitude grows at most this x what is left to MPC_TILTMAX_AIR
-TILT_APPROACH = 2.0
 # of the hover thrust: below it the setpoint lets the vehicle down (a landing, for the land detector)
 LANDING_THRUST = 0.5
 CLIMB_TARGET = 1.0  # m: the target above the vehicle of an attitude setpoint that climbs (a lift-off request)
@@ -83,32 +75,6 @@ def attitude_setpoint(
     return AttitudeSetpoint(None, tuple(body_rates), None, thrust)  # type: ignore[arg-type]  # q None: body_rates given (checked above), 3 rates
 
 
-def _tilt(R: Mat3) -> float:
-    """Angle of the body z axis from the vertical (rad)."""
-    return math.acos(max(-1.0, min(1.0, R[2][2])))
-
-
-def _mul(A: Mat3, B: Mat3) -> Mat3:
-    return cast(
-        Mat3,
-        tuple(tuple(A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j] for j in range(3)) for i in range(3)),
-    )
-
-
-def _exp(v: Vec3) -> Mat3:
-    """``exp(sk(v))`` (Rodrigues)."""
-    x, y, z = v
-    t = math.sqrt(x * x + y * y + z * z)
-    if t < 1e-12:
-        return ((1.0, -z, y), (z, 1.0, -x), (-y, x, 1.0))
-    a, b = math.sin(t) / t, (1.0 - math.cos(t)) / (t * t)
-    return (
-        (1.0 - b * (y * y + z * z), -a * z + b * x * y, a * y + b * x * z),
-        (a * z + b * x * y, 1.0 - b * (x * x + z * z), -a * x + b * y * z),
-        (-a * y + b * x * z, a * x + b * y * z, 1.0 - b * (x * x + y * y)),
-    )
-
-
 class OffboardAttitude:
     """The reference of an attitude or body-rate setpoint stream (one per offboard mode)."""
 
@@ -147,20 +113,9 @@ class OffboardAttitude:
             omega_d = (w * R_d[2][0], w * R_d[2][1], w * R_d[2][2]) if w else ZERO
         else:
             omega_d = sp.body_rates  # type: ignore[assignment]  # an AttitudeSetpoint has one or the other
-            R_d = _mul(
-                self.R_d if self.R_d is not None else e.R, _exp((omega_d[0] * dt, omega_d[1] * dt, omega_d[2] * dt))
-            )
-            err = log_so3(mat_t_mul(e.R, R_d))  # R_d relative to the vehicle, in its body frame
-            n = math.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
-            if n > LEASH:
-                R_d = _mul(e.R, _exp((err[0] * LEASH / n, err[1] * LEASH / n, err[2] * LEASH / n)))
-            # toward the tilt limit the tilt may grow at most TILT_APPROACH x what is left of it, so the
-            # integrated attitude stops at the limit smoothly and the vehicle does not overshoot it
+            R_prev = self.R_d if self.R_d is not None else e.R
             tilt_max = math.radians(self.nav.params["MPC_TILTMAX_AIR"])
-            tilt_before = _tilt(self.R_d if self.R_d is not None else e.R)
-            R_d, tilted = limit_tilt(R_d, tilt_before + max(0.0, tilt_max - tilt_before) * TILT_APPROACH * dt)
-            if tilted:  # held at the limit: no roll or pitch rate carries it further
-                omega_d = (0.0, 0.0, omega_d[2])
+            R_d, omega_d = integrate_body_rates(R_prev, e.R, omega_d, dt, tilt_max)
             self.R_d = R_d
         self.reference = attitude_reference(self.nav, e, R_d, omega_d, self.thrust)
         return self.reference

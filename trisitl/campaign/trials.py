@@ -12,6 +12,7 @@ from arming on the ground to landing).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import resource
 import time
@@ -74,10 +75,16 @@ class TrialSetup:
 
 
 def nominal_airframe(spec: CampaignSpec) -> Airframe:
-    if spec.airframe_text:
+    """The spec's airframe before its draws (an Airframe is immutable: parsed once a text)."""
+    return _parsed_airframe(spec.airframe_text or "", spec.airframe_source)
+
+
+@functools.lru_cache(maxsize=16)
+def _parsed_airframe(text: str, source: str) -> Airframe:
+    if text:
         import tomllib
 
-        return parse_airframe(tomllib.loads(spec.airframe_text), spec.airframe_source)
+        return parse_airframe(tomllib.loads(text), source)
     return load_airframe()
 
 

@@ -35,6 +35,7 @@ from typing import cast
 import numpy as np
 
 from trisitl_foundation.airframe import Airframe
+from trisitl_foundation.compiled import jitable
 from trisitl_foundation.rotations import Vec3, rot_from_euler
 
 from autopilot.control.allocation import AllocationModel, hover_trim
@@ -81,8 +82,9 @@ class ActionScales:
             raise ValueError(f"action scale tilt_max must be below pi/2 rad, got {self.tilt_max!r}")
 
 
-def _from_unit(a: float, lo: float, hi: float) -> float:
-    """``[-1, 1]`` onto ``[lo, hi]``."""
+@jitable
+def from_unit(a: float, lo: float, hi: float) -> float:
+    """``[-1, 1]`` onto ``[lo, hi]`` (also compiled into the vector environments' kernel)."""
     return lo + 0.5 * (a + 1.0) * (hi - lo)
 
 
@@ -138,7 +140,7 @@ class MotorLayer(ActionLayer):
     def command(self, a: np.ndarray, state: VehicleState, dt: float) -> ActuatorCommand:
         act = self.af.actuators
         lo, hi = act.rotor_speed_min, act.rotor_speed_max
-        w = cast(tuple[float, float, float], tuple(_from_unit(float(x), lo, hi) for x in a[:3]))
+        w = cast(tuple[float, float, float], tuple(from_unit(float(x), lo, hi) for x in a[:3]))
         return ActuatorCommand(w, float(a[3]) * act.servo_angle_max)
 
     def encode(self, rotor_speeds, servo_angle: float) -> np.ndarray:
@@ -191,7 +193,7 @@ class RatesLayer(_AttitudeLayer):
     def command(self, a: np.ndarray, state: VehicleState, dt: float) -> ActuatorCommand:
         r = self.scales.rate_max
         rates = (float(a[1]) * r, float(a[2]) * r, float(a[3]) * r)
-        return self._fly(AttitudeSetpoint(None, rates, None, _from_unit(float(a[0]), 0.0, 1.0)), state, dt)
+        return self._fly(AttitudeSetpoint(None, rates, None, from_unit(float(a[0]), 0.0, 1.0)), state, dt)
 
     def hold(self, hover_point: Vec3 = (0.0, 0.0, 0.0)) -> np.ndarray:
         return np.array([_to_unit(self.nav.hover_thrust, 0.0, 1.0), 0.0, 0.0, 0.0], np.float32)
@@ -204,7 +206,7 @@ class AttitudeLayer(_AttitudeLayer):
     def command(self, a: np.ndarray, state: VehicleState, dt: float) -> ActuatorCommand:
         tilt = self.scales.tilt_max
         R_d = rot_from_euler(float(a[1]) * tilt, float(a[2]) * tilt, float(a[3]) * math.pi)
-        return self._fly(AttitudeSetpoint(R_d, None, None, _from_unit(float(a[0]), 0.0, 1.0)), state, dt)
+        return self._fly(AttitudeSetpoint(R_d, None, None, from_unit(float(a[0]), 0.0, 1.0)), state, dt)
 
     def hold(self, hover_point: Vec3 = (0.0, 0.0, 0.0)) -> np.ndarray:
         return np.array([_to_unit(self.nav.hover_thrust, 0.0, 1.0), 0.0, 0.0, self.yaw / math.pi], np.float32)

@@ -33,7 +33,7 @@ from trisitl.headless import OnSensors
 from trisitl.paper import PLANT_DT_S, paper_reference
 from trisitl.rl.action_layers import ActionLayer, ActionScales, layer_class, trim_command
 from trisitl.rl.randomisation import Randomisation
-from trisitl.rl.rewards import RewardWeights, reward_terms
+from trisitl.rl.rewards import RewardWeights, action_change, dist3, lost_message, reward_terms, step_outcome
 from trisitl_foundation.rotations import Vec3, quat_to_rot
 
 from autopilot.control.controller import ReferenceSample, ResolverConfig, VehicleState
@@ -228,24 +228,25 @@ class TriRotorEnv(gymnasium.Env):
         ref = self.reference(t)
         reached, done = self._progress(truth.position)
         ref = self.reference(t) if reached else ref
-        e_x = math.dist(truth.position, ref.position)
-        e_v = math.dist(truth.velocity, ref.velocity)
-        tilt = math.acos(max(-1.0, min(1.0, truth.R[2][2])))
-        lost = ""
-        if not all(math.isfinite(c) for c in (*truth.position, *truth.velocity, *truth.angular_velocity)):
-            lost = f"non-finite state at t={t:.3f} s"
-        elif tilt > self.lost_tilt:
-            lost = f"tilt {math.degrees(tilt):.1f} deg > {math.degrees(self.lost_tilt):g}"
-        elif e_x > self.lost_error_m:
-            lost = f"position error {e_x:.2f} m > {self.lost_error_m:g}"
+        e_x, e_v, tilt, wn, code = step_outcome(
+            truth.position,
+            truth.velocity,
+            truth.R,
+            truth.angular_velocity,
+            ref.position,
+            ref.velocity,
+            self.lost_tilt,
+            self.lost_error_m,
+        )
+        lost = lost_message(code, t, tilt, e_x, self.lost_tilt, self.lost_error_m)
         terms = reward_terms(
             self.weights,
             self.Tc,
             e_x if not lost else self.lost_error_m,
             e_v if math.isfinite(e_v) else 0.0,
             tilt,
-            math.hypot(*truth.angular_velocity) if not lost else 0.0,
-            float(np.abs(a - self._last_action).sum()),
+            wn if not lost else 0.0,
+            float(action_change(a, self._last_action)),
             bool(lost),
             reached,
         )
@@ -264,6 +265,14 @@ class TriRotorEnv(gymnasium.Env):
         if self.sensors is not None and self.sensors.errors:
             _, info["estimator_attitude_error_rad"], info["estimator_position_error_m"] = self.sensors.errors[-1]
         return obs, float(sum(terms.values())), terminated, truncated, info
+
+    def copy_for_vector(self) -> "TriRotorEnv":
+        """Another vehicle of the same options for a vector environment (:mod:`trisitl.rl.vector`):
+        the parsed spec, weights and parameters shared (read only), its own generator and episode."""
+        other = copy.copy(self)
+        other._np_random, other._np_random_seed = None, None
+        other.plant, other._renderer = None, None
+        return other
 
     def hold_action(self) -> np.ndarray:
         """The action that asks the current layer for a hover at the reference's start (after reset)."""
@@ -345,7 +354,7 @@ class WaypointEnv(TriRotorEnv):
         return ReferenceSample(cast(Vec3, tuple(float(c) for c in self.waypoints[i])))
 
     def _progress(self, position: Vec3) -> tuple[int, bool]:
-        if self.index < self.n_waypoints and math.dist(position, self.waypoints[self.index]) < self.acceptance_m:
+        if self.index < self.n_waypoints and dist3(*position, *self.waypoints[self.index]) < self.acceptance_m:
             self.index += 1
             return 1, self.index == self.n_waypoints
         return 0, False
