@@ -1,6 +1,7 @@
 """What an agent's action means: the five layers it may act through (``control_mode=``).
 
-Every action is a float32 vector in ``[-1, 1]^n``; each layer scales it to its own units
+Every action is a vector in ``[-1, 1]^n`` (the action space is float32; a float64 action is scaled
+as it is, without a float32 rounding); each layer scales it to its own units
 (:class:`ActionScales`) and turns it into the plant's :class:`~sitl_plant.actuators.ActuatorCommand`
 through as much of the paper's controller as it leaves to the vehicle:
 
@@ -142,14 +143,16 @@ class MotorLayer(ActionLayer):
         return ActuatorCommand(w, float(a[3]) * act.servo_angle_max)
 
     def encode(self, rotor_speeds, servo_angle: float) -> np.ndarray:
-        """The action of these rotor speeds (rpm) and servo angle (rad)."""
+        """The action of these rotor speeds (rpm) and servo angle (rad), in float64: the environment
+        scales a float64 action as it is, so :meth:`command` gives them back to the last bit or so
+        (in float32 they would be off by up to 2.4e-4 rpm and 4e-8 rad)."""
         act = self.af.actuators
         lo, hi = act.rotor_speed_min, act.rotor_speed_max
-        return np.array([*(_to_unit(w, lo, hi) for w in rotor_speeds), servo_angle / act.servo_angle_max], np.float32)
+        return np.array([*(_to_unit(w, lo, hi) for w in rotor_speeds), servo_angle / act.servo_angle_max], np.float64)
 
     def hold(self, hover_point: Vec3 = (0.0, 0.0, 0.0)) -> np.ndarray:
         cmd = trim_command(self.af)
-        return self.encode(cmd.rotor_speeds, cmd.servo_angle)
+        return self.encode(cmd.rotor_speeds, cmd.servo_angle).astype(np.float32)  # in the action space
 
 
 class _ControllerLayer(ActionLayer):
