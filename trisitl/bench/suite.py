@@ -76,6 +76,7 @@ from pathlib import Path
 from typing import Any, cast
 
 from trisitl.bench.rotorpy_reference import ROTORPY_KEYS  # the figures that may be null (with a reason)
+from trisitl.bench.vector_env import VECTOR_KEYS
 
 REQUIRED_KEYS = (
     "control_step_us",
@@ -109,6 +110,7 @@ EXTRA_KEYS = (
     "batch_plant_step_us",
     "kernel_compile_s",
     "kernel_cache_load_s",
+    *VECTOR_KEYS,
 )
 UNITS = {
     "control_step_us": "us",
@@ -140,6 +142,7 @@ UNITS = {
     "batch_plant_step_us": "us",
     "kernel_compile_s": "s",
     "kernel_cache_load_s": "s",
+    **{k: "us" for k in VECTOR_KEYS},
 }
 
 # calls and run lengths: the quick suite (CI smoke test) keeps the keys and shortens everything
@@ -707,6 +710,12 @@ def bench_fleet(window: float, pairs=(1, 2, 4), hover: bool = True) -> dict:
     return out
 
 
+def bench_vector_env(quick: bool) -> dict:
+    from trisitl.bench import vector_env
+
+    return vector_env.measure(quick)
+
+
 def bench_wire(round_trips: int) -> dict:
     """The wire's ping-pong limit, the lockstep figures' reference (:mod:`trisitl.bench.wire_pingpong`)."""
     from trisitl.bench.wire_pingpong import measure
@@ -800,6 +809,7 @@ def goals(result: dict) -> dict:
     p99 = result.get("autopilot_step_p99_us")
     f1 = result.get("fleet_speed_total_1")
     shares = {n: ratio(f"fleet_speed_total_{n}", "fleet_speed_total_1") for n in (2, 4)}
+    vec = {n: ratio(f"vector_env_step_us_{n}", "rotorpy_se3_update_us") for n in (256, 4096)}
     return {
         "control_step_vs_rotorpy_se3": {"value": r1, "goal": "<= 0.25", "met": None if r1 is None else r1 <= 0.25},
         "plant_vs_rotorpy_realtime": {"value": r2, "goal": ">= 20", "met": None if r2 is None else r2 >= 20.0},
@@ -809,6 +819,10 @@ def goals(result: dict) -> dict:
         **{
             f"fleet_{n}_pairs_vs_1": {"value": v, "goal": ">= 0.8", "met": None if v is None else v >= 0.8}
             for n, v in shares.items()
+        },
+        **{
+            f"vector_env_{n}_vs_rotorpy_se3": {"value": v, "goal": "<= 0.01", "met": None if v is None else v <= 0.01}
+            for n, v in vec.items()
         },
     }
 
@@ -876,6 +890,11 @@ def run_suite(quick: bool = False, lockstep_instance: int = LOCKSTEP_INSTANCE, p
                 "kernel_cache_load_s",
             ),
             lambda: bench_kernels(airframe, sizes["calls"], flight(), afresh=sizes["compile_afresh"]),
+        ),
+        (
+            "vector environment (N vehicles in one env)",
+            VECTOR_KEYS,
+            lambda: bench_vector_env(quick),
         ),
         (
             "the wire alone (ping-pong)",

@@ -90,14 +90,16 @@ def _parsed_airframe(text: str, source: str) -> Airframe:
 
 def _airframe(nominal: Airframe, values: dict, section: str) -> Airframe:
     v = {k.split(".", 1)[1]: x for k, x in values.items() if k.startswith(section + ".")}
-    J: Any = [list(r) for r in nominal.J]  # rows to set the diagonal in, then the tuple of rows an Airframe holds
-    for i, name in enumerate(("Jxx", "Jyy", "Jzz")):
-        if name in v:
-            J[i][i] = v[name]
-    s = v.get("inertia_scale", 1.0)
-    J = tuple(tuple(x * s for x in r) for r in J)
-    fields = {k: v[k] for k in ("mass", "c_T", "c_Q", "l1", "l2", "l3", "drag_coefficient") if k in v}
-    af = dataclasses.replace(nominal, J=J, **fields)
+    af = nominal  # nothing drawn: the nominal airframe itself (immutable)
+    if v:
+        J: Any = [list(r) for r in nominal.J]  # rows to set the diagonal in, then the tuple of rows an Airframe holds
+        for i, name in enumerate(("Jxx", "Jyy", "Jzz")):
+            if name in v:
+                J[i][i] = v[name]
+        s = v.get("inertia_scale", 1.0)
+        J = tuple(tuple(x * s for x in r) for r in J)
+        fields = {k: v[k] for k in ("mass", "c_T", "c_Q", "l1", "l2", "l3", "drag_coefficient") if k in v}
+        af = dataclasses.replace(nominal, J=J, **fields)
     if 3 * af.thrust_max <= af.weight:
         raise ValueError(f"{section}: {3 * af.thrust_max:.2f} N of thrust cannot lift {af.weight:.2f} N")
     return af

@@ -203,7 +203,7 @@ class TriRotorEnv(gymnasium.Env):
         info = {
             "trial": ep.trial,
             "draw": ep.values,
-            "campaign": copy.deepcopy(self.randomisation.campaign_json),  # the caller's own (it may change it)
+            "campaign": self.randomisation.campaign_json,
             "skipped_trials": list(ep.skipped),
         }
         return self._observation(self.state, self.reference(0.0)), info

@@ -82,7 +82,9 @@ class Randomisation:
                 )
             tables["sensors"] = {**sensors, "estimator": "ekf" if observation == "ekf" else "groundtruth"}
         self.spec: CampaignSpec = spec_from_tables({**tables, "campaign": camp, "scenario": scenario}, source, base)
-        self.campaign_json = json.loads(json.dumps(spec_to_json(self.spec)))  # what a results folder holds
+        # what a results folder's campaign.json holds, as JSON text: immutable, so every episode's info
+        # carries it without a copy
+        self.campaign_json = json.dumps(spec_to_json(self.spec), indent=1) + "\n"
 
     def draw(self, rng, trial: int | None = None) -> Episode:
         """Trial ``trial`` (None: drawn from ``rng``), skipping drawn trials that cannot fly."""
@@ -104,5 +106,6 @@ def write_replay(info: dict, out) -> Path:
     from: its ``campaign.json``, from the ``info`` of the episode's ``reset``. Returns the folder."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "campaign.json").write_text(json.dumps(info["campaign"], indent=1) + "\n")
+    campaign = info["campaign"]
+    (out / "campaign.json").write_text(campaign if isinstance(campaign, str) else json.dumps(campaign, indent=1) + "\n")
     return out
