@@ -29,6 +29,7 @@ the EKF's estimate, as the environment observes).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import cast
 
@@ -228,18 +229,29 @@ class _SetpointLayer(_ControllerLayer):
         return self._command(self.controller.update(state, ReferenceSample(p, v, acc, self.yaw), dt))
 
 
+def position_setpoint(a: Sequence[float] | np.ndarray, origin: Vec3, position_range: float) -> Vec3:
+    """The position layer's NED setpoint (m) of action ``a`` (already within ``[-1, 1]``): ``origin
+    + a * position_range`` per axis. The environments' origin is (0, 0, 0); a policy flown on an
+    autopilot puts it where the task's origin is in the autopilot's local frame (the hover point)."""
+    r, o = position_range, origin
+    return (o[0] + float(a[0]) * r, o[1] + float(a[1]) * r, o[2] + float(a[2]) * r)
+
+
+def position_action(setpoint: Vec3, origin: Vec3, position_range: float) -> np.ndarray:
+    """The position layer's action (float32) of a NED setpoint: :func:`position_setpoint`'s inverse."""
+    r, o = position_range, origin
+    return np.array([(setpoint[i] - o[i]) / r for i in range(3)], np.float32)
+
+
 class PositionLayer(_SetpointLayer):
     mode = "position"
     labels = ("north setpoint", "east setpoint", "down setpoint")
 
     def command(self, a: np.ndarray, state: VehicleState, dt: float) -> ActuatorCommand:
-        r, o = self.scales.position_range, self.origin
-        sp = (o[0] + float(a[0]) * r, o[1] + float(a[1]) * r, o[2] + float(a[2]) * r)
-        return self._fly(sp, None, state, dt)
+        return self._fly(position_setpoint(a, self.origin, self.scales.position_range), None, state, dt)
 
     def hold(self, hover_point: Vec3 = (0.0, 0.0, 0.0)) -> np.ndarray:
-        r, o = self.scales.position_range, self.origin
-        return np.array([(hover_point[i] - o[i]) / r for i in range(3)], np.float32)
+        return position_action(hover_point, self.origin, self.scales.position_range)
 
 
 class VelocityLayer(_SetpointLayer):

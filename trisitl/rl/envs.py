@@ -32,6 +32,7 @@ except ImportError as exc:  # the rl extra
 from trisitl.headless import OnSensors
 from trisitl.paper import PLANT_DT_S, paper_reference
 from trisitl.rl.action_layers import ActionLayer, ActionScales, layer_class, trim_command
+from trisitl.rl.observation import observation_bounds, observation_vector
 from trisitl.rl.randomisation import Randomisation
 from trisitl.rl.rewards import RewardWeights, reward_terms
 from trisitl_foundation.rotations import Vec3, quat_to_rot
@@ -41,20 +42,7 @@ from autopilot.motion_planning.reference import HoldReference
 from autopilot.system.params import ParamStore
 from sitl_plant.dynamics import Plant
 
-# the observation, in order: (name, size, bound, units); each entry is clipped to +-bound
-OBSERVATION = (
-    ("position error (NED, from the reference)", 3, 20.0, "m"),
-    ("velocity error (NED)", 3, 20.0, "m/s"),
-    ("attitude R, body FRD to NED, row by row", 9, 1.0, "1"),
-    ("angular velocity (body FRD)", 3, 20.0, "rad/s"),
-    ("reference velocity (NED)", 3, 20.0, "m/s"),
-)
-OBSERVATION_SIZE = sum(n for _, n, _, _ in OBSERVATION)  # and then the previous action
 OBSERVATIONS = ("truth", "ekf")
-
-
-def _bounds(action_size: int) -> np.ndarray:
-    return np.concatenate([np.full(n, b) for _, n, b, _ in OBSERVATION] + [np.ones(action_size)]).astype(np.float32)
 
 
 class TriRotorEnv(gymnasium.Env):
@@ -133,7 +121,7 @@ class TriRotorEnv(gymnasium.Env):
         self.params = ParamStore(1.0, None, params)  # (the mass is the gain check's: not read here)
         n = self.layer_class.size
         self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
-        high = _bounds(n)
+        high = observation_bounds(n)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self._high = high
         self._renderer: Any = None
@@ -162,18 +150,16 @@ class TriRotorEnv(gymnasium.Env):
         return truth if self.sensors is None else self.sensors.vehicle_state(self.t, truth)
 
     def _observation(self, state: VehicleState, ref: ReferenceSample) -> np.ndarray:
-        p, v, rp, rv = state.position, state.velocity, ref.position, ref.velocity
-        x = np.array(
-            [p[0] - rp[0], p[1] - rp[1], p[2] - rp[2], v[0] - rv[0], v[1] - rv[1], v[2] - rv[2]]
-            + [c for row in state.R for c in row]
-            + list(state.angular_velocity)
-            + list(rv)
-            + list(self._last_action),
-            dtype=np.float64,
+        return observation_vector(
+            state.position,
+            state.velocity,
+            state.R,
+            state.angular_velocity,
+            ref.position,
+            ref.velocity,
+            self._last_action,
+            self._high,
         )
-        if not np.all(np.isfinite(x)):  # a state gone non-finite (the step that ends the episode)
-            x = np.nan_to_num(x, nan=0.0)
-        return np.clip(x, -self._high, self._high).astype(np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """``options``: ``{"trial": i}`` flies trial ``i`` of the spec (a draw from an info, again)."""
