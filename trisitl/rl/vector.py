@@ -35,6 +35,7 @@ from gymnasium.vector.utils import batch_space
 
 from trisitl.rl.action_layers import from_unit
 from trisitl.rl.envs import HoverEnv, TrackPaperTrajectoryEnv, TriRotorEnv, WaypointEnv
+from trisitl.rl.observation import OBSERVATION_SIZE, clipped, observation_row
 from trisitl.rl.rewards import TERMS, action_change, dist3, lost_message, step_outcome, terms_of, weight_tuple
 from trisitl_foundation.compiled import COMPILED, kernel, matrix
 from trisitl_foundation.rotations import quat_to_rot, rot_from_euler
@@ -52,7 +53,6 @@ from sitl_plant.layout import STATE_SIZE as PLANT_STATE
 
 MODES = ("motors", "rates", "attitude", "position", "velocity")  # the kernels' mode numbers, in order
 ZERO = (0.0, 0.0, 0.0)
-OBSERVED = 21  # the observation's entries before the previous action (trisitl.rl.envs.OBSERVATION)
 MIN_BLOCK = 512  # vehicles: fewer a thread cost more in handing them over than the thread saves
 
 
@@ -175,17 +175,10 @@ def outcome_kernel(
         for j in range(len(terms)):
             TM[k][j] = terms[j]
             total += terms[j]
-        la, o = LA[k], OBS[k]
+        la = LA[k]
         for j in range(len(la)):
             la[j] = A[k][j]  # (a float32 row: rounded as astype(float32) rounds)
-            o[OBSERVED + j] = la[j]
-        for j in range(3):
-            o[j] = x[j] - ref_x[j]
-            o[3 + j] = v[j] - ref_v[j]
-            o[15 + j] = w[j]
-            o[18 + j] = ref_v[j]
-            for i in range(3):
-                o[6 + 3 * j + i] = R[j][i]
+        observation_row(OBS[k], x, v, R, w, ref_x, ref_v, la)
         out = OUT[k]
         out[0], out[1], out[2], out[3], out[4] = t, total, code, e_x, tilt
         out[5] = 1.0 if complete else 0.0
@@ -277,7 +270,7 @@ class TriRotorVectorEnv(VectorEnv):
         self.LA = np.zeros((N, self.n_action), np.float32)
         self.TM = _rows(N, len(TERMS))
         self.OUT = _rows(N, 7)
-        self.OBS = _rows(N, OBSERVED + self.n_action)
+        self.OBS = _rows(N, OBSERVATION_SIZE + self.n_action)
         self.steps = np.zeros(N, np.int64) if COMPILED else [0] * N
         self.WI = np.zeros(N, np.int64) if COMPILED else [0] * N
         self._refs: Any = None
@@ -285,7 +278,7 @@ class TriRotorVectorEnv(VectorEnv):
         self._python: list[int] = []  # vehicles whose wind field or battery moves in Python
         self._autoreset = np.zeros(N, dtype=bool)
         self._trial = np.zeros(N, dtype=np.int64)
-        self._obs = np.zeros((N, OBSERVED + self.n_action), np.float32)
+        self._obs = np.zeros((N, OBSERVATION_SIZE + self.n_action), np.float32)
         # the vehicles cut into one block a thread (the kernels release the GIL): blocks of at least
         # MIN_BLOCK vehicles, one a core this process may use unless ``threads`` says
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -402,10 +395,7 @@ class TriRotorVectorEnv(VectorEnv):
             raise RuntimeError("step() before reset()")
         self._kernels(A, active)
         out = np.asarray(self.OUT)
-        obs = np.asarray(self.OBS)
-        if not np.all(np.isfinite(obs[active])):
-            obs = np.nan_to_num(obs, nan=0.0)
-        obs = np.clip(obs, -self._high, self._high).astype(np.float32)
+        obs = clipped(np.asarray(self.OBS), self._high)
         self._obs[active] = obs[active]
         t = out[:, 0]
         code = out[:, 2].astype(np.int64)
