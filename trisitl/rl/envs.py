@@ -55,8 +55,9 @@ class TriRotorEnv(gymnasium.Env):
     dict; :mod:`trisitl.rl.randomisation`). ``episode_s``: the episode's length (s; then
     truncated). ``control_rate`` (Hz) and ``plant_dt`` (s): the paper's 60 Hz and 1/240 s.
     ``ideal_actuators``: the paper's actuators (no motor lag, no servo slew). ``resolver``:
-    newton (Table 2: 12 iterations) or closed_form. ``params``: autopilot parameter overrides (the
-    MPC_* limits of the setpoint tracker, MPC_TILTMAX_AIR of body rates). ``action_scales``:
+    closed_form (the autopilot's default) or newton (Table 2: 12 iterations). ``params``:
+    autopilot parameter overrides (the MPC_* limits of the setpoint tracker, MPC_TILTMAX_AIR of
+    body rates). ``action_scales``:
     :class:`~trisitl.rl.action_layers.ActionScales` or a dict. ``ekf_settle_s``: the EKF's time
     on the ground before the episode (it learns the gyro bias). ``lost_tilt_deg``,
     ``lost_error_m``: beyond them control is lost and the episode ends.
@@ -78,7 +79,7 @@ class TriRotorEnv(gymnasium.Env):
         control_rate: float = 60.0,
         plant_dt: float = PLANT_DT_S,
         ideal_actuators: bool = False,
-        resolver: str = "newton",
+        resolver: str = "closed_form",
         params: dict | None = None,
         action_scales=None,
         ekf_settle_s: float = 30.0,

@@ -185,20 +185,28 @@ def outcome_kernel(
         out[6] = WI[k]
 
 
+COMMAND, PLANTS, OUTCOME = 1, 2, 4  # vector_step's phases
+ALL_PHASES = COMMAND | PLANTS | OUTCOME
+
+
 @kernel
 def vector_step(
-    mode, waypoint_task, A, active, PS, PP, CS, CP, CO, TR, lim, RA, ML, scales, Tc, C, sub, steps, refs, WP, WI,
-    limits, weights, LA, OBS, TM, OUT,
+    phases, mode, waypoint_task, A, active, PS, PP, CS, CP, CO, TR, lim, RA, ML, scales, Tc, C, sub, steps, refs, WP,
+    WI, limits, weights, LA, OBS, TM, OUT,
 ):  # fmt: skip
-    """One control period of every active vehicle in one call (no wind field nor battery in Python):
-    :func:`command_kernel`, :func:`plants_kernel`, :func:`outcome_kernel`. ``limits``: the waypoint
-    acceptance (m), the lost tilt (rad) and the lost position error (m)."""
-    command_kernel(mode, A, active, PS, CS, CP, CO, TR, lim, RA, ML, scales, Tc, C)
-    plants_kernel(PS, PP, C, active, sub)
-    outcome_kernel(
-        waypoint_task, active, PS, steps, Tc, refs, WP, WI, limits[0], limits[1], limits[2], weights, A, LA, OBS, TM,
-        OUT,
-    )  # fmt: skip
+    """A control period of every active vehicle in one call: the ``phases`` asked (a sum of
+    COMMAND, PLANTS, OUTCOME): :func:`command_kernel`, :func:`plants_kernel` (``sub`` steps),
+    :func:`outcome_kernel`. ``limits``: the waypoint acceptance (m), the lost tilt (rad) and the
+    lost position error (m)."""
+    if phases & COMMAND:
+        command_kernel(mode, A, active, PS, CS, CP, CO, TR, lim, RA, ML, scales, Tc, C)
+    if phases & PLANTS:
+        plants_kernel(PS, PP, C, active, sub)
+    if phases & OUTCOME:
+        outcome_kernel(
+            waypoint_task, active, PS, steps, Tc, refs, WP, WI, limits[0], limits[1], limits[2], weights, A, LA, OBS,
+            TM, OUT,
+        )  # fmt: skip
 
 
 def _rows(rows: int, n: int):
@@ -431,43 +439,36 @@ class TriRotorVectorEnv(VectorEnv):
         refs = self._refs if self._refs is not None else self.WP  # (the waypoint task reads WP)
         limits = self._pack((getattr(e, "acceptance_m", 0.0), e.lost_tilt, e.lost_error_m))
         lim, scales, weights = self._pack(self._lim), self._pack(self._scales), self._pack(self._weights)
-        if not self._python:
-            N = self.num_envs
+        N = self.num_envs
 
-            def block(lo: int, hi: int) -> None:
-                def r(x):  # the block's rows (all of them as they are: interpreted lists sliced would be copies)
-                    return x if (lo, hi) == (0, N) else x[lo:hi]
+        def block(lo: int, hi: int, phases: int = ALL_PHASES, sub: int = self.sub) -> None:
+            def r(x):  # the block's rows (all of them as they are: interpreted lists sliced would be copies)
+                return x if (lo, hi) == (0, N) else x[lo:hi]
 
-                vector_step(
-                    self.mode, self.waypoint_task, r(A), r(active), r(self.PS), r(self.PP), r(self.CS), r(self.CP),
-                    r(self.CO), r(self.TR), lim, r(self.RA), r(self.ML), scales, self.Tc, r(self.C), self.sub,
-                    r(self.steps), refs, r(self.WP), r(self.WI), limits, weights, r(self.LA), r(self.OBS), r(self.TM),
-                    r(self.OUT),
-                )  # fmt: skip
+            vector_step(
+                phases, self.mode, self.waypoint_task, r(A), r(active), r(self.PS), r(self.PP), r(self.CS),
+                r(self.CP), r(self.CO), r(self.TR), lim, r(self.RA), r(self.ML), scales, self.Tc, r(self.C), sub,
+                r(self.steps), refs, r(self.WP), r(self.WI), limits, weights, r(self.LA), r(self.OBS), r(self.TM),
+                r(self.OUT),
+            )  # fmt: skip
 
-            if self._pool is None:
-                block(0, N)
-            else:
-                for f in [self._pool.submit(block, lo, hi) for lo, hi in self._blocks]:
-                    f.result()
-            return
-        command_kernel(
-            self.mode, A, active, self.PS, self.CS, self.CP, self.CO, self.TR, lim, self.RA, self.ML, scales, self.Tc,
-            self.C,
-        )  # fmt: skip
-        plants = [self.envs[k].plant for k in self._python]
-        for _ in range(self.sub):  # a wind field or a battery moved around each plant step, as Plant.step moves them
-            for k, p in zip(self._python, plants):
-                if active[k] and p._wind_field is not None:  # type: ignore[union-attr]
-                    p.move_wind()  # type: ignore[union-attr]
-            plants_kernel(self.PS, self.PP, self.C, active, 1)
-            for k, p in zip(self._python, plants):
-                if active[k] and p.battery is not None:  # type: ignore[union-attr]
-                    p.drain_battery()  # type: ignore[union-attr]
-        outcome_kernel(
-            self.waypoint_task, active, self.PS, self.steps, self.Tc, refs, self.WP, self.WI, limits[0], limits[1],
-            limits[2], weights, A, self.LA, self.OBS, self.TM, self.OUT,
-        )  # fmt: skip
+        if self._python:  # a wind field or a battery moved in Python around each plant step, as Plant.step moves them
+            block(0, N, COMMAND)
+            plants = [self.envs[k].plant for k in self._python]
+            for _ in range(self.sub):
+                for k, p in zip(self._python, plants):
+                    if active[k] and p._wind_field is not None:  # type: ignore[union-attr]
+                        p.move_wind()  # type: ignore[union-attr]
+                block(0, N, PLANTS, 1)
+                for k, p in zip(self._python, plants):
+                    if active[k] and p.battery is not None:  # type: ignore[union-attr]
+                        p.drain_battery()  # type: ignore[union-attr]
+            block(0, N, OUTCOME)
+        elif self._pool is None:
+            block(0, N)
+        else:
+            for f in [self._pool.submit(block, lo, hi) for lo, hi in self._blocks]:
+                f.result()
 
     def _pack(self, values: tuple):
         """A tuple of floats as a kernel takes it cheaply: an array when compiled (kept per tuple)."""
