@@ -168,7 +168,7 @@ def test_each_vehicle_is_the_single_environment_of_its_seed():
 
 
 def test_threads_fly_the_same_bits():
-    n = 1030  # two blocks of at least MIN_BLOCK vehicles
+    n = 300  # two blocks of at least MIN_BLOCK vehicles
     runs = []
     for threads in (1, 2):
         env = gymnasium.make_vec("trisitl/Hover-v0", num_envs=n, threads=threads, episode_s=0.2)

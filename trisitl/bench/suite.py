@@ -809,7 +809,9 @@ def goals(result: dict) -> dict:
     p99 = result.get("autopilot_step_p99_us")
     f1 = result.get("fleet_speed_total_1")
     shares = {n: ratio(f"fleet_speed_total_{n}", "fleet_speed_total_1") for n in (2, 4)}
-    vec = {n: ratio(f"vector_env_step_us_{n}", "rotorpy_se3_update_us") for n in (256, 4096)}
+    # a vehicle-step: the wall time on the default threads (vector_env_step_us_N: one thread, its CPU cost)
+    vec = {n: ratio(f"vector_env_wall_us_{n}", "rotorpy_se3_update_us") for n in (256, 4096)}
+    vec_cpu = {n: ratio(f"vector_env_step_us_{n}", "rotorpy_se3_update_us") for n in (256, 4096)}
     return {
         "control_step_vs_rotorpy_se3": {"value": r1, "goal": "<= 0.25", "met": None if r1 is None else r1 <= 0.25},
         "plant_vs_rotorpy_realtime": {"value": r2, "goal": ">= 20", "met": None if r2 is None else r2 >= 20.0},
@@ -823,6 +825,14 @@ def goals(result: dict) -> dict:
         **{
             f"vector_env_{n}_vs_rotorpy_se3": {"value": v, "goal": "<= 0.01", "met": None if v is None else v <= 0.01}
             for n, v in vec.items()
+        },
+        **{
+            f"vector_env_{n}_one_thread_vs_rotorpy_se3": {
+                "value": v,
+                "goal": "<= 0.01",
+                "met": None if v is None else v <= 0.01,
+            }
+            for n, v in vec_cpu.items()
         },
     }
 

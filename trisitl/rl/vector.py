@@ -53,7 +53,7 @@ from sitl_plant.layout import STATE_SIZE as PLANT_STATE
 
 MODES = ("motors", "rates", "attitude", "position", "velocity")  # the kernels' mode numbers, in order
 ZERO = (0.0, 0.0, 0.0)
-MIN_BLOCK = 512  # vehicles: fewer a thread cost more in handing them over than the thread saves
+MIN_BLOCK = 128  # vehicles: fewer a thread cost more in handing them over than the thread saves
 
 
 @kernel
@@ -209,11 +209,6 @@ def vector_step(
         )  # fmt: skip
 
 
-def _rows(rows: int, n: int):
-    """A batch's matrix: numpy when compiled, nested lists when interpreted (as compiled.matrix)."""
-    return matrix(rows, n)
-
-
 class TriRotorVectorEnv(VectorEnv):
     """``num_envs`` vehicles of one task (``task``: a :class:`~trisitl.rl.envs.TriRotorEnv` subclass)
     with the single environment's options (``**options``), stepped together. ``autoreset_mode``:
@@ -257,28 +252,17 @@ class TriRotorVectorEnv(VectorEnv):
         self.waypoint_task = isinstance(first, WaypointEnv)
         self._high = first._high.astype(np.float64)
         self._weights = weight_tuple(first.weights)
-        s = first.scales
-        self._scales = (
-            s.position_range,
-            s.velocity_max,
-            s.rate_max,
-            s.tilt_max,
-            0.0,  # the layers' origin (ActionLayer's default) ...
-            0.0,
-            0.0,
-            0.0,  # ... and yaw
-            math.radians(float(first.params["MPC_TILTMAX_AIR"])),
-        )
-        self._lim = (5.0, 2.0, 1.0, 2.0, 2.0, 8.0)  # the tracker's, set from the first reset's layer
+        self._scales: tuple = ()  # the layer's scales, origin, yaw and MPC_TILTMAX_AIR, set by the first reset
+        self._lim: tuple = (5.0, 2.0, 1.0, 2.0, 2.0, 8.0)  # the tracker's limits, set by the first reset's layer
         n_wp = getattr(first, "n_waypoints", 1)
-        self.PS, self.PP = _rows(N, PLANT_STATE), _rows(N, PLANT_PARAMS)
-        self.CS, self.CP, self.CO = _rows(N, CONTROL_STATE), _rows(N, CONTROL_PARAMS), _rows(N, OUTPUT_SIZE)
-        self.TR, self.RA, self.ML, self.C = _rows(N, 9), _rows(N, 9), _rows(N, 3), _rows(N, 4)
-        self.WP = _rows(N, 3 * n_wp)
+        self.PS, self.PP = matrix(N, PLANT_STATE), matrix(N, PLANT_PARAMS)
+        self.CS, self.CP, self.CO = matrix(N, CONTROL_STATE), matrix(N, CONTROL_PARAMS), matrix(N, OUTPUT_SIZE)
+        self.TR, self.RA, self.ML, self.C = matrix(N, 9), matrix(N, 9), matrix(N, 3), matrix(N, 4)
+        self.WP = matrix(N, 3 * n_wp)
         self.LA = np.zeros((N, self.n_action), np.float32)
-        self.TM = _rows(N, len(TERMS))
-        self.OUT = _rows(N, 7)
-        self.OBS = _rows(N, OBSERVATION_SIZE + self.n_action)
+        self.TM = matrix(N, len(TERMS))
+        self.OUT = matrix(N, 7)
+        self.OBS = matrix(N, OBSERVATION_SIZE + self.n_action)
         self.steps = np.zeros(N, np.int64) if COMPILED else [0] * N
         self.WI = np.zeros(N, np.int64) if COMPILED else [0] * N
         self._refs: Any = None
@@ -323,6 +307,11 @@ class TriRotorVectorEnv(VectorEnv):
         if attitude is not None:
             for j, c in enumerate(c for row in attitude.R_d for c in row):
                 self.RA[k][j] = c
+        sc, o = layer.scales, layer.origin
+        self._scales = (
+            sc.position_range, sc.velocity_max, sc.rate_max, sc.tilt_max, o[0], o[1], o[2], layer.yaw,
+            math.radians(float(env.params["MPC_TILTMAX_AIR"])),
+        )  # fmt: skip
         act = layer.af.actuators
         self.ML[k][0], self.ML[k][1], self.ML[k][2] = act.rotor_speed_min, act.rotor_speed_max, act.servo_angle_max
         if self.waypoint_task:
@@ -344,7 +333,7 @@ class TriRotorVectorEnv(VectorEnv):
         """The task's reference at every control step of an episode (the same for every vehicle:
         Hover-v0's point, the paper's trajectory)."""
         n = int(math.ceil(env.episode_s / self.Tc - 1e-9)) + 2
-        refs = _rows(n, 10)
+        refs = matrix(n, 10)
         for i in range(n):
             r = env.reference(i * self.Tc)
             for j, c in enumerate((*r.position, *r.velocity, *r.acceleration, r.yaw)):
