@@ -149,11 +149,8 @@ def main(argv=None) -> int:
     result["rotorpy_se3_update_us"] = ref
     result["rotorpy_before_after_us"] = [before, after]
     result["loadavg"] = [load, os.getloadavg()]
-    for d in (
-        result["details"]["vector_env"]["serial"]
-        + [result["details"]["vector_env"]["threaded"]]
-        + result["details"]["vector_env"].get("modes", [])
-    ):
+    v = result["details"]["vector_env"]
+    for d in v["serial"] + v["threaded"] + v.get("modes", []):
         ratio = "" if ref is None else f" = {d['wall_us'] / ref:.4f} of RotorPy's update"
         print(
             f"N={d['vehicles']:5d} {d['options'] or ''} threads {d['threads']}: {d['wall_us']:.3f} us wall, "
