@@ -107,7 +107,14 @@ def test_quick_suite_records_machine_and_goals(quick_result):
         "fleet_1_pair_ekf",
         "fleet_2_pairs_vs_1",
         "fleet_4_pairs_vs_1",
+        "vector_env_256_vs_rotorpy_se3",
+        "vector_env_4096_vs_rotorpy_se3",
+        "vector_env_256_one_thread_vs_rotorpy_se3",
+        "vector_env_4096_one_thread_vs_rotorpy_se3",
     }
+    # the vector environment's figures: vehicle-steps within an episode, on one thread
+    for d in r["details"]["vector_env"]["serial"]:
+        assert d["threads"] == 1 and d["episodes_ended"] == 0 and d["steps"] > 0, d
     for name, g in r["goals"].items():
         assert g["met"] in (True, False, None), name
         assert (g["met"] is None) == (g["value"] is None), name

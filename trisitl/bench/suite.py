@@ -187,6 +187,10 @@ SIZES: dict[str, dict[str, Any]] = {
 QUICK_NOT_MEASURED = {
     "fleet_speed_total_4": "--quick flies 1 and 2 pairs only; trisitl bench flies 4",
     "kernel_compile_s": "--quick loads the kernels from their cache only; trisitl bench compiles them afresh",
+    **{
+        f"vector_env_wall_us_{n}": "--quick steps the vector env on one thread; trisitl bench on its threads too"
+        for n in (256, 4096)
+    },
 }
 PLANT_DT_S = 0.004  # PlantConfig's default step (250 Hz)
 # SITL instances: the tests take 20..99 and 150..199; these (and their local ports 14580 + N, 18570 + N)

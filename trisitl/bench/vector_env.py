@@ -106,7 +106,7 @@ def measure(quick: bool = False) -> dict:
     """The suite's figures (:data:`VECTOR_KEYS`) and their details."""
     steps = QUICK_STEPS if quick else FULL_STEPS
     runs = {n: time_vector(n, s) for n, s in steps.items()}
-    threaded = {n: time_vector(n, steps[n], threads=None) for n in (256, 4096)}
+    threaded = {} if quick else {n: time_vector(n, steps[n], threads=None) for n in (256, 4096)}
     result: dict = {f"vector_env_step_us_{n}": r["wall_us"] for n, r in runs.items()}
     result.update({f"vector_env_wall_us_{n}": r["wall_us"] for n, r in threaded.items()})
     result["vector_env_reset_us"] = runs[4096]["reset_us"]
