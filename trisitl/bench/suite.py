@@ -191,6 +191,7 @@ QUICK_NOT_MEASURED = {
         f"vector_env_wall_us_{n}": "--quick steps the vector env on one thread; trisitl bench on its threads too"
         for n in (256, 4096)
     },
+    "vector_env_step_us_4096": "--quick steps 1 and 256 vehicles; trisitl bench 4096 too",
 }
 PLANT_DT_S = 0.004  # PlantConfig's default step (250 Hz)
 # SITL instances: the tests take 20..99 and 150..199; these (and their local ports 14580 + N, 18570 + N)

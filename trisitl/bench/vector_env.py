@@ -39,7 +39,7 @@ VECTOR_KEYS = (
     "vector_env_reset_us",
 )
 FULL_STEPS = {1: 590, 256: 590, 4096: 300}  # within Hover-v0's 600-step episode
-QUICK_STEPS = {1: 200, 256: 60, 4096: 20}
+QUICK_STEPS = {1: 200, 256: 60}  # (--quick: no N = 4096, whose 4096 episode starts take seconds)
 
 
 def time_vector(n: int, steps: int, threads: int | None = 1, seed: int = 0, **options) -> dict:
@@ -109,7 +109,7 @@ def measure(quick: bool = False) -> dict:
     threaded = {} if quick else {n: time_vector(n, steps[n], threads=None) for n in (256, 4096)}
     result: dict = {f"vector_env_step_us_{n}": r["wall_us"] for n, r in runs.items()}
     result.update({f"vector_env_wall_us_{n}": r["wall_us"] for n, r in threaded.items()})
-    result["vector_env_reset_us"] = runs[4096]["reset_us"]
+    result["vector_env_reset_us"] = runs[max(runs)]["reset_us"]
     result["details"] = {"vector_env": {"serial": list(runs.values()), "threaded": list(threaded.values())}}
     return result
 
