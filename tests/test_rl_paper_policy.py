@@ -38,7 +38,7 @@ gymnasium = pytest.importorskip("gymnasium")
 import trisitl.paper  # noqa: E402
 import trisitl.rl  # noqa: E402,F401  (registers the environments)
 from autopilot.control.controller import Gains, GeometricController, ResolverConfig, VehicleState  # noqa: E402
-from trisitl.headless import FlightLog  # noqa: E402
+from trisitl.headless import COLUMNS, FlightLog  # noqa: E402
 from trisitl.paper import CONTROL_RATE_HZ, METRIC_KEYS, PaperSettings, case_name, fly_case, metrics  # noqa: E402
 from trisitl.rl.action_layers import MotorLayer  # noqa: E402
 from trisitl_foundation.airframe import load_airframe  # noqa: E402
@@ -49,28 +49,6 @@ PAPER = json.loads((ROOT / "docs" / "figures" / "paper" / "metrics.json").read_t
 SETTINGS = PaperSettings()  # `trisitl paper`'s: 40 s, Newton capped at 12 iterations, exact model, on the truth
 ENV_IDS = {"hover": "trisitl/Hover-v0", "trajectory": "trisitl/TrackPaperTrajectory-v0"}
 CASES = [(kind, ki) for kind in ENV_IDS for ki in trisitl.paper.KI_VALUES]
-COLUMNS = (  # a FlightLog's columns, in a row's order
-    "t",
-    "position",
-    "velocity",
-    "euler",
-    "angular_velocity",
-    "ref_position",
-    "ref_velocity",
-    "ref_acceleration",
-    "e_R_norm",
-    "attitude_error_angle",
-    "thrust",
-    "torque",
-    "chi",
-    "tail_angle",
-    "rotor_speeds",
-    "cmd_tail_angle",
-    "cmd_rotor_speeds",
-    "iterations",
-    "residual",
-    "saturated",
-)
 
 
 def paper_controller(k_i: float) -> GeometricController:

@@ -167,53 +167,47 @@ def test_each_vehicle_is_the_single_environment_of_its_seed():
     assert len(set(info["trial"].tolist())) == 3  # each its own draw
 
 
+def flight_digest(n: int, steps: int, episode_s: float, mode: str = "position", threads: int | None = None) -> str:
+    """A digest of every observation, reward and end of ``steps`` noisy steps of ``n`` vehicles."""
+    env = gymnasium.make_vec("trisitl/Hover-v0", num_envs=n, control_mode=mode, threads=threads, episode_s=episode_s)
+    obs, _ = env.reset(seed=5)
+    assert threads is None or env.unwrapped.threads == threads
+    rng = np.random.default_rng(0)
+    hold = np.stack([e.hold_action() for e in env.unwrapped.envs])
+    h = hashlib.sha256(obs.tobytes())
+    for _ in range(steps):
+        o, r, te, tr, _ = env.step(np.clip(hold + 0.3 * rng.standard_normal(hold.shape), -1, 1))
+        for x in (o, r, te, tr):
+            h.update(np.ascontiguousarray(x).tobytes())
+    env.close()
+    return h.hexdigest()
+
+
 def test_threads_fly_the_same_bits():
     n = 300  # two blocks of at least MIN_BLOCK vehicles
-    runs = []
-    for threads in (1, 2):
-        env = gymnasium.make_vec("trisitl/Hover-v0", num_envs=n, threads=threads, episode_s=0.2)
-        assert env.unwrapped.threads == threads
-        obs, _ = env.reset(seed=5)
-        rng = np.random.default_rng(0)
-        hold = np.stack([e.hold_action() for e in env.unwrapped.envs])
-        h = hashlib.sha256(obs.tobytes())
-        for _ in range(20):
-            o, r, te, tr, _ = env.step(np.clip(hold + 0.3 * rng.standard_normal(hold.shape), -1, 1))
-            for x in (o, r, te, tr):
-                h.update(np.ascontiguousarray(x).tobytes())
-        runs.append(h.hexdigest())
-        env.close()
-    assert runs[0] == runs[1]
+    assert flight_digest(n, 20, 0.2, threads=1) == flight_digest(n, 20, 0.2, threads=2)
 
 
 _CHILD = """
-import hashlib, numpy as np, gymnasium, trisitl.rl
+import sys
+sys.path.insert(0, {tests!r})
+from test_rl_vector import flight_digest
 from trisitl_foundation import compiled
-env = gymnasium.make_vec("trisitl/Hover-v0", num_envs=2, control_mode="{mode}", episode_s=0.5)
-obs, _ = env.reset(seed=2)
-rng = np.random.default_rng(1)
-hold = np.stack([e.hold_action() for e in env.unwrapped.envs])
-h = hashlib.sha256(obs.tobytes())
-for _ in range(40):
-    o, r, te, tr, _ = env.step(np.clip(hold + 0.3 * rng.standard_normal(hold.shape), -1, 1))
-    for x in (o, r, te, tr):
-        h.update(np.ascontiguousarray(x).tobytes())
-print(compiled.COMPILED, h.hexdigest())
+print(compiled.COMPILED, *(flight_digest(2, 40, 0.5, mode) for mode in ("position", "rates")))
 """
 
 
-@pytest.mark.parametrize("mode", ["position", "rates"])
-def test_interpreted_kernels_fly_the_same_bits(mode):
+def test_interpreted_kernels_fly_the_same_bits():
+    """The tracker (position) and the body-rate integration (rates) as plain Python and compiled."""
     out = []
     for flag in ("1", "0"):
         env = {**os.environ, "TRISITL_NO_COMPILE": flag, "PYTHONPATH": str(ROOT)}
-        r = subprocess.run(
-            [sys.executable, "-c", _CHILD.format(mode=mode)], env=env, capture_output=True, text=True, timeout=240
-        )
+        code = _CHILD.format(tests=str(ROOT / "tests"))
+        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=240)
         assert r.returncode == 0, r.stderr
         out.append(r.stdout.split())
     assert out[0][0] == "False" and out[1][0] == "True"
-    assert out[0][1] == out[1][1]
+    assert out[0][1:] == out[1][1:] and len(out[0]) == 3
 
 
 def test_bad_input_is_refused_with_a_reason():

@@ -9,6 +9,7 @@ the plant steps in between, as a discrete controller on a real vehicle.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -61,6 +62,10 @@ class FlightLog:
     @property
     def position_error(self) -> np.ndarray:
         return self.position - self.ref_position
+
+
+# a FlightLog's per-step columns, in their order (the fields before orthonormality_error_max and status)
+COLUMNS = tuple(f.name for f in dataclasses.fields(FlightLog))[:-2]
 
 
 def feed_aiding(est, t: float, r) -> None:

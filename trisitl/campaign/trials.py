@@ -25,7 +25,7 @@ import numpy as np
 from trisitl.campaign.spec import PAPER_SCENARIOS, CampaignSpec, sample
 from trisitl_foundation.airframe import Airframe, load_airframe, parse_airframe
 from trisitl_foundation.rotations import euler_from_rot, mat_t_mul, norm, quat_to_rot, rotation_angle
-from trisitl.headless import FlightLog
+from trisitl.headless import COLUMNS, FlightLog
 from trisitl.paper import CONTROL_RATE_HZ, PaperSettings, fly_case, metrics
 
 from autopilot.control.controller import Gains
@@ -225,31 +225,9 @@ class _Recorder:
             + (0.0, 0.0, 0.0, (0.0,) * 3, (0.0,) * 3, 0.0, (0.0,) * 3, 0.0, (0.0,) * 3, 0, 0.0, (False,) * 4)
         ]
         cols = list(zip(*rows))
-        names = (
-            "t",
-            "position",
-            "velocity",
-            "euler",
-            "angular_velocity",
-            "ref_position",
-            "ref_velocity",
-            "ref_acceleration",
-            "e_R_norm",
-            "attitude_error_angle",
-            "thrust",
-            "torque",
-            "chi",
-            "tail_angle",
-            "rotor_speeds",
-            "cmd_tail_angle",
-            "cmd_rotor_speeds",
-            "iterations",
-            "residual",
-            "saturated",
-        )
         arrays = {
             n: np.array(c, dtype=int if n == "iterations" else bool if n == "saturated" else float)
-            for n, c in zip(names, cols)
+            for n, c in zip(COLUMNS, cols)
         }
         return FlightLog(orthonormality_error_max=0.0, status=status, **arrays)
 
