@@ -183,7 +183,8 @@ def flight_digest(n: int, steps: int, episode_s: float, mode: str = "position", 
     return h.hexdigest()
 
 
-def test_threads_fly_the_same_bits():
+def test_threads_fly_the_same_bits(monkeypatch):
+    monkeypatch.setattr(trisitl.rl.vector, "MIN_BLOCK", 128)
     n = 300  # two blocks of at least MIN_BLOCK vehicles
     assert flight_digest(n, 20, 0.2, threads=1) == flight_digest(n, 20, 0.2, threads=2)
 

@@ -49,8 +49,17 @@ elif importlib.util.find_spec("numba") is None:
     REASON = "numba is not installed"
 COMPILED = not REASON
 
-# the sources of every kernel and of what they call: a change to any of them is a new cache
-KERNEL_SOURCES = ("trisitl_foundation", "sitl_plant", "autopilot/control", "autopilot/motion_planning", "trisitl/rl")
+# the sources of every kernel and of what they call (folders, or files): a change to any of them is a new
+# cache; a kernel's own file numba checks itself (trisitl/batch.py, trisitl/rl/vector.py)
+KERNEL_SOURCES = (
+    "trisitl_foundation",
+    "sitl_plant",
+    "autopilot/control",
+    "autopilot/motion_planning",
+    "trisitl/rl/action_layers.py",
+    "trisitl/rl/observation.py",
+    "trisitl/rl/rewards.py",
+)
 _ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -58,10 +67,11 @@ def sources_digest() -> str:
     """A digest of the kernels' source files: the name of their cache (numba checks only the file of
     the function it loads, not the files of the functions it calls)."""
     h = hashlib.sha1()
-    for folder in KERNEL_SOURCES:
-        for path in sorted((_ROOT / folder).glob("*.py")):
-            h.update(path.name.encode())
-            h.update(path.read_bytes())
+    for source in KERNEL_SOURCES:
+        path = _ROOT / source
+        for file in [path] if path.suffix == ".py" else sorted(path.glob("*.py")):
+            h.update(file.name.encode())
+            h.update(file.read_bytes())
     return h.hexdigest()[:16]
 
 

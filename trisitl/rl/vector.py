@@ -53,7 +53,7 @@ from sitl_plant.layout import STATE_SIZE as PLANT_STATE
 
 MODES = ("motors", "rates", "attitude", "position", "velocity")  # the kernels' mode numbers, in order
 ZERO = (0.0, 0.0, 0.0)
-MIN_BLOCK = 128  # vehicles: fewer a thread cost more in handing them over than the thread saves
+MIN_BLOCK = 1024  # vehicles: fewer a thread cost more in handing them over than the thread saves (256: no gain)
 
 
 @kernel
