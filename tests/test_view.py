@@ -89,6 +89,58 @@ def test_truth_datagram_round_trip_and_max_speed_sent_as_zero():
     assert decode(b"not json") is None and decode(b'{"sysid": "x"}') is None and decode(b"[1]") is None
 
 
+def _hostile_datagrams(good: bytes) -> list[bytes]:
+    """A good truth datagram broken every way a stray or hostile sender on the port could: each key
+    missing or of another kind, numbers not finite, lists of the wrong length, not JSON, deep nesting."""
+    obj = json.loads(good)
+    bad = [b"", b"{", b"\xff\xfe", good[: len(good) // 2], b"[" * 100000, b"null", b'"x"', b"1e999"]
+    wrong = ("1", None, [], {}, True, math.nan, math.inf, [1.0], [[1.0, 2.0, 3.0]], -1)
+    for key in list(obj) + ["geom.l1", "geom.name", "battery"]:
+        for value in wrong + ("missing",):
+            o = json.loads(good)
+            where, k = (o["geom"], key.split(".")[1]) if key.startswith("geom.") else (o, key)
+            if value == "missing":
+                where.pop(k, None)
+            else:
+                where[k] = value
+            if decode(json.dumps(o).encode()) is not None:  # (a value of the key's own kind: -1 as an instance)
+                continue
+            bad.append(json.dumps(o).encode())
+    bad.append(json.dumps({**obj, "sysid": 0}).encode())
+    bad.append(json.dumps({**obj, "sysid": 256}).encode())
+    return bad
+
+
+class _Datagrams:
+    """A socket whose recv hands out ``datagrams``, then would block."""
+
+    def __init__(self, datagrams):
+        self.datagrams = list(datagrams)
+
+    def recv(self, _n):
+        if not self.datagrams:
+            raise BlockingIOError
+        return self.datagrams.pop(0)
+
+
+def test_hostile_truth_datagrams_are_ignored_and_the_view_keeps_its_vehicles():
+    from trisitl.view.server import TruthPort
+
+    good = encode(3, 2, 1.5, 375, 1.0, (1.0, 2.0, -3.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0),
+                  (5000.0, 5000.0, 5000.0), 0.05, False, GEOM, (12.1, 0.9), DEFAULT_HOME)  # fmt: skip
+    hostile = _hostile_datagrams(good)
+    assert len(hostile) > 150
+    refused = [d for d in hostile if decode(d) is None]
+    assert refused == hostile, [d[:80] for d in hostile if decode(d) is not None][:3]
+    port = TruthPort.__new__(TruthPort)
+    port.sock = _Datagrams([good, *hostile, good])
+    fleet = Fleet()
+    assert port.drain(fleet) == 2  # the two good ones, nothing of the rest
+    assert list(fleet.vehicles) == [3]
+    assert fleet.vehicles[3].truth["x"] == [1.0, 2.0, -3.0]
+    fleet.snapshot()  # the page's view of it is whole
+
+
 def test_geometry_is_the_airframes_arms():
     af = load_airframe(None)
     g = geometry_of(af)

@@ -15,6 +15,7 @@ servo angle in radians.
 from __future__ import annotations
 
 import json
+import math
 import socket
 import time
 
@@ -85,15 +86,68 @@ def encode(
     return json.dumps(obj, separators=(",", ":")).encode()
 
 
+# what a truth datagram holds (encode's keys): a number, an integer, n finite numbers, ...
+_NUMBER, _INTEGER = "number", "integer"
+SCHEMA = {
+    "sysid": _INTEGER,
+    "instance": _INTEGER,
+    "t": _NUMBER,
+    "step": _INTEGER,
+    "wall": _NUMBER,
+    "speed": _NUMBER,
+    "x": 3,
+    "v": 3,
+    "q": 4,
+    "rpm": 3,
+    "tail": _NUMBER,
+    "home": 3,
+}
+GEOMETRY_KEYS = ("l1", "l2", "l3", "servo_max", "rpm_max")
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _numbers(v, n: int) -> bool:
+    return isinstance(v, list) and len(v) == n and all(_number(c) for c in v)
+
+
+def _valid(obj) -> bool:
+    """``obj`` is what :func:`encode` makes: every key of SCHEMA of its kind, the geometry's numbers, the
+    battery None or two numbers, ``ground`` a bool, ``usec`` (when given) an integer."""
+    if not isinstance(obj, dict):
+        return False
+    for key, kind in SCHEMA.items():
+        v = obj.get(key)
+        if kind == _INTEGER:
+            ok = isinstance(v, int) and not isinstance(v, bool)
+        elif kind == _NUMBER:
+            ok = _number(v)
+        else:
+            ok = _numbers(v, kind)
+        if not ok:
+            return False
+    geom, battery = obj.get("geom"), obj.get("battery", ())
+    return (
+        0 < obj["sysid"] < 256
+        and isinstance(obj.get("ground"), bool)
+        and isinstance(geom, dict)
+        and all(_number(geom.get(k)) for k in GEOMETRY_KEYS)
+        and isinstance(geom.get("name", ""), str)
+        and (battery is None or _numbers(battery, 2))
+        and (obj.get("usec") is None or (isinstance(obj["usec"], int) and not isinstance(obj["usec"], bool)))
+    )
+
+
 def decode(data: bytes) -> dict | None:
-    """The datagram's object, or None when it is not one (anything else on the port is ignored)."""
+    """The datagram's object, or None when it is not a truth datagram (:func:`encode`'s keys, each of its
+    kind, every number finite): anything else on the port is ignored."""
     try:
         obj = json.loads(data)
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, RecursionError):
         return None
-    if not isinstance(obj, dict) or not isinstance(obj.get("sysid"), int) or "x" not in obj:
-        return None
-    return obj
+    return obj if _valid(obj) else None
 
 
 class ViewPublisher:
