@@ -88,7 +88,7 @@ def encode(
 
 # what a truth datagram holds (encode's keys): a number, an integer, n finite numbers, ...
 _NUMBER, _INTEGER = "number", "integer"
-SCHEMA = {
+SCHEMA: dict[str, str | int] = {
     "sysid": _INTEGER,
     "instance": _INTEGER,
     "t": _NUMBER,
@@ -125,7 +125,7 @@ def _valid(obj) -> bool:
         elif kind == _NUMBER:
             ok = _number(v)
         else:
-            ok = _numbers(v, kind)
+            ok = isinstance(kind, int) and _numbers(v, kind)
         if not ok:
             return False
     geom, battery = obj.get("geom"), obj.get("battery", ())
