@@ -173,6 +173,54 @@ def test_a_trial_gives_the_same_numbers_in_process_in_a_pool_and_on_dask(tmp_pat
     assert all(same(flight_numbers(r), h) for r, h in zip(table, here))
 
 
+ON_THE_TRUTH = (
+    BASE.replace("trials = 3", "trials = 10")
+    + """
+[airframe]
+mass = { choice = [1.05, 1.15, 1.2, 3.8] }
+drag_coefficient = 0.05
+[gains]
+k_x = { uniform = [4.0, 7.0] }
+[wind]
+speed = { uniform = [0.0, 3.0] }
+direction_deg = { uniform = [0, 360] }
+[sensors]
+estimator = { choice = ["groundtruth", "groundtruth", "groundtruth", "ekf"] }
+[initial]
+x = { uniform = [-0.5, 0.5] }
+"""
+)
+
+
+def test_paper_trials_on_the_truth_fly_in_a_batch_each_to_its_own_row(monkeypatch):
+    """run_trials flies the trials on the truth without a wind field in one compiled batch, the EKF's
+    and the airframes that cannot lift themselves one by one: every row and track is run_trial's (the
+    replay's) to the bit."""
+    import numpy as np
+
+    import trisitl.batch
+    from trisitl.campaign.trials import run_trials
+
+    spec = parse_spec(ON_THE_TRUTH)
+    batched: list[int] = []
+    fly_batch = trisitl.batch.fly_batch
+    monkeypatch.setattr(
+        trisitl.batch, "fly_batch", lambda vehicles, *a: batched.append(len(vehicles)) or fly_batch(vehicles, *a)
+    )
+    together = run_trials(spec, range(10))
+    alone = [run_trial(spec, i) for i in range(10)]
+    outcomes = [r["row"]["outcome_detail"] for r in alone]
+    estimators = [r["row"]["sensors.estimator"] for r in alone]
+    assert batched and sum(batched) == sum(e == "groundtruth" and "lift" not in o for e, o in zip(estimators, outcomes))
+    assert "ekf" in estimators and any("lift" in o for o in outcomes)  # (the spec's draws cover every path)
+    for a, b in zip(together, alone):
+        assert same(flight_numbers(a["row"]), flight_numbers(b["row"])), a["row"]["trial"]
+        if b["track"] is None:
+            assert a["track"] is None
+        else:
+            assert all(np.array_equal(a["track"][k], b["track"][k]) for k in b["track"])
+
+
 def test_resume_skips_done_trials_replay_equals_the_row_and_the_report_writes_its_figures(tmp_path, capsys):
     spec_file = tmp_path / "spec.toml"
     spec_file.write_text(

@@ -19,16 +19,35 @@ from dataclasses import dataclass
 import numpy as np
 
 from trisitl_foundation.airframe import Airframe
-from trisitl_foundation.compiled import COMPILED, kernel, mark_warm
-from trisitl_foundation.rotations import quat_to_rot
+from trisitl_foundation.compiled import COMPILED, kernel, mark_warm, pmax
+from trisitl_foundation.rotations import (
+    euler_from_rot,
+    mat_t_mul,
+    norm,
+    orthonormality_error,
+    quat_to_rot,
+    rotation_angle,
+)
 
 from autopilot.control.batch import ControllerBatch
 from autopilot.control.controller import GeometricController, control_step
-from autopilot.control.layout import CHI_OUT, ITERATIONS, RESIDUAL, ROTOR_SPEEDS, SERVO_ANGLE, THRUST, TORQUE
+from autopilot.control.layout import (
+    CHI_OUT,
+    E_R,
+    ITERATIONS,
+    R_D,
+    RESIDUAL,
+    ROTOR_SPEEDS,
+    SATURATED,
+    SERVO_ANGLE,
+    THRUST,
+    TORQUE,
+)
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.batch import PlantBatch
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState, plant_step
 from sitl_plant.layout import ALPHA, OMEGA, POS, QUAT, ROTOR, VEL
+from trisitl.headless import FlightLog
 
 # the log of one control step of one vehicle: the fields and their first column
 LOG_FIELDS = {
@@ -45,8 +64,11 @@ LOG_FIELDS = {
     "cmd_tail_angle": (27, 1),
     "residual": (28, 1),
     "iterations": (29, 1),
+    "R_d": (30, 9),  # the desired attitude, row-major
+    "e_R": (39, 3),
+    "saturated": (42, 4),  # 1.0: rotors 1-3, the servo at a limit
 }
-LOG_SIZE = 30
+LOG_SIZE = 46
 REFERENCE_SIZE = 10  # position 3, velocity 3, acceleration 3, yaw
 
 
@@ -93,6 +115,12 @@ def fly_kernel(PS, PP, CS, CP, CO, refs, Tc, sub, log, rows):
             L[24], L[25], L[26], L[27] = c1, c2, c3, ca
             L[28] = co[RESIDUAL]
             L[29] = co[ITERATIONS]
+            for j in range(9):
+                L[30 + j] = co[R_D + j]
+            for j in range(3):
+                L[39 + j] = co[E_R + j]
+            for j in range(4):
+                L[42 + j] = co[SATURATED + j]
             if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])):
                 rows[k] = i + 1
                 break
@@ -100,6 +128,23 @@ def fly_kernel(PS, PP, CS, CP, CO, refs, Tc, sub, log, rows):
                 break
             for _ in range(sub):
                 plant_step(S, P, c1, c2, c3, ca)
+
+
+@kernel
+def flight_columns(L, rows, euler, e_R_norm, angle, ortho):
+    """The columns :func:`trisitl.headless.fly` works out from a control step's state and outputs, for
+    rows ``L[:rows]`` of a vehicle's log: the Euler angles of its attitude, ``|e_R|``, the angle from
+    ``R_d`` to ``R``, and (``ortho[0]``) the largest orthonormality error after a control period."""
+    for i in range(rows):
+        r = L[i]
+        R = quat_to_rot((r[6], r[7], r[8], r[9]))
+        e = euler_from_rot(R)
+        euler[i][0], euler[i][1], euler[i][2] = e[0], e[1], e[2]
+        e_R_norm[i] = norm((r[39], r[40], r[41]))
+        R_d = ((r[30], r[31], r[32]), (r[33], r[34], r[35]), (r[36], r[37], r[38]))
+        angle[i] = rotation_angle(mat_t_mul(R_d, R))
+        if i > 0:  # fly() takes it after each control period's plant steps: the next row's state
+            ortho[0] = pmax(ortho[0], orthonormality_error(R))
 
 
 @dataclass
@@ -124,11 +169,56 @@ class BatchLog:
     rows: list[int]
     plants: list[Plant]
     controllers: list[GeometricController]
+    refs: np.ndarray  # refs[k, i]: vehicle k's reference at control step i (REFERENCE_SIZE)
 
     def field(self, k: int, name: str) -> np.ndarray:
         """Vehicle ``k``'s ``name`` over the steps it flew (rows, columns)."""
         c, w = LOG_FIELDS[name]
         return self.log[k, : self.rows[k], c : c + w]
+
+    def flight_log(self, k: int) -> FlightLog:
+        """Vehicle ``k``'s flight as :func:`trisitl.headless.fly` logs it: the same columns, worked out
+        from the same floats by the same functions."""
+        rows = self.rows[k]
+        L = self.log[k, :rows]
+        euler, e_R_norm, angle = np.zeros((rows, 3)), np.zeros(rows), np.zeros(rows)
+        ortho = np.zeros(1)
+        if COMPILED:
+            flight_columns(L, rows, euler, e_R_norm, angle, ortho)
+        else:  # nested lists: what interpreted kernels index fast
+            cols = (euler.tolist(), e_R_norm.tolist(), angle.tolist(), [0.0])
+            flight_columns(L.tolist(), rows, *cols)
+            euler, e_R_norm, angle, ortho = (np.array(c) for c in cols)
+        ortho_max = float(ortho[0])
+        x = L[:, 0:3]
+        status = "complete"
+        if rows < len(self.t) or not np.all(np.isfinite(x[-1])):
+            status = f"non-finite state at t={self.t[rows - 1]:.3f} s"
+        ref = self.refs[k, :rows]
+        return FlightLog(
+            t=self.t[:rows].copy(),
+            position=x.copy(),
+            velocity=L[:, 3:6].copy(),
+            euler=euler,
+            angular_velocity=L[:, 10:13].copy(),
+            ref_position=ref[:, 0:3].copy(),
+            ref_velocity=ref[:, 3:6].copy(),
+            ref_acceleration=ref[:, 6:9].copy(),
+            e_R_norm=e_R_norm,
+            attitude_error_angle=angle,
+            thrust=L[:, 17].copy(),
+            torque=L[:, 18:21].copy(),
+            chi=L[:, 21:24].copy(),
+            tail_angle=L[:, 16].copy(),
+            rotor_speeds=L[:, 13:16].copy(),
+            cmd_tail_angle=L[:, 27].copy(),
+            cmd_rotor_speeds=L[:, 24:27].copy(),
+            iterations=L[:, 29].astype(int),
+            residual=L[:, 28].copy(),
+            saturated=L[:, 42:46] != 0.0,
+            orthonormality_error_max=ortho_max,
+            status=status,
+        )
 
 
 def fly_batch(vehicles: Sequence[BatchVehicle], duration: float, control_rate: float = 60.0) -> BatchLog:
@@ -168,7 +258,7 @@ def fly_batch(vehicles: Sequence[BatchVehicle], duration: float, control_rate: f
         log_rows, row_list = log.tolist(), [0] * N
         fly_kernel(pb.S, pb.P, cb.S, cb.P, cb.O, refs.tolist(), Tc, sub or 1, log_rows, row_list)
         log, rows = np.array(log_rows), np.array(row_list)
-    return BatchLog(np.arange(n) * Tc, log, [int(r) for r in rows], plants, cb.controllers)
+    return BatchLog(np.arange(n) * Tc, log, [int(r) for r in rows], plants, cb.controllers, refs)
 
 
 def warm_up() -> float:

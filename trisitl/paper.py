@@ -74,7 +74,21 @@ def run_case(airframe: Airframe, kind: str, k_i: float, settings: PaperSettings 
     return fly_case(airframe, kind, Gains(k_i=k_i), settings)
 
 
-def fly_case(
+@dataclass
+class CaseFlight:
+    """What :func:`~trisitl.headless.fly` flies for one paper case (:func:`case_flight`)."""
+
+    truth: Airframe
+    controller: GeometricController
+    reference: object
+    duration_s: float
+    plant: PlantConfig
+    initial_state: RigidBodyState | None
+    initial_actuators: ActuatorCommand
+    on_sensors: OnSensors | None
+
+
+def case_flight(
     belief: Airframe,
     kind: str,
     gains: Gains,
@@ -82,11 +96,11 @@ def fly_case(
     truth: Airframe | None = None,
     plant: PlantConfig | None = None,
     initial_state: RigidBodyState | None = None,
-) -> FlightLog:
-    """One paper case (``kind`` hover or trajectory) with any gains; the controller believes
+) -> CaseFlight:
+    """One paper case (``kind`` hover or trajectory) with any gains, set up: the controller believes
     ``belief``, the plant flies ``truth`` (default: the same) with ``plant``'s options (its step
     and actuator settings are the paper's whatever it says) from ``initial_state`` (default: the
-    origin, at rest). Campaigns fly their paper scenarios through here."""
+    origin, at rest), the rotors and the tail at the trim the controller believes in."""
     resolver = ResolverConfig(
         kind=settings.resolver, exact_model=settings.exact_model, max_iterations=settings.max_iterations
     )
@@ -105,18 +119,43 @@ def fly_case(
     trim = hover_trim(controller.resolver.model, belief.weight)
     speeds = cast(tuple[float, float, float], tuple(math.sqrt(f / belief.c_T) for f in trim[:3]))
     on_sensors = OnSensors(settings.sensor_noise, settings.seed) if settings.estimator == "ekf" else None
-    log = fly(
+    return CaseFlight(
         truth or belief,
         controller,
         reference,
         settings.duration_s,
-        CONTROL_RATE_HZ,
         cfg,
-        initial_state=initial_state,
-        initial_actuators=ActuatorCommand(speeds, trim[3]),
-        on_sensors=on_sensors,
+        initial_state,
+        ActuatorCommand(speeds, trim[3]),
+        on_sensors,
     )
-    log.estimation_errors = on_sensors.errors if on_sensors is not None else None  # type: ignore[attr-defined]  # an extra attribute: the figures read it with getattr
+
+
+def fly_case(
+    belief: Airframe,
+    kind: str,
+    gains: Gains,
+    settings: PaperSettings = PaperSettings(),
+    truth: Airframe | None = None,
+    plant: PlantConfig | None = None,
+    initial_state: RigidBodyState | None = None,
+) -> FlightLog:
+    """Fly one paper case (:func:`case_flight`'s arguments). Campaigns fly their paper scenarios
+    through here, or through :func:`case_flight` and :func:`trisitl.batch.fly_batch` many at once."""
+    c = case_flight(belief, kind, gains, settings, truth, plant, initial_state)
+    log = fly(
+        c.truth,
+        c.controller,
+        c.reference,
+        c.duration_s,
+        CONTROL_RATE_HZ,
+        c.plant,
+        initial_state=c.initial_state,
+        initial_actuators=c.initial_actuators,
+        on_sensors=c.on_sensors,
+    )
+    errors = c.on_sensors.errors if c.on_sensors is not None else None
+    log.estimation_errors = errors  # type: ignore[attr-defined]  # an extra attribute: the figures read it with getattr
     return log
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 
-from trisitl_foundation.compiled import jitable, pmax
+from trisitl_foundation.compiled import jitable, pmax, pmin, py_pow
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -200,10 +200,11 @@ def rot_to_quat(R: Mat3) -> Quat:
     return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
 
 
+@jitable
 def euler_from_rot(R: Mat3) -> Vec3:
     """(roll, pitch, yaw) of the aerospace ZYX sequence, rad."""
     roll = math.atan2(R[2][1], R[2][2])
-    pitch = math.asin(max(-1.0, min(1.0, -R[2][0])))
+    pitch = math.asin(pmax(-1.0, pmin(1.0, -R[2][0])))
     yaw = math.atan2(R[1][0], R[0][0])
     return (roll, pitch, yaw)
 
@@ -220,7 +221,12 @@ def rot_from_euler(roll: float, pitch: float, yaw: float) -> Mat3:
     )
 
 
+@jitable
 def orthonormality_error(R: Mat3) -> float:
-    """Frobenius norm of ``R^T R - I``."""
+    """Frobenius norm of ``R^T R - I`` (the squares summed in row order, as CPython's ``sum`` would)."""
     P = mat_t_mul(R, R)
-    return math.sqrt(sum((P[i][j] - IDENTITY[i][j]) ** 2 for i in range(3) for j in range(3)))
+    s = 0.0
+    for i in range(3):
+        for j in range(3):
+            s += py_pow(P[i][j] - IDENTITY[i][j], 2.0)
+    return math.sqrt(s)

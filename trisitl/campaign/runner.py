@@ -1,20 +1,22 @@
 """Run a campaign's trials: in this process (``workers=0``), on local worker processes
 (``concurrent.futures.ProcessPoolExecutor``, the default) or on a Dask cluster
 (``scheduler="tcp://HOST:PORT"``). docs/campaigns.md says why the local pool is the
-standard library's. Results are written as each trial finishes; trials already in the
-folder are skipped.
+standard library's. A worker flies a chunk of trials at a time (paper scenarios: up to
+BATCH_TRIALS, those on the truth in one compiled batch; others: one); results are written as
+each chunk finishes; trials already in the folder are skipped.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
 from pathlib import Path
 
 from trisitl.campaign.results import ResultsFolder
-from trisitl.campaign.spec import CampaignSpec
-from trisitl.campaign.trials import run_trial
+from trisitl.campaign.spec import PAPER_SCENARIOS, CampaignSpec
+from trisitl.campaign.trials import BATCH_TRIALS, run_trials
 
 
 def _progress(total: int, initial_failures: int, enabled: bool):
@@ -27,19 +29,29 @@ def _progress(total: int, initial_failures: int, enabled: bool):
     return bar
 
 
+def _chunks(spec, todo, workers: int = 1) -> list[list[int]]:
+    """The trials in the chunks a worker flies at once: paper scenarios BATCH_TRIALS at a time (those on
+    the truth are flown together, :func:`~trisitl.campaign.trials.run_trials`), each worker one chunk at
+    least; every other scenario one trial at a time."""
+    size = 1
+    if spec.scenario.kind in PAPER_SCENARIOS:
+        size = max(1, min(BATCH_TRIALS, math.ceil(len(todo) / max(1, workers))))
+    return [todo[i : i + size] for i in range(0, len(todo), size)]
+
+
 def _serial(spec, todo):
-    for i in todo:
-        yield run_trial(spec, i)
+    for chunk in _chunks(spec, todo):
+        yield from run_trials(spec, chunk)
 
 
 def _pool(spec, todo, workers: int):
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     with ProcessPoolExecutor(max_workers=workers) as ex:
-        futures = [ex.submit(run_trial, spec, i) for i in todo]
+        futures = [ex.submit(run_trials, spec, chunk) for chunk in _chunks(spec, todo, workers)]
         try:
             for f in as_completed(futures):
-                yield f.result()
+                yield from f.result()
         finally:
             for f in futures:
                 f.cancel()
@@ -52,13 +64,16 @@ def _dask(spec, todo, address: str, timeout: float = 30.0):
         raise RuntimeError("--scheduler needs Dask: pip install 'trisitl[campaign]'") from None
     with Client(address, timeout=timeout) as client:
         spec_f = client.scatter(spec, broadcast=True)  # sent once to each worker, not with every trial
+        workers = max(1, len(client.scheduler_info().get("workers", {})))
         futures = [
-            client.submit(run_trial, spec_f, i, pure=False, key=f"trial-{i}-{os.getpid()}-{time.time_ns()}")
-            for i in todo
+            client.submit(
+                run_trials, spec_f, chunk, pure=False, key=f"trials-{chunk[0]}-{os.getpid()}-{time.time_ns()}"
+            )
+            for chunk in _chunks(spec, todo, workers)
         ]
         try:
             for f in as_completed(futures):
-                yield f.result()
+                yield from f.result()
         finally:
             client.cancel(futures)
 

@@ -26,7 +26,7 @@ from trisitl.campaign.spec import PAPER_SCENARIOS, CampaignSpec, sample
 from trisitl_foundation.airframe import Airframe, load_airframe, parse_airframe
 from trisitl_foundation.rotations import euler_from_rot, mat_t_mul, norm, quat_to_rot, rotation_angle
 from trisitl.headless import COLUMNS, FlightLog
-from trisitl.paper import CONTROL_RATE_HZ, PaperSettings, fly_case, metrics
+from trisitl.paper import CONTROL_RATE_HZ, CaseFlight, PaperSettings, case_flight, fly_case, metrics
 
 from autopilot.control.controller import Gains
 from sitl_plant.dynamics import PlantConfig, RigidBodyState
@@ -152,7 +152,8 @@ def setup(spec: CampaignSpec, values: dict) -> TrialSetup:
 
 
 # ------------------------------------------------------------------ flying
-def _fly_paper(spec: CampaignSpec, s: TrialSetup) -> tuple[FlightLog, str, str]:
+def _case(spec: CampaignSpec, s: TrialSetup) -> tuple:
+    """The arguments of :func:`trisitl.paper.fly_case` (and :func:`~trisitl.paper.case_flight`) of a paper trial."""
     sc = spec.scenario
     settings = PaperSettings(
         duration_s=sc.duration_s,
@@ -163,8 +164,18 @@ def _fly_paper(spec: CampaignSpec, s: TrialSetup) -> tuple[FlightLog, str, str]:
         seed=s.sensor_seed,
     )
     kind = "hover" if sc.kind == "paper_hover" else "trajectory"
-    log = fly_case(s.belief, kind, s.gains, settings, truth=s.truth, plant=s.plant, initial_state=s.initial_state)
-    return log, "completed", ""
+    return s.belief, kind, s.gains, settings, s.truth, s.plant, s.initial_state
+
+
+def _fly_paper(spec: CampaignSpec, s: TrialSetup) -> tuple[FlightLog, str, str]:
+    return fly_case(*_case(spec, s)), "completed", ""
+
+
+def _batchable(c: CaseFlight) -> bool:
+    """A paper case :func:`trisitl.batch.fly_batch` flies: on the truth, no wind field, no battery."""
+    cfg = c.plant
+    turbulent = cfg.turbulence is not None and cfg.turbulence.w20 > 0.0
+    return c.on_sensors is None and not turbulent and not cfg.gusts and cfg.battery is None
 
 
 class _Recorder:
@@ -407,6 +418,10 @@ def run_trial(spec: CampaignSpec, index: int) -> dict:
     """What a worker sends back: the table's row and the recorded track (for the report's envelope)."""
     t0 = time.perf_counter()
     values, log, row = fly_trial(spec, index)
+    return _result(spec, index, values, log, row, time.perf_counter() - t0)
+
+
+def _result(spec: CampaignSpec, index: int, values: dict, log: FlightLog | None, row: dict, wall_s: float) -> dict:
     out = {"trial": index, **values, **row}
     if log is None:
         out.update({k: math.nan for k in METRIC_COLUMNS})
@@ -414,6 +429,55 @@ def run_trial(spec: CampaignSpec, index: int) -> dict:
     else:
         step = max(1, int(round(1.0 / (spec.scenario.record_hz * np.median(np.diff(log.t)))))) if len(log.t) > 1 else 1
         track = {"t": log.t[::step], "position": log.position[::step], "ref_position": log.ref_position[::step]}
-    out["wall_s"] = time.perf_counter() - t0  # bookkeeping: not a flight number
+    out["wall_s"] = wall_s  # bookkeeping: not a flight number
     out["worker_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return {"row": out, "track": track}
+
+
+BATCH_TRIALS = 64  # paper trials on the truth flown by one fly_batch call
+
+
+def run_trials(spec: CampaignSpec, indices) -> list[dict]:
+    """:func:`run_trial` of each index, in their order: the paper trials on the truth without a wind
+    field or a battery flown together, BATCH_TRIALS at a time, by one compiled call
+    (:func:`trisitl.batch.fly_batch`: each flies, to the bit, the flight :func:`run_trial` flies it);
+    the others one by one. A batched row's ``wall_s`` is its share of its batch's."""
+    from trisitl.batch import BatchVehicle, fly_batch
+
+    indices = list(indices)
+    results: dict[int, dict] = {}
+    batch: list[tuple[int, dict, CaseFlight]] = []
+
+    def fly_the_batch() -> None:
+        t0 = time.perf_counter()
+        flown = fly_batch(
+            [BatchVehicle(c.truth, c.controller, c.reference, c.plant, c.initial_state, c.initial_actuators)
+             for _, _, c in batch],
+            spec.scenario.duration_s,
+            CONTROL_RATE_HZ,
+        )  # fmt: skip
+        share = (time.perf_counter() - t0) / len(batch)
+        for k, (i, values, _) in enumerate(batch):
+            t1 = time.perf_counter()
+            log = flown.flight_log(k)
+            log.estimation_errors = None  # type: ignore[attr-defined]  # as fly_case sets it on the truth
+            row = _score(spec, log, "completed", "")
+            results[i] = _result(spec, i, values, log, row, share + time.perf_counter() - t1)
+        batch.clear()
+
+    for i in indices:
+        if spec.scenario.kind in PAPER_SCENARIOS:
+            values = sample(spec, i)
+            try:
+                c = case_flight(*_case(spec, setup(spec, values)))
+            except ValueError:  # a drawn airframe that cannot fly: run_trial says so
+                c = None
+            if c is not None and _batchable(c):
+                batch.append((i, values, c))
+                if len(batch) == BATCH_TRIALS:
+                    fly_the_batch()
+                continue
+        results[i] = run_trial(spec, i)
+    if batch:
+        fly_the_batch()
+    return [results[i] for i in indices]
