@@ -214,7 +214,7 @@ def _output(sitl) -> str:
 
 
 def _fleet(tmp_path) -> Sitl:
-    return Sitl(tmp_path, count=COUNT, speed="max", startup_timeout=120).start()
+    return Sitl(tmp_path, count=COUNT, speed="4", startup_timeout=120).start()
 
 
 async def _fly_mavsdk(url: str, sysids: list[int], targets, log: list[str]) -> dict:

@@ -205,7 +205,7 @@ def test_view_of_a_mission_with_its_fence_and_rally_point(tmp_path):
 @pytest.mark.sitl
 def test_view_of_a_fleet_of_four_with_their_system_ids(tmp_path):
     port = _free_tcp_port()
-    sitl = Sitl(tmp_path, count=4, speed="max", startup_timeout=120)
+    sitl = Sitl(tmp_path, count=4, speed="4", startup_timeout=120)
     sitl.extra_args += ["--view", "--view-port", str(port)]
     sitl.start()
     try:

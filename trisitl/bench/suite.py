@@ -180,12 +180,12 @@ SIZES: dict[str, dict[str, Any]] = {
         "headless_s": 2.0,
         "headless_runs": 1,
         "wire_round_trips": 1500,
-        "fleet_pairs": (1, 2),  # the 4 pairs' figure is null with the reason (their seven start-ups: 7 s)
+        "fleet_pairs": (1,),  # the 2 and 4 pairs' figures are null with the reason (their start-ups: seconds)
         "compile_afresh": False,  # kernel_compile_s null with the reason (a fresh compile: 10 s)
     },
 }
 QUICK_NOT_MEASURED = {
-    "fleet_speed_total_4": "--quick flies 1 and 2 pairs only; trisitl bench flies 4",
+    **{f"fleet_speed_total_{n}": "--quick flies 1 pair only; trisitl bench flies 2 and 4" for n in (2, 4)},
     "kernel_compile_s": "--quick loads the kernels from their cache only; trisitl bench compiles them afresh",
     **{
         f"vector_env_wall_us_{n}": "--quick steps the vector env on one thread; trisitl bench on its threads too"
