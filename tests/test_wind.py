@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sitl_plant import bridge
+from sitl_plant import bridge, options
 from sitl_plant.actuators import ActuatorCommand
 from sitl_plant.dynamics import Plant, PlantConfig, RigidBodyState
 from sitl_plant.wind import FOOT, KNOT, Gust, TurbulenceConfig, WindField, check_wind_acts, low_altitude, psd_u, psd_vw
@@ -238,7 +238,7 @@ def test_trisitl_run_passes_the_wind_to_the_plant_exactly():
     assert mean == (-1.5, 2.0, 0.1) and turb == TurbulenceConfig(30 * KNOT, 7) and len(gusts) == 2
     assert got.drag_coefficient == 0.04
     assert bridge.wind_settings(_parse(bridge.add_arguments, ["--turbulence", "light", "--seed", "5"]), 5)[1].seed == 5
-    assert bridge.wind_argv(_parse(launcher.add_arguments, [])) == []  # still air: the plant's command line as before
+    assert options.wind_argv(_parse(launcher.add_arguments, [])) == []  # still air: the plant's command line as before
 
 
 def test_trisitl_run_refuses_wind_without_drag_before_starting(capsys):

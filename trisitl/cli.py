@@ -19,7 +19,7 @@ def _add_airframe(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_paper(args) -> int:
-    from sitl_plant.bridge import wind_settings, with_drag
+    from sitl_plant.options import wind_settings, with_drag
     from sitl_plant.wind import check_wind_acts
     from trisitl.paper import PaperSettings, run_paper
 

@@ -24,7 +24,7 @@ from trisitl_foundation.airframe import AirframeError, load_airframe
 from trisitl_foundation.hil import DEFAULT_HOME, GCS_REMOTE_PORT, MAX_INSTANCE, parse_home, ports_for
 from trisitl_foundation.presets import preset
 
-from sitl_plant.bridge import (
+from sitl_plant.options import (
     add_battery_arguments,
     add_wind_arguments,
     battery_argv,
