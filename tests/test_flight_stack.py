@@ -145,6 +145,24 @@ def test_offboard_position_velocity_and_body_frames(hovering):
     assert v.plant.state.velocity[1] == pytest.approx(1.0, abs=0.05)
 
 
+def test_a_smoothers_jerk_limit_is_the_one_set_after_its_limits():
+    """A mission's smoother takes the MPC_* limits, then MPC_JERK_AUTO as its jerk (navigator/mission.py):
+    the acceleration then grows by at most that jerk a step, in the smoother's own rule and in the
+    shared integration alike."""
+    from autopilot.motion_planning.auto_trajectory import VelocitySmoother
+
+    for tracker in (SetpointTracker(), VelocitySmoother(((0.0, 0.0, 0.0),))):
+        tracker.set_limits(5.0, 2.0, 1.0, 2.0, 2.0, 8.0)
+        tracker.jerk = 4.0
+        assert tracker.jerk == 4.0 and tracker.limits[5] == 4.0
+        if isinstance(tracker, VelocitySmoother):
+            _, _, a = tracker.follow(0.01, (5.0, 0.0, 0.0))
+            assert 0.0 < a[0] <= 4.0 * 0.01 + 1e-12
+        else:
+            _, _, a = tracker.step(0.01, None, (5.0, 0.0, 0.0), None)
+            assert a[0] == pytest.approx(4.0 * 0.01)
+
+
 def test_bad_setpoints_are_refused_and_change_nothing(hovering):
     v = hovering
     fc = v.commander

@@ -167,11 +167,16 @@ class SetpointTracker:
         self.set_limits(5.0, 2.0, 1.0, 2.0, 2.0, 8.0)
 
     def set_limits(self, v_xy: float, v_up: float, v_down: float, a_xy: float, a_z: float, jerk: float) -> None:
-        self.v_xy, self.v_up, self.v_down, self.a_xy, self.a_z, self.jerk = v_xy, v_up, v_down, a_xy, a_z, jerk
         self.limits: Limits = (float(v_xy), float(v_up), float(v_down), float(a_xy), float(a_z), float(jerk))
 
-    def _toward_speed_limits(self, v: Vec3, a: Vec3) -> Vec3:
-        return toward_speed_limits(self.limits, v, a)
+    @property
+    def jerk(self) -> float:
+        """The jerk limit, m/s^3 (MPC_JERK_MAX; a mission's smoother sets MPC_JERK_AUTO)."""
+        return self.limits[5]
+
+    @jerk.setter
+    def jerk(self, value: float) -> None:
+        self.limits = (*self.limits[:5], float(value))
 
     def braked(self) -> bool:
         """Still (below 5 cm/s)."""
