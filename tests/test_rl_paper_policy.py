@@ -42,7 +42,7 @@ from trisitl.headless import COLUMNS, FlightLog  # noqa: E402
 from trisitl.paper import CONTROL_RATE_HZ, METRIC_KEYS, PaperSettings, case_name, fly_case, metrics  # noqa: E402
 from trisitl.rl.action_layers import MotorLayer  # noqa: E402
 from trisitl_foundation.airframe import load_airframe  # noqa: E402
-from trisitl_foundation.rotations import euler_from_rot, mat_t_mul, norm, quat_to_rot, rotation_angle  # noqa: E402
+from trisitl_foundation.rotations import attitude_record, quat_to_rot  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = json.loads((ROOT / "docs" / "figures" / "paper" / "metrics.json").read_text())
@@ -82,18 +82,19 @@ class PaperPolicy:
         action = u.layer.encode(alloc.rotor_speeds, alloc.servo_angle)
         flown = u.layer.command(action, state, u.Tc)  # what the layer makes of it (pure for motors)
         act = plant.actuators
+        euler, e_R_norm, angle = attitude_record(R, out.R_d, out.e_R)
         self.rows.append(
             (
                 t,
                 s.position,
                 s.velocity,
-                euler_from_rot(R),
+                euler,
                 s.angular_velocity,
                 ref.position,
                 ref.velocity,
                 ref.acceleration,
-                norm(out.e_R),
-                rotation_angle(mat_t_mul(out.R_d, R)),
+                e_R_norm,
+                angle,
                 out.thrust,
                 out.torque,
                 out.chi,
@@ -109,11 +110,7 @@ class PaperPolicy:
         return action
 
     def log(self) -> FlightLog:
-        arrays = {
-            name: np.array(col, dtype=int if name == "iterations" else bool if name == "saturated" else float)
-            for name, col in zip(COLUMNS, zip(*self.rows))
-        }
-        return FlightLog(orthonormality_error_max=0.0, status="complete", **arrays)
+        return FlightLog.from_rows(self.rows)
 
 
 def fly_the_env(kind: str, k_i: float) -> tuple[FlightLog, MotorLayer]:

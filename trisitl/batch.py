@@ -21,12 +21,9 @@ import numpy as np
 from trisitl_foundation.airframe import Airframe
 from trisitl_foundation.compiled import COMPILED, kernel, mark_warm, pmax
 from trisitl_foundation.rotations import (
-    euler_from_rot,
-    mat_t_mul,
-    norm,
+    attitude_record,
     orthonormality_error,
     quat_to_rot,
-    rotation_angle,
 )
 
 from autopilot.control.batch import ControllerBatch
@@ -138,11 +135,9 @@ def flight_columns(L, rows, euler, e_R_norm, angle, ortho):
     for i in range(rows):
         r = L[i]
         R = quat_to_rot((r[6], r[7], r[8], r[9]))
-        e = euler_from_rot(R)
-        euler[i][0], euler[i][1], euler[i][2] = e[0], e[1], e[2]
-        e_R_norm[i] = norm((r[39], r[40], r[41]))
         R_d = ((r[30], r[31], r[32]), (r[33], r[34], r[35]), (r[36], r[37], r[38]))
-        angle[i] = rotation_angle(mat_t_mul(R_d, R))
+        e, e_R_norm[i], angle[i] = attitude_record(R, R_d, (r[39], r[40], r[41]))
+        euler[i][0], euler[i][1], euler[i][2] = e[0], e[1], e[2]
         if i > 0:  # fly() takes it after each control period's plant steps: the next row's state
             ortho[0] = pmax(ortho[0], orthonormality_error(R))
 

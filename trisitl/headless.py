@@ -18,9 +18,8 @@ import numpy as np
 from trisitl_foundation.airframe import Airframe
 from trisitl_foundation.hil import BATTERY_RATE
 from trisitl_foundation.rotations import (
-    euler_from_rot,
+    attitude_record,
     mat_t_mul,
-    norm,
     orthonormality_error,
     quat_to_rot,
     rotation_angle,
@@ -62,6 +61,15 @@ class FlightLog:
     @property
     def position_error(self) -> np.ndarray:
         return self.position - self.ref_position
+
+    @classmethod
+    def from_rows(cls, rows, status: str = "complete", orthonormality_error_max: float = 0.0) -> "FlightLog":
+        """A log of ``rows``, each a control step's values in :data:`COLUMNS`' order."""
+        arrays = {
+            name: np.array(col, dtype=int if name == "iterations" else bool if name == "saturated" else float)
+            for name, col in zip(COLUMNS, zip(*rows))
+        }
+        return cls(orthonormality_error_max=orthonormality_error_max, status=status, **arrays)
 
 
 # a FlightLog's per-step columns, in their order (the fields before orthonormality_error_max and status)
@@ -220,7 +228,7 @@ def fly(
         scal["t"][i] = t
         cols["position"][i] = s.position
         cols["velocity"][i] = s.velocity
-        cols["euler"][i] = euler_from_rot(R)
+        cols["euler"][i], scal["e_R_norm"][i], scal["attitude_error_angle"][i] = attitude_record(R, out.R_d, out.e_R)
         cols["angular_velocity"][i] = s.angular_velocity
         cols["ref_position"][i] = ref.position
         cols["ref_velocity"][i] = ref.velocity
@@ -229,8 +237,6 @@ def fly(
         cols["chi"][i] = out.chi
         cols["rotor_speeds"][i] = plant.actuators.rotor_speeds
         cols["cmd_rotor_speeds"][i] = alloc.rotor_speeds
-        scal["e_R_norm"][i] = norm(out.e_R)
-        scal["attitude_error_angle"][i] = rotation_angle(mat_t_mul(out.R_d, R))
         scal["thrust"][i] = out.thrust
         scal["tail_angle"][i] = plant.actuators.alpha
         scal["cmd_tail_angle"][i] = alloc.servo_angle

@@ -222,6 +222,13 @@ def rot_from_euler(roll: float, pitch: float, yaw: float) -> Mat3:
 
 
 @jitable
+def attitude_record(R: Mat3, R_d: Mat3, e_R: Vec3) -> tuple[Vec3, float, float]:
+    """What a flight log keeps of a control step's attitude: the Euler angles of ``R``, the norm of
+    the attitude error ``e_R`` (eq 11) and the angle from ``R_d`` to ``R`` (rad)."""
+    return euler_from_rot(R), norm(e_R), rotation_angle(mat_t_mul(R_d, R))
+
+
+@jitable
 def orthonormality_error(R: Mat3) -> float:
     """Frobenius norm of ``R^T R - I`` (the squares summed in row order, as CPython's ``sum`` would)."""
     P = mat_t_mul(R, R)

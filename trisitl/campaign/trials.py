@@ -24,8 +24,8 @@ import numpy as np
 
 from trisitl.campaign.spec import PAPER_SCENARIOS, CampaignSpec, sample
 from trisitl_foundation.airframe import Airframe, load_airframe, parse_airframe
-from trisitl_foundation.rotations import euler_from_rot, mat_t_mul, norm, quat_to_rot, rotation_angle
-from trisitl.headless import COLUMNS, FlightLog
+from trisitl_foundation.rotations import attitude_record, quat_to_rot
+from trisitl.headless import FlightLog
 from trisitl.paper import CONTROL_RATE_HZ, CaseFlight, PaperSettings, case_flight, fly_case, metrics
 
 from autopilot.control.controller import Gains
@@ -204,18 +204,19 @@ class _Recorder:
         a = out.allocation
         act = v.plant.actuators
         rp = ref.position if ref is not None else s.position
+        euler, e_R_norm, angle = attitude_record(R, out.R_d, out.e_R)
         self.rows.append(
             (
                 v.plant.time - self.t0,
                 s.position,
                 s.velocity,
-                euler_from_rot(R),
+                euler,
                 s.angular_velocity,
                 rp,
                 ref.velocity if ref is not None else (0.0, 0.0, 0.0),
                 ref.acceleration if ref is not None else (0.0, 0.0, 0.0),
-                norm(out.e_R),
-                rotation_angle(mat_t_mul(out.R_d, R)),
+                e_R_norm,
+                angle,
                 out.thrust,
                 out.torque,
                 out.chi,
@@ -235,12 +236,7 @@ class _Recorder:
             + ((0.0,) * 3,) * 7
             + (0.0, 0.0, 0.0, (0.0,) * 3, (0.0,) * 3, 0.0, (0.0,) * 3, 0.0, (0.0,) * 3, 0, 0.0, (False,) * 4)
         ]
-        cols = list(zip(*rows))
-        arrays = {
-            n: np.array(c, dtype=int if n == "iterations" else bool if n == "saturated" else float)
-            for n, c in zip(COLUMNS, cols)
-        }
-        return FlightLog(orthonormality_error_max=0.0, status=status, **arrays)
+        return FlightLog.from_rows(rows, status)
 
 
 def _run_until(v, rec, done, t_end: float, chunk: float = 0.25) -> bool:

@@ -234,6 +234,7 @@ class _SetpointLayer(_ControllerLayer):
         return self._command(self.controller.update(state, ReferenceSample(p, v, acc, self.yaw), dt))
 
 
+@jitable
 def position_setpoint(a: Sequence[float] | np.ndarray, origin: Vec3, position_range: float) -> Vec3:
     """The position layer's NED setpoint (m) of action ``a`` (already within ``[-1, 1]``): ``origin
     + a * position_range`` per axis. The environments' origin is (0, 0, 0); a policy flown on an

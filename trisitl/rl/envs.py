@@ -34,7 +34,16 @@ from trisitl.paper import PLANT_DT_S, paper_reference
 from trisitl.rl.action_layers import ActionLayer, ActionScales, layer_class, trim_command
 from trisitl.rl.observation import observation_bounds, observation_vector
 from trisitl.rl.randomisation import Randomisation
-from trisitl.rl.rewards import RewardWeights, action_change, dist3, lost_message, reward_terms, step_outcome
+from trisitl.rl.rewards import (
+    TERMS,
+    RewardWeights,
+    action_change,
+    dist3,
+    lost_message,
+    step_outcome,
+    step_terms,
+    weight_tuple,
+)
 from trisitl_foundation.rotations import Vec3, quat_to_rot
 
 from autopilot.control.controller import ReferenceSample, ResolverConfig, VehicleState
@@ -96,6 +105,7 @@ class TriRotorEnv(gymnasium.Env):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": max(1, round(float(control_rate)))}
         self.weights = RewardWeights.of(reward)
+        self._weights = weight_tuple(self.weights)  # (what step_terms takes)
         self.scales = (
             action_scales if isinstance(action_scales, ActionScales) else ActionScales(**(action_scales or {}))
         )
@@ -226,16 +236,22 @@ class TriRotorEnv(gymnasium.Env):
             self.lost_error_m,
         )
         lost = lost_message(code, t, tilt, e_x, self.lost_tilt, self.lost_error_m)
-        terms = reward_terms(
-            self.weights,
-            self.Tc,
-            e_x if not lost else self.lost_error_m,
-            e_v if math.isfinite(e_v) else 0.0,
-            tilt,
-            wn if not lost else 0.0,
-            float(action_change(a, self._last_action)),
-            bool(lost),
-            reached,
+        terms = dict(
+            zip(
+                TERMS,
+                step_terms(
+                    self._weights,
+                    self.Tc,
+                    e_x,
+                    e_v,
+                    tilt,
+                    wn,
+                    code,
+                    action_change(a, self._last_action),
+                    reached,
+                    self.lost_error_m,
+                ),  # fmt: skip
+            )
         )
         self._last_action = a.astype(np.float32)
         self.state = self._observed(truth) if not lost else truth

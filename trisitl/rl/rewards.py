@@ -136,19 +136,20 @@ def weight_tuple(w: RewardWeights) -> tuple[float, ...]:
     return tuple(float(getattr(w, name)) for name in TERMS)
 
 
-def reward_terms(
-    w: RewardWeights,
-    dt: float,
-    position_error: float,
-    velocity_error: float,
-    tilt: float,
-    angular_speed: float,
-    action_change: float,
-    lost: bool,
-    waypoints_reached: int,
-) -> dict[str, float]:
-    """Each term's share of one step's reward (their sum is the reward)."""
-    values = terms_of(
-        weight_tuple(w), dt, position_error, velocity_error, tilt, angular_speed, action_change, lost, waypoints_reached
+@jitable
+def step_terms(w, dt, e_x, e_v, tilt, angular_speed, code, action_change, waypoints_reached, lost_error):
+    """:func:`terms_of` of a step's :func:`step_outcome` (``code``): a lost step counts ``lost_error``
+    as its position error and no angular speed, a non-finite velocity error as none. The single
+    environment and the vector environments' kernel both take a step's reward from here."""
+    lost = code != IN_CONTROL
+    return terms_of(
+        w,
+        dt,
+        lost_error if lost else e_x,
+        e_v if math.isfinite(e_v) else 0.0,
+        tilt,
+        0.0 if lost else angular_speed,
+        action_change,
+        lost,
+        waypoints_reached,
     )
-    return dict(zip(TERMS, values))

@@ -33,10 +33,10 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from trisitl.rl.action_layers import from_unit
+from trisitl.rl.action_layers import from_unit, position_setpoint
 from trisitl.rl.envs import HoverEnv, TrackPaperTrajectoryEnv, TriRotorEnv, WaypointEnv
 from trisitl.rl.observation import OBSERVATION_SIZE, clipped, observation_row
-from trisitl.rl.rewards import TERMS, action_change, dist3, lost_message, step_outcome, terms_of, weight_tuple
+from trisitl.rl.rewards import TERMS, action_change, dist3, lost_message, step_outcome, step_terms, weight_tuple
 from trisitl_foundation.compiled import COMPILED, kernel, matrix
 from trisitl_foundation.rotations import quat_to_rot, rot_from_euler
 
@@ -84,8 +84,7 @@ def command_kernel(mode, A, active, PS, CS, CP, CO, TR, lim, RA, ML, scales, dt,
             T = TR[k]
             p0, v0, a0 = (T[0], T[1], T[2]), (T[3], T[4], T[5]), (T[6], T[7], T[8])
             if mode == 3:
-                r = scales[0]
-                sp = (scales[4] + a[0] * r, scales[5] + a[1] * r, scales[6] + a[2] * r)
+                sp = position_setpoint(a, (scales[4], scales[5], scales[6]), scales[0])
                 _, p1, v1, a1 = tracker_step(lim, p0, v0, a0, dt, True, sp, False, ZERO, False, ZERO, 0.0)
             else:
                 s = scales[1]
@@ -159,18 +158,7 @@ def outcome_kernel(
             r = refs[steps[k] if steps[k] < len(refs) else len(refs) - 1]
             ref_x, ref_v = (r[0], r[1], r[2]), (r[3], r[4], r[5])
         e_x, e_v, tilt, wn, code = step_outcome(x, v, R, w, ref_x, ref_v, lost_tilt, lost_error)
-        lost = code != 0
-        terms = terms_of(
-            weights,
-            Tc,
-            lost_error if lost else e_x,
-            e_v if math.isfinite(e_v) else 0.0,
-            tilt,
-            0.0 if lost else wn,
-            action_change(A[k], LA[k]),
-            lost,
-            reached,
-        )
+        terms = step_terms(weights, Tc, e_x, e_v, tilt, wn, code, action_change(A[k], LA[k]), reached, lost_error)
         total = 0.0
         for j in range(len(terms)):
             TM[k][j] = terms[j]
